@@ -1,0 +1,286 @@
+"""Incremental, crash-safe netCDF result files.
+
+A :class:`ResultWriter` appends time rows along an unlimited ``time`` dimension.
+Rows are buffered in a preallocated numpy buffer of ``flush_rows`` rows (memory
+does not grow with the run length) and flushed to disk every ``flush_rows`` rows
+or ``flush_seconds`` seconds, followed by ``Dataset.sync()``: a crash (even
+``kill -9``) keeps every flushed row and the file still opens with xarray.
+Fixed-size snapshots (e.g. the rail deflection along x) go along a second
+unlimited dimension ``snapshot_time``.
+
+The global attribute ``completed_until`` is the last time flushed to disk (NaN
+before the first flush); ``status`` is one of :data:`STATUSES`.
+Non-scalar attribute values (dict, list, bool, None) are stored as JSON strings
+and decoded back by :func:`open_result`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import datetime as _dt
+import json
+import math
+import os
+import time as _time
+from collections.abc import Iterator, Mapping
+from pathlib import Path
+
+# A reader (plot, monitor) must be able to open a file that a running simulation
+# is writing: HDF5 file locking would forbid it. Only effective if HDF5 is not
+# loaded yet; an explicit user setting is kept.
+os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
+
+import netCDF4  # noqa: E402
+import numpy as np  # noqa: E402
+import xarray as xr  # noqa: E402
+
+from railcosim import __version__  # noqa: E402
+
+STATUSES = ("running", "completed", "diverged", "interrupted", "failed")
+SIGN_CONVENTION = (
+    "vertical displacements, velocities and forces positive downward; "
+    "contact force positive in compression; "
+    "displacements measured from the unloaded geometry"
+)
+_RESERVED_ATTRS = (
+    "status", "status_message", "completed_until", "sign_convention",
+    "railcosim_version", "date_created", "json_attrs",
+)
+_JSON_LIST_ATTR = "json_attrs"
+_MAX_CHUNK_BYTES = 4 * 2**20
+
+
+def _encode_attrs(attrs: Mapping) -> dict:
+    """Attributes storable in netCDF; JSON-encoded names listed under ``json_attrs``."""
+    out, encoded = {}, []
+    for key, value in attrs.items():
+        if isinstance(value, np.ndarray) and value.ndim <= 1 and value.dtype.kind in "iuf":
+            out[key] = value
+        elif isinstance(value, str | int | float | np.integer | np.floating) and not isinstance(
+            value, bool | np.bool_
+        ):
+            out[key] = value
+        else:
+            out[key] = json.dumps(value.tolist() if isinstance(value, np.ndarray) else value)
+            encoded.append(key)
+    if encoded:
+        out[_JSON_LIST_ATTR] = json.dumps(encoded)
+    return out
+
+
+def _decode_attrs(attrs: dict) -> dict:
+    """Inverse of :func:`_encode_attrs` (in place, also returned)."""
+    names = json.loads(attrs.pop(_JSON_LIST_ATTR, "[]"))
+    for key in names:
+        if key in attrs:
+            attrs[key] = json.loads(attrs[key])
+    return attrs
+
+
+class ResultWriter:
+    """Append-only netCDF result file, see the module docstring.
+
+    Declare coordinates, series and snapshots first, then call :meth:`append`
+    once per output time. Used as a context manager, an exception sets the
+    status ``"failed"`` (``"interrupted"`` for KeyboardInterrupt) with the
+    exception message, flushes, closes and re-raises.
+    """
+
+    def __init__(self, path, attrs: dict, flush_rows: int = 2000, flush_seconds: float = 5.0):
+        if flush_rows < 1:
+            raise ValueError("flush_rows must be >= 1")
+        clash = set(attrs) & set(_RESERVED_ATTRS)
+        if clash:
+            raise ValueError(f"reserved attribute names: {sorted(clash)}")
+        self.path = Path(path)
+        self.flush_rows = int(flush_rows)
+        self.flush_seconds = float(flush_seconds)
+        self._nc = netCDF4.Dataset(self.path, "w", format="NETCDF4")
+        self._nc.createDimension("time", None)
+        self._nc.createDimension("snapshot_time", None)
+        for dim, name in (("time", "time"), ("snapshot_time", "snapshot time")):
+            var = self._nc.createVariable(dim, "f8", (dim,))
+            var.units, var.long_name = "s", name
+        self._nc.setncatts(_encode_attrs(attrs))
+        self._nc.setncatts({
+            "sign_convention": SIGN_CONVENTION,
+            "railcosim_version": __version__,
+            "date_created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
+            "completed_until": math.nan,
+        })
+        self._status, self._message = "running", ""
+        self._nc.setncatts({"status": "running", "status_message": ""})
+        self._time_buf = np.empty(self.flush_rows)
+        self._buffers: dict[str, np.ndarray] = {}
+        self._snapshots: dict[str, tuple[int, ...]] = {}
+        self._n_buffered = 0
+        self._n_written = 0
+        self._last_t = -math.inf
+        self._last_flush = _time.monotonic()
+        self._nc.sync()
+
+    # -- declarations -------------------------------------------------------
+    def add_coordinate(self, name, values, units, long_name) -> None:
+        """Fixed dimension ``name`` with coordinate values (numbers or string labels)."""
+        values = np.asarray(values)
+        if values.ndim != 1:
+            raise ValueError(f"coordinate {name!r} must be 1-D")
+        self._nc.createDimension(name, values.size)
+        if values.dtype.kind in "USO":
+            var = self._nc.createVariable(name, str, (name,))
+            var[:] = values.astype(str).astype(object)
+        else:
+            var = self._nc.createVariable(name, values.dtype if values.dtype.kind in "iu" else "f8",
+                                          (name,))
+            var[:] = values
+        var.units, var.long_name = units, long_name
+
+    def _dims_shape(self, name, dims) -> tuple[int, ...]:
+        if name in self._nc.variables:
+            raise ValueError(f"variable {name!r} already defined")
+        for d in dims:
+            if d in ("time", "snapshot_time"):
+                raise ValueError(f"{name!r}: {d!r} is implicit, give only the fixed dimensions")
+            if d not in self._nc.dimensions:
+                raise KeyError(f"{name!r}: dimension {d!r} undefined, call add_coordinate first")
+        return tuple(len(self._nc.dimensions[d]) for d in dims)
+
+    def _create(self, name, dims, shape, units, long_name, attrs):
+        chunk_rows = max(1, min(self.flush_rows, _MAX_CHUNK_BYTES // (8 * math.prod(shape))))
+        var = self._nc.createVariable(name, "f8", dims, fill_value=np.nan,
+                                      chunksizes=(chunk_rows, *shape))
+        var.units, var.long_name = units, long_name
+        var.setncatts(_encode_attrs(attrs))
+
+    def add_series(self, name, dims: tuple[str, ...], units, long_name, **attrs) -> None:
+        """Float64 variable ``(time, *dims)``; must be declared before the first append."""
+        if self._n_written or self._n_buffered:
+            raise RuntimeError("series must be declared before the first append")
+        dims = tuple(dims)
+        shape = self._dims_shape(name, dims)
+        self._create(name, ("time", *dims), shape, units, long_name, attrs)
+        self._buffers[name] = np.full((self.flush_rows, *shape), np.nan)
+
+    def add_snapshot(self, name, dims: tuple[str, ...], units, long_name) -> None:
+        """Float64 variable ``(snapshot_time, *dims)``, written by :meth:`write_snapshot`."""
+        dims = tuple(dims)
+        shape = self._dims_shape(name, dims)
+        self._create(name, ("snapshot_time", *dims), shape, units, long_name, {})
+        self._snapshots[name] = shape
+
+    # -- data ---------------------------------------------------------------
+    def append(self, t: float, values: dict) -> None:
+        """Buffer one time row; series absent from ``values`` are NaN; ``t`` non-decreasing."""
+        if t < self._last_t:
+            raise ValueError(f"time {t} s is before the previous row ({self._last_t} s)")
+        unknown = values.keys() - self._buffers.keys()
+        if unknown:
+            raise KeyError(f"undeclared series: {sorted(unknown)}")
+        i = self._n_buffered
+        for name, buf in self._buffers.items():
+            value = values.get(name)
+            if value is None:
+                buf[i] = np.nan
+            elif np.shape(value) != buf.shape[1:]:
+                raise ValueError(f"{name!r}: shape {np.shape(value)}, expected {buf.shape[1:]}")
+            else:
+                buf[i] = value
+        self._time_buf[i] = t
+        self._last_t = t
+        self._n_buffered = i + 1
+        if (self._n_buffered == self.flush_rows
+                or _time.monotonic() - self._last_flush >= self.flush_seconds):
+            self.flush()
+
+    def write_snapshot(self, t: float, values: dict) -> None:
+        """Write one snapshot row now (snapshots absent from ``values`` are NaN)."""
+        unknown = values.keys() - self._snapshots.keys()
+        if unknown:
+            raise KeyError(f"undeclared snapshots: {sorted(unknown)}")
+        k = len(self._nc.dimensions["snapshot_time"])
+        for name, shape in self._snapshots.items():
+            value = np.asarray(values.get(name, np.full(shape, np.nan)), dtype=float)
+            if value.shape != shape:
+                raise ValueError(f"{name!r}: shape {value.shape}, expected {shape}")
+            self._nc.variables[name][k] = value
+        self._nc.variables["snapshot_time"][k] = t
+        self._nc.sync()
+
+    def flush(self) -> None:
+        """Write the buffered rows, update ``completed_until`` and sync to disk."""
+        n, k = self._n_buffered, self._n_written
+        if n:
+            for name, buf in self._buffers.items():
+                self._nc.variables[name][k:k + n] = buf[:n]
+            self._nc.variables["time"][k:k + n] = self._time_buf[:n]
+            self._nc.setncattr("completed_until", float(self._time_buf[n - 1]))
+            self._n_written, self._n_buffered = k + n, 0
+        self._nc.sync()
+        self._last_flush = _time.monotonic()
+
+    # -- status -------------------------------------------------------------
+    @property
+    def status(self) -> str:
+        return self._status
+
+    @property
+    def closed(self) -> bool:
+        return not self._nc.isopen()
+
+    def set_status(self, status: str, message: str = "") -> None:
+        """Set the ``status`` / ``status_message`` attributes (synced to disk)."""
+        if status not in STATUSES:
+            raise ValueError(f"status must be one of {STATUSES}, got {status!r}")
+        self._status, self._message = status, str(message)
+        self._nc.setncatts({"status": status, "status_message": str(message)})
+        self._nc.sync()
+
+    def close(self, status="completed", message="") -> None:
+        """Flush, set the final status and close (no-op if already closed)."""
+        if self.closed:
+            return
+        try:
+            self.flush()
+            self.set_status(status, message)
+        finally:
+            self._nc.close()
+
+    def __enter__(self) -> ResultWriter:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc_type is None:
+            # keep a status set by the solver (e.g. "diverged")
+            if self._status == "running":
+                self.close()
+            else:
+                self.close(self._status, self._message)
+        else:
+            status = "interrupted" if issubclass(exc_type, KeyboardInterrupt) else "failed"
+            self.close(status, f"{exc_type.__name__}: {exc}" if str(exc) else exc_type.__name__)
+        return False
+
+
+def open_result(path) -> xr.Dataset:
+    """Open a result file (also one still being written or from a crashed run).
+
+    JSON-encoded attributes (global and per variable) are decoded back.
+    """
+    ds = xr.open_dataset(path)
+    _decode_attrs(ds.attrs)
+    for var in ds.variables.values():
+        _decode_attrs(var.attrs)
+    return ds
+
+
+@contextlib.contextmanager
+def opened_result(ds_or_path) -> Iterator[xr.Dataset]:
+    """Yield a dataset from a path (closed on exit) or pass a dataset through."""
+    if isinstance(ds_or_path, xr.Dataset):
+        yield ds_or_path
+        return
+    ds = open_result(ds_or_path)
+    try:
+        yield ds
+    finally:
+        ds.close()
