@@ -1,0 +1,175 @@
+"""HHT-alpha time integration of linear systems M a + C v + K x = f(t).
+
+Hilber, Hughes & Taylor (1977), with the equation of motion taken at t_{n+1+alpha}:
+
+    M a_{n+1} + (1 + alpha)(C v_{n+1} + K x_{n+1}) - alpha (C v_n + K x_n)
+        = (1 + alpha) f_{n+1} - alpha f_n,
+    x_{n+1} = x_n + dt v_n + dt^2 ((1/2 - beta) a_n + beta a_{n+1}),
+    v_{n+1} = v_n + dt ((1 - gamma) a_n + gamma a_{n+1}),
+
+-1/3 <= alpha <= 0, beta = (1 - alpha)^2 / 4, gamma = 1/2 - alpha (second order, unconditionally
+stable, spectral radius at infinity rho_inf = (1 + alpha) / (1 - alpha)).  The paper uses
+alpha = -0.05, beta = 0.275625, gamma = 0.55.  The effective matrix
+M + (1 + alpha)(gamma dt C + beta dt^2 K) is factorised once.
+"""
+from __future__ import annotations
+
+import ctypes
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from railcosim.cosim.subsystem import SubsystemDiverged
+
+
+class _PardisoCholesky:
+    """MKL PARDISO factorisation of a symmetric positive definite matrix (mtype 2, upper part)."""
+
+    def __init__(self, A: sp.spmatrix):
+        from pypardiso.pardiso_wrapper import PyPardisoSolver
+
+        self._solver = PyPardisoSolver(mtype=2)
+        U = sp.triu(A, format="csr")
+        U.sort_indices()
+        self._data = np.ascontiguousarray(U.data, dtype=np.float64)
+        self._ia = (U.indptr + 1).astype(np.int32)
+        self._ja = (U.indices + 1).astype(np.int32)
+        self.n = A.shape[0]
+        self._call(12, np.zeros(self.n))
+
+    def _call(self, phase: int, b: np.ndarray) -> np.ndarray:
+        s = self._solver
+        b = np.asfortranarray(b, dtype=np.float64)
+        x = np.zeros_like(b)
+        err = ctypes.c_int32(0)
+        i32, f64 = ctypes.POINTER(ctypes.c_int32), ctypes.POINTER(ctypes.c_double)
+        s._mkl_pardiso(
+            s.pt.ctypes.data_as(ctypes.POINTER(s._pt_type[0])), ctypes.byref(ctypes.c_int32(1)),
+            ctypes.byref(ctypes.c_int32(1)), ctypes.byref(ctypes.c_int32(2)),
+            ctypes.byref(ctypes.c_int32(phase)), ctypes.byref(ctypes.c_int32(self.n)),
+            self._data.ctypes.data_as(f64), self._ia.ctypes.data_as(i32),
+            self._ja.ctypes.data_as(i32), s.perm.ctypes.data_as(i32),
+            ctypes.byref(ctypes.c_int32(1 if b.ndim == 1 else b.shape[1])),
+            s.iparm.ctypes.data_as(i32), ctypes.byref(ctypes.c_int32(0)),
+            b.ctypes.data_as(f64), x.ctypes.data_as(f64), ctypes.byref(err))
+        if err.value != 0:
+            raise RuntimeError(f"PARDISO error {err.value} (phase {phase})")
+        return x
+
+    def __call__(self, b: np.ndarray) -> np.ndarray:
+        return self._call(33, b)
+
+    def __del__(self):
+        try:
+            self._call(-1, np.zeros(self.n))
+        except Exception:  # interpreter shutdown: the library may already be gone
+            pass
+
+
+def factorize(A: sp.spmatrix):
+    """Factorise a sparse symmetric positive definite ``A`` once; returns ``solve(b)``.
+
+    MKL PARDISO (pypardiso) when available, else SuperLU (``scipy.sparse.linalg.splu``).
+    """
+    try:
+        return _PardisoCholesky(A)
+    except ImportError:
+        return spla.splu(sp.csc_matrix(A)).solve
+
+
+def check_finite(x: np.ndarray, t: float, name: str, quantity: str, limit: float) -> None:
+    """Raise SubsystemDiverged when ``x`` has a non-finite entry or one above ``limit``."""
+    peak = float(np.max(np.abs(x))) if x.size else 0.0
+    if not peak < limit:
+        raise SubsystemDiverged(name, t, f"max |{quantity}|", peak)
+
+
+class LinearIntegrator:
+    """State (t, x, v, a, f) and the common API of the linear step integrators.
+
+    The damping matrix is ``C + rayleigh_beta * K`` (the Rayleigh part is applied through K,
+    saving a matrix product).  ``limit`` is the largest |x| accepted before SubsystemDiverged.
+    """
+
+    def __init__(self, C, K, dt: float, rayleigh_beta: float, name: str, limit: float):
+        if not dt > 0:
+            raise ValueError(f"dt must be > 0, got {dt!r}")
+        self.C, self.K, self.dt = sp.csr_matrix(C), sp.csr_matrix(K), float(dt)
+        self.rayleigh_beta, self.name, self.limit = float(rayleigh_beta), name, float(limit)
+        n = self.K.shape[0]
+        self.t = 0.0
+        self.x, self.v, self.a, self.f = (np.zeros(n) for _ in range(4))
+
+    def internal_force(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """C v + K x with C = C_extra + beta K: K (x + beta v) + C_extra v."""
+        return self.K @ (x + self.rayleigh_beta * v) + self.C @ v
+
+    def set_state(self, x, v, a, f, t: float) -> None:
+        """Set displacement, velocity, acceleration and load at time ``t`` (copies)."""
+        self.x, self.v, self.a, self.f = (np.array(q, dtype=float) for q in (x, v, a, f))
+        self.t = float(t)
+
+    def state(self) -> np.ndarray:
+        """[t, x, v, a, f] as one array."""
+        return np.concatenate([[self.t], self.x, self.v, self.a, self.f])
+
+    def restore(self, state: np.ndarray) -> None:
+        """Inverse of :meth:`state`."""
+        self.set_state(*np.split(np.asarray(state[1:], float), 4), t=state[0])
+
+    def _check(self) -> None:
+        check_finite(self.x, self.t, self.name, "x", self.limit)
+
+
+class HHTAlpha(LinearIntegrator):
+    """HHT-alpha integrator (see module docstring); ``step(f_next)`` advances by ``dt``.
+
+    Parameters
+    ----------
+    M, C, K : sparse (n, n)
+        Mass [kg], damping [N s/m] and stiffness [N/m], symmetric, M + K positive definite.
+    dt : float
+        Time step [s].
+    alpha, beta, gamma : float
+        HHT parameters; beta and gamma default to (1 - alpha)^2 / 4 and 1/2 - alpha.
+    rayleigh_beta : float
+        Extra stiffness-proportional damping [s]: total damping C + rayleigh_beta K.
+    """
+
+    def __init__(self, M, C, K, dt: float, alpha: float = -0.05, beta: float | None = None,
+                 gamma: float | None = None, *, rayleigh_beta: float = 0.0, name: str = "hht",
+                 limit: float = np.inf):
+        super().__init__(C, K, dt, rayleigh_beta, name, limit)
+        if not -1.0 / 3.0 <= alpha <= 0.0:
+            raise ValueError(f"alpha must be in [-1/3, 0], got {alpha!r}")
+        self.alpha = float(alpha)
+        self.beta = (1.0 - alpha) ** 2 / 4.0 if beta is None else float(beta)
+        self.gamma = 0.5 - alpha if gamma is None else float(gamma)
+        self.M = sp.csr_matrix(M)
+        c1 = (1.0 + alpha) * self.gamma * self.dt
+        k1 = (1.0 + alpha) * self.beta * self.dt ** 2
+        effective = self.M + c1 * (self.C + self.rayleigh_beta * self.K) + k1 * self.K
+        self.solve = factorize(effective.tocsr())
+
+    def consistent_acceleration(self) -> None:
+        """a = M^-1 (f - C v - K x) (factorises M once; for small systems and tests)."""
+        self.a = factorize(self.M)(self.f - self.internal_force(self.x, self.v))
+
+    def set_load(self, f: np.ndarray) -> None:
+        """Replace the load at the current time (inputs changed at a macro-step boundary)."""
+        self.f = np.array(f, dtype=float)
+
+    def step(self, f_next: np.ndarray) -> None:
+        """Advance from t to t + dt with the load ``f_next`` at t + dt."""
+        al, dt = self.alpha, self.dt
+        x_pred = self.x + dt * self.v + (0.5 - self.beta) * dt ** 2 * self.a
+        v_pred = self.v + (1.0 - self.gamma) * dt * self.a
+        rhs = ((1.0 + al) * (f_next - self.internal_force(x_pred, v_pred))
+               - al * (self.f - self.internal_force(self.x, self.v)))
+        a_next = self.solve(rhs)
+        self.x = x_pred + self.beta * dt ** 2 * a_next
+        self.v = v_pred + self.gamma * dt * a_next
+        self.a, self.f = a_next, np.array(f_next, dtype=float)
+        self.t += dt
+        self._check()

@@ -1,0 +1,119 @@
+"""Hemispherical tetrahedral soil kernel meshed with gmsh (paper §2.1, Fig. 4).
+
+Coordinates: x along the track, y lateral, z up; the free surface is z = 0 and the hemisphere
+of radius R is centred at the origin.  With ``symmetry`` only the quarter sphere y >= 0 is meshed.
+Footing footprints are embedded in the surface (conforming edges) so that rigid footings are
+represented exactly.  The element size grows linearly with the distance d from the track region,
+h(d) = min(h_far, h_near + g d).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import gmsh
+import numpy as np
+from skfem import MeshTet1
+
+from .params import SoilParams
+
+
+@dataclass(frozen=True)
+class Footprint:
+    """Rigid footing area on the surface z = 0: a rectangle [x0, x1] x [y0, y1] [m], or the disk
+    of centre ((x0 + x1) / 2, (y0 + y1) / 2) inscribed in it when ``disk``."""
+
+    x0: float
+    x1: float
+    y0: float
+    y1: float
+    disk: bool = False
+
+    @property
+    def centre(self) -> tuple[float, float]:
+        return 0.5 * (self.x0 + self.x1), 0.5 * (self.y0 + self.y1)
+
+    @property
+    def area(self) -> float:
+        a = (self.x1 - self.x0) * (self.y1 - self.y0)
+        return math.pi * a / 4.0 if self.disk else a
+
+    def contains(self, x: np.ndarray, tol: float) -> np.ndarray:
+        """Points ``x`` (3, n) of the surface z = 0 inside the footprint (boundary included)."""
+        on_surface = np.abs(x[2]) <= tol
+        if self.disk:
+            (cx, cy), r = self.centre, 0.5 * (self.x1 - self.x0)
+            inside = np.hypot(x[0] - cx, x[1] - cy) <= r + tol
+        else:
+            inside = ((x[0] >= self.x0 - tol) & (x[0] <= self.x1 + tol)
+                      & (x[1] >= self.y0 - tol) & (x[1] <= self.y1 + tol))
+        return on_surface & inside
+
+    def _add_occ(self) -> int:
+        occ = gmsh.model.occ
+        if self.disk:
+            (cx, cy), r = self.centre, 0.5 * (self.x1 - self.x0)
+            return occ.addDisk(cx, cy, 0.0, r, r)
+        return occ.addRectangle(self.x0, self.y0, 0.0, self.x1 - self.x0, self.y1 - self.y0)
+
+
+def sleeper_footprints(params: SoilParams, sleeper_x: np.ndarray) -> list[Footprint]:
+    """Footings of width ``footing_width`` (x) and length ``footing_length`` (y) centred at
+    ``sleeper_x``; the half sleeper y in [0, L/2] when ``params.symmetry``."""
+    half_w, half_l = 0.5 * params.footing_width, 0.5 * params.footing_length
+    y0 = 0.0 if params.symmetry else -half_l
+    return [Footprint(x - half_w, x + half_w, y0, half_l) for x in np.asarray(sleeper_x, float)]
+
+
+def _size_field(size_far: float, size_near: float, growth: float,
+                box: tuple[float, float, float]) -> None:
+    """Background size h = min(h_far, h_near + g d), d = distance to [x0, x1] x [-yw, yw] x {0}."""
+    x0, x1, yw = box
+    d = (f"Sqrt(Max(Max(x - ({x1}), ({x0}) - x), 0)^2 + Max(Abs(y) - ({yw}), 0)^2 + z^2)")
+    field = gmsh.model.mesh.field
+    fid = field.add("MathEval")
+    field.setString(fid, "F", f"Min({size_far}, {size_near} + {growth} * {d})")
+    field.setAsBackgroundMesh(fid)
+    for option in ("Mesh.MeshSizeExtendFromBoundary", "Mesh.MeshSizeFromPoints",
+                   "Mesh.MeshSizeFromCurvature"):
+        gmsh.option.setNumber(option, 0)
+
+
+def hemisphere_mesh(radius: float, size_far: float, size_near: float, growth: float,
+                    box: tuple[float, float, float], footprints: list[Footprint] = (),
+                    symmetry: bool = True) -> MeshTet1:
+    """Linear tetrahedral mesh of the hemisphere z <= 0, |x| <= R (quarter sphere y >= 0 with
+    ``symmetry``), refined around the track box ``(x0, x1, half_width)`` on the surface."""
+    gmsh.initialize(["", "-nt", "1"], readConfigFiles=False, interruptible=False)
+    try:
+        gmsh.option.setNumber("General.Terminal", 0)
+        occ = gmsh.model.occ
+        volume = occ.addSphere(0.0, 0.0, 0.0, radius, angle1=-math.pi / 2, angle2=0.0,
+                               angle3=math.pi if symmetry else 2 * math.pi)
+        if footprints:
+            occ.fragment([(3, volume)], [(2, f._add_occ()) for f in footprints])
+        occ.synchronize()
+        _size_field(size_far, size_near, growth, box)
+        gmsh.option.setNumber("Mesh.Algorithm3D", 10)  # HXT
+        gmsh.model.mesh.generate(3)
+        tags, xyz, _ = gmsh.model.mesh.getNodes()
+        _, _, conn = gmsh.model.mesh.getElements(3)
+    finally:
+        gmsh.finalize()
+    index = np.zeros(int(tags.max()) + 1, dtype=np.int64)
+    index[tags.astype(np.int64)] = np.arange(len(tags))
+    t = np.ascontiguousarray(index[np.asarray(conn[0], dtype=np.int64)].reshape(-1, 4).T)
+    mesh = MeshTet1(xyz.reshape(-1, 3).T.copy(), t)
+    return mesh.remove_unused_nodes()
+
+
+def soil_mesh(params: SoilParams, sleeper_x: np.ndarray) -> tuple[MeshTet1, list[Footprint]]:
+    """Mesh of the soil kernel with the sleeper footings of ``params`` at ``sleeper_x`` [m]."""
+    footprints = sleeper_footprints(params, sleeper_x)
+    x = np.asarray(sleeper_x, float)
+    if np.any(np.hypot(np.abs(x) + params.footing_width, params.footing_length) >= params.radius):
+        raise ValueError("sleepers must lie well inside the hemisphere (|x| + footing < radius)")
+    box = (x.min(), x.max(), 0.5 * params.footing_length)
+    mesh = hemisphere_mesh(params.radius, params.far_element_size, params.near_element_size,
+                           params.size_growth, box, footprints, params.symmetry)
+    return mesh, footprints
