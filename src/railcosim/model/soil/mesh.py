@@ -81,17 +81,20 @@ def _size_field(size_far: float, size_near: float, growth: float,
 
 def hemisphere_mesh(radius: float, size_far: float, size_near: float, growth: float,
                     box: tuple[float, float, float], footprints: list[Footprint] = (),
-                    symmetry: bool = True) -> MeshTet1:
+                    symmetry: bool = True, points: list[tuple[float, float]] = ()) -> MeshTet1:
     """Linear tetrahedral mesh of the hemisphere z <= 0, |x| <= R (quarter sphere y >= 0 with
-    ``symmetry``), refined around the track box ``(x0, x1, half_width)`` on the surface."""
+    ``symmetry``), refined around the track box ``(x0, x1, half_width)`` on the surface, with
+    the surface ``points`` (x, y) as mesh nodes (point loads)."""
     gmsh.initialize(["", "-nt", "1"], readConfigFiles=False, interruptible=False)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
         occ = gmsh.model.occ
         volume = occ.addSphere(0.0, 0.0, 0.0, radius, angle1=-math.pi / 2, angle2=0.0,
                                angle3=math.pi if symmetry else 2 * math.pi)
-        if footprints:
-            occ.fragment([(3, volume)], [(2, f._add_occ()) for f in footprints])
+        tools = ([(2, f._add_occ()) for f in footprints]
+                 + [(0, occ.addPoint(x, y, 0.0)) for x, y in points])
+        if tools:
+            occ.fragment([(3, volume)], tools)
         occ.synchronize()
         _size_field(size_far, size_near, growth, box)
         gmsh.option.setNumber("Mesh.Algorithm3D", 10)  # HXT

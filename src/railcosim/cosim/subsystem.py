@@ -1,0 +1,83 @@
+"""The subsystem interface every co-simulated part implements.
+
+A subsystem is a black box for the master: it exchanges plain ``numpy`` float arrays, named in
+:attr:`Subsystem.inputs` and :attr:`Subsystem.outputs`, and integrates itself over a macro step
+``[t, t + H]`` with its inputs held (zero-order hold) or varied linearly (``rates``, for
+extrapolation).  Nothing in this interface relies on shared Python objects, so a subsystem can
+live in another process or on another machine behind the same calls (see ``railcosim.transport``).
+
+Sign convention (the whole of railcosim): vertical displacements, velocities and forces are
+positive **downward**; displacements are measured from the unloaded geometry.
+"""
+from __future__ import annotations
+
+from abc import ABC, abstractmethod
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class StepReport:
+    """What a subsystem did over one macro step."""
+
+    micro_steps: int = 0
+    newton_iterations: int = 0
+    rejected_steps: int = 0
+    extra: dict = field(default_factory=dict)
+
+
+class SubsystemDiverged(RuntimeError):
+    """Raised by a subsystem whose state became non-finite or absurd."""
+
+    def __init__(self, subsystem: str, time: float, quantity: str, value: float):
+        self.subsystem, self.time, self.quantity, self.value = subsystem, time, quantity, value
+        super().__init__(
+            f"subsystem '{subsystem}' diverged at t = {time:.6g} s: {quantity} = {value:.4g}"
+        )
+
+
+class Subsystem(ABC):
+    """Step-based subsystem (cf. FMI co-simulation, ``scipy.integrate.OdeSolver``).
+
+    Attributes
+    ----------
+    name : str
+        Name used in messages and result files.
+    inputs, outputs : dict[str, int]
+        Names of the coupling arrays and their lengths.
+    """
+
+    name: str
+    inputs: dict[str, int]
+    outputs: dict[str, int]
+
+    @abstractmethod
+    def initialize(self, t0: float, inputs: dict[str, np.ndarray]) -> None:
+        """Set the state at ``t0`` (static equilibrium under the given inputs)."""
+
+    @abstractmethod
+    def set_inputs(
+        self, values: dict[str, np.ndarray], rates: dict[str, np.ndarray] | None = None
+    ) -> None:
+        """Inputs for the next macro step: ``u(t + s) = values + s * rates`` for ``0 <= s <= H``."""
+
+    @abstractmethod
+    def do_step(self, t: float, H: float) -> StepReport:
+        """Integrate from ``t`` to ``t + H`` (micro-steps of the subsystem's own choice)."""
+
+    @abstractmethod
+    def get_outputs(self) -> dict[str, np.ndarray]:
+        """Outputs at the current time (copies)."""
+
+    @abstractmethod
+    def save_state(self) -> np.ndarray:
+        """The full state as one float array (for iterations and restarts)."""
+
+    @abstractmethod
+    def restore_state(self, state: np.ndarray) -> None:
+        """Return to a state obtained from :meth:`save_state`."""
+
+    def probes(self) -> dict[str, np.ndarray]:
+        """Extra quantities to record (not coupling variables); none by default."""
+        return {}

@@ -1,0 +1,258 @@
+"""Newmark integrator (fixed or adaptive step) and static equilibrium of a :class:`Structure`.
+
+The default ``beta = 1/4, gamma = 1/2`` (average acceleration) has no numerical damping and is
+second-order accurate.  See :mod:`railcosim.integrate.newmark_kernel` for the equations, the
+treatment of the Hertz contacts and the adaptive rule.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+
+from ..model.assembly import Structure
+from ..model.beam import hermite_shape
+from . import newmark_kernel as nk
+from .banded import cholesky_band, diagonals, half_bandwidth
+
+
+class IntegrationError(RuntimeError):
+    """Raised when the time integration cannot proceed (``status`` from the kernel)."""
+
+    def __init__(self, status: int, time: float, message: str):
+        self.status, self.time = status, time
+        super().__init__(message)
+
+
+STATUS_TEXT = {
+    nk.NEWTON_FAILED: "the contact Newton iteration did not converge at the smallest step",
+    nk.NON_FINITE: "the state became non-finite (NaN or infinity)",
+    nk.FORCE_LIMIT: "the contact force exceeded its limit (or became NaN)",
+    nk.OFF_RAIL: "a wheel left the rail",
+}
+
+
+@dataclass
+class Record:
+    """Buffers the kernel fills: time, selected DOFs, contact forces and compressions."""
+
+    idx: np.ndarray
+    t: np.ndarray
+    x: np.ndarray
+    f: np.ndarray
+    delta: np.ndarray
+    count: np.ndarray
+
+    @classmethod
+    def allocate(cls, idx: np.ndarray, n_contacts: int, capacity: int) -> "Record":
+        return cls(np.asarray(idx, np.int64), np.zeros(capacity), np.zeros((capacity, len(idx))),
+                   np.zeros((capacity, n_contacts)), np.zeros((capacity, n_contacts)),
+                   np.zeros(1, np.int64))
+
+    @classmethod
+    def empty(cls, n_contacts: int) -> "Record":
+        return cls.allocate(np.zeros(0, np.int64), n_contacts, 0)
+
+
+def contact_vector(s: Structure, k: int, t: float) -> tuple[np.ndarray, list[int], np.ndarray]:
+    """Shape-function weights ``N`` and the rail DOFs of contact ``k`` at time ``t``."""
+    cc = s.contacts[k]
+    xc = cc.contact.x0 + cc.contact.speed * t
+    n_el = len(s.rail_dofs)
+    e = min(int(np.floor((xc - s.rail_x0) / s.rail_L)), n_el - 1)
+    if e < 0 or xc > s.rail_x0 + n_el * s.rail_L + 1e-9:
+        raise ValueError(f"contact {k} at x = {xc:.4f} m is off the rail")
+    xi = (xc - s.rail_x0) / s.rail_L - e
+    return hermite_shape(xi, s.rail_L), list(s.rail_dofs[e]), e
+
+
+class Newmark:
+    """Newmark-beta integration of a :class:`Structure` in the compiled kernel.
+
+    Parameters
+    ----------
+    structure : Structure
+    dt_max : float
+        Maximal (and, when ``adaptive`` is false, fixed) step, s.
+    adaptive : bool
+        Halve / grow the step from the local error estimate and Newton failures.
+    levels : int
+        Number of step sizes ``dt_max / 2**k`` available to the adaptive mode.
+    atol, rtol : float
+        Local error tolerance ``atol + rtol * max|x|`` (m) on translational DOFs.
+    force_limit : float
+        A contact force above it (N) stops the run as diverged.
+    """
+
+    def __init__(self, structure: Structure, dt_max: float, *, beta: float = 0.25,
+                 gamma: float = 0.5, adaptive: bool = False, levels: int = 10,
+                 atol: float = 1e-9, rtol: float = 1e-5, force_limit: float = 1e8):
+        if dt_max <= 0:
+            raise ValueError("dt_max must be > 0")
+        self.s = structure
+        self.dt_max = float(dt_max)
+        self.beta, self.gamma = float(beta), float(gamma)
+        self.adaptive = bool(adaptive)
+        self.n_levels = int(levels) if adaptive else 1
+        self.atol, self.rtol, self.force_limit = float(atol), float(rtol), float(force_limit)
+        s = structure
+        n = s.n
+        self.b = max(half_bandwidth(s.M), half_bandwidth(s.K), half_bandwidth(s.C), 1)
+        self.mc = (*diagonals(s.M), *diagonals(s.C))
+        self._factors: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+        self._base: float | None = None
+        self.x, self.v, self.a = np.zeros(n), np.zeros(n), np.zeros(n)
+        self.f0, self.f1 = s.load.copy(), np.zeros(n)
+        m = len(s.contacts)
+        cc = s.contacts
+        self.c_wheel = np.array([c.wheel for c in cc], np.int64)
+        self.c_rail = np.array([c.rail for c in cc], np.bool_)
+        self.c_mode = np.array([c.mode for c in cc], np.int64)
+        self.c_x0 = np.array([c.contact.x0 for c in cc], float)
+        self.c_speed = np.array([c.contact.speed for c in cc], float)
+        self.c_K = np.array([c.contact.hertz_constant for c in cc], float)
+        self.c_p0, self.c_p1 = np.zeros(m), np.zeros(m)
+        self.c_force, self.c_delta = np.zeros(m), np.zeros(m)
+        self.cols = np.zeros((m, 5, n))
+        self.col_key = np.full((m, 2), -1, np.int64)
+        self.err_mask = np.array([not lab.split("_")[-1].startswith(("theta", "pitch"))
+                                  for lab in s.labels], np.bool_)
+        self.clock = np.zeros(3, np.int64)
+        self.ctl = np.zeros(7, np.int64)
+        self.work = np.zeros((7, n))
+        self.t = 0.0
+
+    # -- factorisations ----------------------------------------------------------------------
+    def _factor(self, base: float):
+        if base not in self._factors:
+            s, lrows, lcols, coef = self.s, [], [], []
+            for level in range(self.n_levels):
+                dt = base / 2**level
+                be, ga = self.beta, self.gamma
+                a = [1 / (be * dt * dt), ga / (be * dt), 1 / (be * dt), 1 / (2 * be) - 1,
+                     ga / be - 1, dt * (ga / (2 * be) - 1), dt, ga]
+                A = (s.K + a[1] * s.C + a[0] * s.M).tocsr()
+                lr, lc = cholesky_band(A, self.b)
+                lrows.append(lr)
+                lcols.append(lc)
+                coef.append(a)
+            self._factors[base] = (np.array(lrows), np.array(lcols), np.array(coef))
+        if base != self._base:
+            self._base = base
+            self.col_key[:] = -1
+            self.ctl[2] = 0
+        return self._factors[base]
+
+    # -- state -------------------------------------------------------------------------------
+    def set_state(self, t: float, x: np.ndarray, v: np.ndarray, a: np.ndarray,
+                  contact_force: np.ndarray | None = None) -> None:
+        self.t = float(t)
+        self.x[:], self.v[:], self.a[:] = x, v, a
+        if contact_force is not None:
+            self.c_force[:] = contact_force
+
+    def state(self) -> np.ndarray:
+        return np.concatenate([[self.t], self.x, self.v, self.a, self.c_force, self.c_delta,
+                               [self.ctl[2], self.ctl[5]]])
+
+    def restore(self, z: np.ndarray) -> None:
+        n, m = self.s.n, len(self.c_force)
+        self.t = float(z[0])
+        parts = np.split(z[1:], np.cumsum([n, n, n, m, m]))
+        self.x[:], self.v[:], self.a[:], self.c_force[:], self.c_delta[:] = parts[:5]
+        self.ctl[2], self.ctl[5] = int(parts[5][0]), int(parts[5][1])
+
+    # -- stepping ----------------------------------------------------------------------------
+    def advance(self, duration: float, record: Record | None = None,
+                record_every: float = 0.0) -> int:
+        """Integrate over ``duration`` s from ``self.t`` with the loads ``f0 + f1 tau``.
+
+        Steps are ``base / 2**level`` with ``base = duration / ceil(duration / dt_max)``.
+        With a ``record``, the recorded quantities are stored every ``record_every`` s
+        (rounded to a multiple of the base step); the call returns early when the buffer is
+        full (call again to continue).  Returns the number of accepted steps.
+        """
+        n_base = max(int(np.ceil(duration / self.dt_max - 1e-9)), 1)
+        base = duration / n_base
+        lrow, lcol, coef = self._factor(base)
+        per = 1 << (self.n_levels - 1)
+        tick = base / per
+        ctl = self.ctl
+        ctl[0], ctl[1], ctl[3], ctl[4] = 0, n_base * per, self.n_levels, int(self.adaptive)
+        rec = record if record is not None else Record.empty(len(self.c_force))
+        ctl[6] = per * max(int(round(record_every / base)), 1) if record is not None else 0
+        t_start = self.t
+        accepted0 = int(self.clock[2])
+        while True:
+            status = nk.advance(
+                *self.mc, lrow, lcol, self.f0, self.f1, coef, self.beta,
+                self.err_mask, self.c_wheel, self.c_rail, self.c_mode, self.c_x0, self.c_speed,
+                self.c_K, self.c_p0, self.c_p1, self.s.rail_x0, self.s.rail_L, self.s.rail_dofs,
+                self.c_force, self.c_delta, self.cols, self.col_key, self.x, self.v, self.a,
+                self.clock, ctl, t_start, tick, self.atol, self.rtol, self.force_limit,
+                rec.idx, rec.t, rec.x, rec.f, rec.delta, rec.count, self.work)
+            self.t = t_start + ctl[0] * tick
+            if status == nk.BUFFER_FULL:
+                return int(self.clock[2]) - accepted0  # caller flushes and calls again
+            if status != nk.DONE:
+                raise IntegrationError(status, self.t, f"{STATUS_TEXT[status]} at t = {self.t:.7g} s")
+            self.t = t_start + duration
+            return int(self.clock[2]) - accepted0
+
+    def remaining(self, t_stop: float) -> float:
+        return t_stop - self.t
+
+
+def static_equilibrium(s: Structure, load: np.ndarray, prescribed: np.ndarray, t: float,
+                       tol: float = 1e-12, maxit: int = 100) -> tuple[np.ndarray, np.ndarray]:
+    """Static state ``K x + sum_c b_c f_c(x) = load`` with Hertz contacts (Newton).
+
+    ``prescribed[c]`` is the outside end (wheel displacement or rail deflection) for a contact
+    held here, or the force of a prescribed-force contact.  Returns ``(x, contact_forces)``.
+    """
+    n, m = s.n, len(s.contacts)
+    B = np.zeros((m, n))
+    offset = np.zeros(m)
+    rhs = load.astype(float).copy()
+    for k, cc in enumerate(s.contacts):
+        N, dofs, _ = contact_vector(s, k, t)
+        row = np.zeros(n)
+        if cc.wheel >= 0:
+            row[cc.wheel] = 1.0
+        if cc.rail:
+            row[dofs] -= N
+        if cc.mode == 1:  # prescribed force acts as a load -b F
+            rhs -= row * prescribed[k]
+            continue
+        B[k] = row
+        offset[k] += (0.0 if cc.wheel >= 0 else prescribed[k]) - (0.0 if cc.rail else prescribed[k])
+    B = sp.csr_matrix(B)
+    hertz = np.array([cc.mode == 0 for cc in s.contacts], bool)
+    Kh = np.array([cc.contact.hertz_constant for cc in s.contacts])
+    weight = max(abs(rhs).sum() / max(hertz.sum(), 1), 1.0)
+    delta0 = (weight / Kh) ** (2 / 3) if m else np.zeros(0)
+    x = np.zeros(n)
+    K = s.K.tocsc()
+    f = np.zeros(m)
+    for it in range(maxit):
+        delta = B @ x + offset
+        if it == 0:
+            delta = np.where(hertz, delta0, 0.0) if m else delta
+        pos = np.maximum(delta, 0.0)
+        f = np.where(hertz, Kh * pos**1.5, 0.0)
+        kt = np.where(hertz, 1.5 * Kh * np.sqrt(np.maximum(pos, 1e-3 * delta0)), 0.0)
+        if it == 0:
+            f = f - kt * (delta - (B @ x + offset))  # secant start from delta0
+        R = K @ x + B.T @ f - rhs
+        J = (K + B.T @ sp.diags(kt) @ B).tocsc()
+        dx = spla.spsolve(J, -R)
+        x = x + dx
+        if np.max(np.abs(dx)) <= tol * max(np.max(np.abs(x)), 1e-30) and it > 0:
+            break
+    else:
+        raise RuntimeError("static equilibrium: Newton did not converge")
+    delta = B @ x + offset
+    f = np.where(hertz, Kh * np.maximum(delta, 0.0) ** 1.5, prescribed if m else 0.0)
+    return x, f

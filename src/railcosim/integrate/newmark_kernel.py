@@ -1,0 +1,394 @@
+"""Compiled Newmark time loop for a linear banded structure with moving Hertz contacts.
+
+Equations (downward positive): ``M a + C v + K x = f0 + f1 tau - sum_c b_c f_c``, with
+``tau = t - t_start`` (inputs held or linearly varied over a macro step) and, for each
+contact ``c``, the compression ``delta_c = b_c . x + (prescribed parts)`` where
+``b_c = +1`` on the wheel DOF and ``-N(xi)`` on the 4 DOFs of the rail element under the
+wheel (Hermite shape functions, Nielsen & Abrahamsson 1992).  Hertz:
+``f_c = K_c max(delta_c, 0)^(3/2)``.
+
+Newmark (displacement form, Hughes 2000 §9.1): ``A x_{n+1} = r`` with
+``A = K + a1 C + a0 M`` (factorised once per step size),
+``r = f_{n+1} + M (a0 x + a2 v + a3 a) + C (a1 x + a4 v + a5 a)``.
+The non-linearity is solved exactly by superposition: ``x_{n+1} = x_lin - sum_d f_d A^-1 b_d``,
+so ``delta_c = delta_lin_c - sum_d G_cd f_d`` with ``G = b^T A^-1 b``, a small Newton problem
+in the contact forces only.  The columns ``A^-1 e_k`` for the DOFs of the element under each
+wheel are recomputed only when the wheel enters a new element or the step size changes.
+
+Adaptive stepping (``adaptive = 1``): local error estimate of Zienkiewicz & Xie (1991),
+``e = dt^2 (beta - 1/6) (a_{n+1} - a_n)``; a step is rejected and halved when
+``max|e| > atol + rtol max|x|`` (translational DOFs) or when Newton fails; the step is doubled
+after ``GROW_AFTER`` accepted steps with ``err < GROW_BELOW`` when the time is aligned with the
+coarser grid, never beyond the maximal step ``dt0``.  Times are integer *ticks* of the finest
+level so that macro-step ends and output times are hit exactly.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+
+# status codes returned by ``advance``
+DONE, BUFFER_FULL, NEWTON_FAILED, NON_FINITE, FORCE_LIMIT, OFF_RAIL = 0, 1, -1, -2, -3, -4
+GROW_AFTER = 8
+GROW_BELOW = 0.05
+NEWTON_MAXIT = 60
+
+
+@njit(cache=True)
+def band_solve(lrow, lcol, rhs, out):
+    """Solve ``L D L^T out = rhs`` (``out`` may be ``rhs``); the nearest term is added last."""
+    n, bp1 = lrow.shape
+    b = bp1 - 1
+    for i in range(n):
+        s = rhs[i]
+        for k in range(min(b, i), 0, -1):
+            s -= lrow[i, k] * out[i - k]
+        out[i] = s
+    for i in range(n):
+        out[i] *= lrow[i, 0]
+    for j in range(n - 1, -1, -1):
+        s = out[j]
+        for k in range(min(b, n - 1 - j), 0, -1):
+            s -= lcol[j, k] * out[j + k]
+        out[j] = s
+
+
+@njit(cache=True, fastmath=True)
+def dia_matvec_add(offsets, values, x, y):
+    """``y += A x`` for ``A`` given by its diagonals (``values[d, i] = A[i, i + offsets[d]]``)."""
+    n = x.shape[0]
+    for d in range(offsets.shape[0]):
+        o = offsets[d]
+        row = values[d]
+        for i in range(max(0, -o), min(n, n - o)):
+            y[i] += row[i] * x[i + o]
+
+
+@njit(cache=True)
+def _hermite(xi, L, N):
+    xi2 = xi * xi
+    xi3 = xi2 * xi
+    N[0] = 1.0 - 3.0 * xi2 + 2.0 * xi3
+    N[1] = L * (xi - 2.0 * xi2 + xi3)
+    N[2] = 3.0 * xi2 - 2.0 * xi3
+    N[3] = L * (xi3 - xi2)
+
+
+@njit(cache=True)
+def contact_geometry(c, t, c_x0, c_speed, rail_x0, rail_L, n_el, N):
+    """Element index under wheel ``c`` at time ``t`` (``-1`` if off the rail); fills ``N``."""
+    xc = c_x0[c] + c_speed[c] * t
+    s = (xc - rail_x0) / rail_L
+    e = int(math.floor(s))
+    if e == n_el and s - n_el < 1e-9:
+        e = n_el - 1
+    if e < 0 or e >= n_el:
+        return -1
+    _hermite(s - e, rail_L, N)
+    return e
+
+
+@njit(cache=True)
+def _refresh_columns(c, e, level, c_wheel, c_rail, rail_dofs, lrow, lcol, cols, col_key, unit):
+    """Columns ``A^-1 e_k`` for the wheel DOF (slot 0) and the rail DOFs of element ``e``."""
+    if col_key[c, 0] == e and col_key[c, 1] == level:
+        return
+    n = cols.shape[2]
+    if c_wheel[c] >= 0 and col_key[c, 1] != level:
+        unit[:] = 0.0
+        unit[c_wheel[c]] = 1.0
+        band_solve(lrow[level], lcol[level], unit, cols[c, 0])
+    if c_rail[c]:
+        for s in range(4):
+            unit[:] = 0.0
+            unit[rail_dofs[e, s]] = 1.0
+            band_solve(lrow[level], lcol[level], unit, cols[c, 1 + s])
+    col_key[c, 0] = e
+    col_key[c, 1] = level
+
+
+@njit(cache=True)
+def _solve_small(J, R, dx, m):
+    """Gaussian elimination with partial pivoting of ``J dx = R`` (m x m, destroys J, R)."""
+    for k in range(m):
+        p = k
+        for i in range(k + 1, m):
+            if abs(J[i, k]) > abs(J[p, k]):
+                p = i
+        if p != k:
+            for j in range(m):
+                J[k, j], J[p, j] = J[p, j], J[k, j]
+            R[k], R[p] = R[p], R[k]
+        for i in range(k + 1, m):
+            f = J[i, k] / J[k, k]
+            for j in range(k, m):
+                J[i, j] -= f * J[k, j]
+            R[i] -= f * R[k]
+    for k in range(m - 1, -1, -1):
+        s = R[k]
+        for j in range(k + 1, m):
+            s -= J[k, j] * dx[j]
+        dx[k] = s / J[k, k]
+
+
+@njit(cache=True)
+def solve_contact_forces(dlin, G, Kh, hertz, f, work_J, work_R, work_dx, tol):
+    """Newton on ``f_c = K_c max(dlin_c - sum_d G_cd f_d, 0)^1.5`` for the Hertz contacts.
+
+    ``f`` holds the initial guess on entry and the solution on exit; returns the number of
+    iterations, or ``-1`` without convergence.  For one contact the residual is concave and
+    increasing in ``f`` so the iteration converges monotonically from any start.
+    """
+    m = f.shape[0]
+    for it in range(1, NEWTON_MAXIT + 1):
+        err = 0.0
+        scale = 0.0
+        for c in range(m):
+            if not hertz[c]:
+                work_R[c] = 0.0
+                for d in range(m):
+                    work_J[c, d] = 1.0 if c == d else 0.0
+                continue
+            delta = dlin[c]
+            for d in range(m):
+                delta -= G[c, d] * f[d]
+            if delta > 0.0:
+                sq = math.sqrt(delta)
+                h = Kh[c] * delta * sq
+                dh = 1.5 * Kh[c] * sq
+            else:
+                h = 0.0
+                dh = 0.0
+            work_R[c] = h - f[c]
+            for d in range(m):
+                work_J[c, d] = (1.0 if c == d else 0.0) + dh * G[c, d]
+            err = max(err, abs(work_R[c]))
+            scale = max(scale, abs(f[c]), h)
+        if err <= tol * scale + 1e-9:
+            return it
+        _solve_small(work_J, work_R, work_dx, m)
+        for c in range(m):
+            f[c] = max(f[c] + work_dx[c], 0.0)
+    return -1
+
+
+@njit(cache=True)
+def advance(
+    # structure: M and C as diagonals (offsets, values), LDL^T factors per level, loads
+    m_off, m_val, c_off, c_val, lrow, lcol, f0, f1,
+    # Newmark coefficients per level: (a0..a5, dt, gamma) and beta
+    coef, beta, err_mask,
+    # contacts
+    c_wheel, c_rail, c_mode, c_x0, c_speed, c_K, c_p0, c_p1,
+    rail_x0, rail_L, rail_dofs, c_force, c_delta, cols, col_key,
+    # state
+    x, v, a, clock,
+    # control: ints [ticks, ticks_stop, level, n_levels, adaptive, good_steps, rec_every_ticks]
+    ctl, t_start, tick, atol, rtol, force_limit,
+    # recording
+    rec_idx, rec_t, rec_x, rec_f, rec_y, rec_count,
+    # work
+    work,
+):
+    """Step until ``ticks == ticks_stop`` (or the record buffer is full); return a status code.
+
+    ``clock = [newton_iterations, rejected_steps, accepted_steps]`` is accumulated;
+    ``work`` is a ``(7, n)`` scratch array.
+    """
+    n = x.shape[0]
+    m = c_wheel.shape[0]
+    n_el = rail_dofs.shape[0]
+    r = work[0]
+    xn = work[1]
+    vn = work[2]
+    an = work[3]
+    p = work[4]
+    q = work[5]
+    unit = work[6]
+    N = np.zeros(4)
+    Ns = np.zeros((m, 4))
+    elem = np.zeros(m, np.int64)
+    dlin = np.zeros(m)
+    G = np.zeros((m, m))
+    fw = np.zeros(m)
+    wJ = np.zeros((m, m))
+    wR = np.zeros(m)
+    wdx = np.zeros(m)
+    hertz = c_mode == 0
+    cap = rec_t.shape[0]
+    n_levels = ctl[3]
+    adaptive = ctl[4]
+    rec_every = ctl[6]
+    since_check = 0
+    while ctl[0] < ctl[1]:
+        if rec_every > 0 and rec_count[0] >= cap:
+            return BUFFER_FULL
+        level = ctl[2]
+        step = 1 << (n_levels - 1 - level)
+        if ctl[0] + step > ctl[1]:  # cannot happen on the dyadic grid, guard anyway
+            step = ctl[1] - ctl[0]
+        t_new = t_start + (ctl[0] + step) * tick
+        tau = t_new - t_start
+        a0, a1, a2, a3 = coef[level, 0], coef[level, 1], coef[level, 2], coef[level, 3]
+        a4, a5, dt, gamma = coef[level, 4], coef[level, 5], coef[level, 6], coef[level, 7]
+        # right-hand side: loads + M p + C q
+        for i in range(n):
+            p[i] = a0 * x[i] + a2 * v[i] + a3 * a[i]
+            q[i] = a1 * x[i] + a4 * v[i] + a5 * a[i]
+        for i in range(n):
+            r[i] = f0[i] + f1[i] * tau
+        dia_matvec_add(m_off, m_val, p, r)
+        dia_matvec_add(c_off, c_val, q, r)
+        # geometry of the contacts; prescribed-force contacts act as loads
+        for c in range(m):
+            e = contact_geometry(c, t_new, c_x0, c_speed, rail_x0, rail_L, n_el, N)
+            if e < 0 and c_rail[c]:
+                return OFF_RAIL
+            elem[c] = e
+            for s in range(4):
+                Ns[c, s] = N[s]
+            if c_mode[c] == 1:
+                fc = c_p0[c] + c_p1[c] * tau
+                c_force[c] = fc
+                if c_wheel[c] >= 0:
+                    r[c_wheel[c]] -= fc
+                if c_rail[c]:
+                    for s in range(4):
+                        r[rail_dofs[e, s]] += N[s] * fc
+        band_solve(lrow[level], lcol[level], r, xn)
+        # Hertz contacts: superposition + Newton on the contact forces
+        newton_ok = True
+        if m > 0:
+            for c in range(m):
+                if hertz[c]:
+                    _refresh_columns(c, elem[c], level, c_wheel, c_rail, rail_dofs,
+                                     lrow, lcol, cols, col_key, unit)
+            for c in range(m):
+                d = 0.0
+                if hertz[c]:
+                    d = xn[c_wheel[c]] if c_wheel[c] >= 0 else c_p0[c] + c_p1[c] * tau
+                    if c_rail[c]:
+                        for s in range(4):
+                            d -= Ns[c, s] * xn[rail_dofs[elem[c], s]]
+                    else:
+                        d -= c_p0[c] + c_p1[c] * tau
+                dlin[c] = d
+            for c in range(m):
+                for dd in range(m):
+                    g = 0.0
+                    if hertz[c] and hertz[dd]:
+                        # b_c^T A^-1 b_dd from the cached columns of contact dd
+                        for sd in range(5):
+                            if sd == 0:
+                                if c_wheel[dd] < 0:
+                                    continue
+                                bd = 1.0
+                            else:
+                                if not c_rail[dd]:
+                                    break
+                                bd = -Ns[dd, sd - 1]
+                            col = cols[dd, sd]
+                            acc = 0.0
+                            if c_wheel[c] >= 0:
+                                acc += col[c_wheel[c]]
+                            if c_rail[c]:
+                                for s in range(4):
+                                    acc -= Ns[c, s] * col[rail_dofs[elem[c], s]]
+                            g += bd * acc
+                    G[c, dd] = g
+            for c in range(m):
+                fw[c] = c_force[c] if hertz[c] else 0.0
+            its = solve_contact_forces(dlin, G, c_K, hertz, fw, wJ, wR, wdx, 1e-12)
+            if its < 0:
+                newton_ok = False
+            else:
+                clock[0] += its
+                for c in range(m):
+                    if not hertz[c] or fw[c] == 0.0:
+                        continue
+                    fc = fw[c]
+                    if c_wheel[c] >= 0:
+                        col = cols[c, 0]
+                        for i in range(n):
+                            xn[i] -= fc * col[i]
+                    if c_rail[c]:
+                        for s in range(4):
+                            w = -fc * Ns[c, s]
+                            col = cols[c, 1 + s]
+                            for i in range(n):
+                                xn[i] -= w * col[i]
+        # Newmark update and error estimate
+        err = 0.0
+        if newton_ok:
+            xmax = 0.0
+            emax = 0.0
+            for i in range(n):
+                an[i] = a0 * (xn[i] - x[i]) - a2 * v[i] - a3 * a[i]
+                vn[i] = v[i] + dt * ((1.0 - gamma) * a[i] + gamma * an[i])
+            if adaptive:
+                fac = dt * dt * (beta - 1.0 / 6.0)
+                for i in range(n):
+                    if err_mask[i]:
+                        xmax = max(xmax, abs(xn[i]))
+                        emax = max(emax, abs(fac * (an[i] - a[i])))
+                err = emax / (atol + rtol * xmax)
+        if (not newton_ok) or err > 1.0:
+            if adaptive and level + 1 < n_levels:
+                ctl[2] = level + 1
+                ctl[5] = 0
+                clock[1] += 1
+                continue
+            if not newton_ok:
+                return NEWTON_FAILED
+        # accept
+        for i in range(n):
+            x[i] = xn[i]
+            v[i] = vn[i]
+            a[i] = an[i]
+        for c in range(m):
+            if hertz[c]:
+                c_force[c] = fw[c]
+            d = 0.0
+            if c_wheel[c] >= 0:
+                d = x[c_wheel[c]]
+            elif c_mode[c] == 0:
+                d = c_p0[c] + c_p1[c] * tau
+            if c_rail[c]:
+                for s in range(4):
+                    d -= Ns[c, s] * x[rail_dofs[elem[c], s]]
+            elif c_mode[c] == 0:
+                d -= c_p0[c] + c_p1[c] * tau
+            c_delta[c] = d
+            if not (c_force[c] < force_limit):  # also catches NaN
+                return FORCE_LIMIT
+        ctl[0] += step
+        clock[2] += 1
+        if adaptive:
+            if err < GROW_BELOW:
+                ctl[5] += 1
+            else:
+                ctl[5] = 0
+            if ctl[5] >= GROW_AFTER and level > 0 and (ctl[0] % (2 * step)) == 0:
+                ctl[2] = level - 1
+                ctl[5] = 0
+        since_check += 1
+        if since_check >= 64:
+            since_check = 0
+            s = 0.0
+            for i in range(n):
+                s += x[i] + v[i]
+            if not math.isfinite(s):
+                return NON_FINITE
+        if rec_every > 0 and ctl[0] % rec_every == 0:
+            k = rec_count[0]
+            rec_t[k] = t_new
+            for j in range(rec_idx.shape[0]):
+                rec_x[k, j] = x[rec_idx[j]]
+            for c in range(m):
+                rec_f[k, c] = c_force[c]
+                rec_y[k, c] = c_delta[c]
+            rec_count[0] = k + 1
+    return DONE
