@@ -216,13 +216,14 @@ def lamb_vertical_step(t, r, P, E, nu, rho):
     closed form by partial fractions over the three (real or complex) roots
     u_j of Q, using
     :math:`\int_0^{\pi/2}\!d\theta/(p+\Delta\sin^2\theta)=\pi/(2\sqrt p\sqrt{p+\Delta})`
-    (zero as a principal value when -Δ < p < 0):
+    (p = A_n − u_j; for the Rayleigh root and τ > γ, -Δ < p < 0 and the
+    term is purely imaginary: its principal value, the real part, is 0):
 
     .. math:: w = -\frac{P}{2\pi G r}\sum_n H(\tau-\sqrt{A_n})
               \Big[\frac{N_n^{(3)}}{Q^{(3)}} + \sum_j
               \frac{N_n(u_j)/Q'(u_j)}{\sqrt{A_n-u_j}\sqrt{\tau^2-u_j}}\Big],
 
-    the Rayleigh root being dropped for τ > γ. Result: zero before the
+    (spurious real roots of Q lie below η²). Result: zero before the
     P-wave arrival t_p = r/c_p, a kink at the S arrival t_s = r/c_s, a
     (−∞, upward) singularity ∝ (γ²−τ²)^{-1/2} just before the Rayleigh
     arrival t_R = r/c_R, and exactly the Boussinesq value
@@ -237,15 +238,13 @@ def lamb_vertical_step(t, r, P, E, nu, rho):
     tests against an independent Laplace-Hankel transform solution.
     """
     t, r = np.broadcast_arrays(np.asarray(t, dtype=float), np.asarray(r, dtype=float))
-    cp, cs, cR = wave_speeds(E, nu, rho)
+    cs = wave_speeds(E, nu, rho)[1]
     G = E / (2.0 * (1.0 + nu))
     tau2 = (cs * t / r) ** 2
     q, eta2 = _rayleigh_cubic(nu)
     uj = np.roots(q).astype(complex)
     isreal = np.abs(uj.imag) < 1e-12
     uj[isreal] = uj[isreal].real
-    gam2 = (cs / cR) ** 2
-    iR = np.argmin(np.abs(uj - gam2))  # Rayleigh root; the others are spurious
     dq = np.polyval(np.polyder(q), uj)
     parts = (
         (eta2, np.polymul(np.polymul([-2.0, 1.0], [-2.0, 1.0]), [1.0, -eta2])),
@@ -255,11 +254,8 @@ def lamb_vertical_step(t, r, P, E, nu, rho):
     with np.errstate(divide="ignore", invalid="ignore"):
         for A, N in parts:
             val = np.full(t.shape, N[0] / q[0], dtype=complex)
-            for j, (u, d) in enumerate(zip(uj, dq)):
-                term = np.polyval(N, u) / d / (np.sqrt(A - u) * np.sqrt(tau2 - u))
-                if j == iR:  # pole inside the range for tau > gamma: principal value 0
-                    term = np.where(tau2 > gam2, 0.0, term)
-                val = val + term
+            for u, d in zip(uj, dq):
+                val = val + np.polyval(N, u) / d / (np.sqrt(A - u) * np.sqrt(tau2 - u))
             total += np.where(tau2 > A, val.real, 0.0)
     return -P / (2.0 * np.pi * G * r) * total
 
