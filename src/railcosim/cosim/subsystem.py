@@ -30,11 +30,10 @@ class StepReport:
 class SubsystemDiverged(RuntimeError):
     """Raised by a subsystem whose state became non-finite or absurd."""
 
-    def __init__(self, subsystem: str, time: float, quantity: str, value: float):
+    def __init__(self, subsystem: str, time: float, quantity: str, value: float | None = None):
         self.subsystem, self.time, self.quantity, self.value = subsystem, time, quantity, value
-        super().__init__(
-            f"subsystem '{subsystem}' diverged at t = {time:.6g} s: {quantity} = {value:.4g}"
-        )
+        what = quantity if value is None else f"{quantity} = {value:.4g}"
+        super().__init__(f"subsystem '{subsystem}' diverged at t = {time:.7g} s: {what}")
 
 
 class Subsystem(ABC):

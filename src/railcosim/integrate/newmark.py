@@ -18,20 +18,22 @@ from . import newmark_kernel as nk
 from .banded import cholesky_band, diagonals, half_bandwidth
 
 
-class IntegrationError(RuntimeError):
-    """Raised when the time integration cannot proceed (``status`` from the kernel)."""
-
-    def __init__(self, status: int, time: float, message: str):
-        self.status, self.time = status, time
-        super().__init__(message)
-
-
 STATUS_TEXT = {
     nk.NEWTON_FAILED: "the contact Newton iteration did not converge at the smallest step",
     nk.NON_FINITE: "the state became non-finite (NaN or infinity)",
     nk.FORCE_LIMIT: "the contact force exceeded its limit (or became NaN)",
     nk.OFF_RAIL: "a wheel left the rail",
 }
+
+
+class IntegrationError(RuntimeError):
+    """Raised when the time integration cannot proceed (``status`` from the kernel)."""
+
+    def __init__(self, status: int, time: float):
+        self.status, self.time, self.quantity = status, time, STATUS_TEXT[status]
+        super().__init__(f"{self.quantity} at t = {time:.7g} s")
+
+
 
 
 @dataclass
@@ -126,6 +128,7 @@ class Newmark:
 
     # -- factorisations ----------------------------------------------------------------------
     def _factor(self, base: float):
+        base = float(f"{base:.11e}")  # one factorisation per step size, whatever the rounding
         if base not in self._factors:
             s, lrows, lcols, coef = self.s, [], [], []
             for level in range(self.n_levels):
@@ -177,6 +180,7 @@ class Newmark:
         n_base = max(int(np.ceil(duration / self.dt_max - 1e-9)), 1)
         base = duration / n_base
         lrow, lcol, coef = self._factor(base)
+        base = coef[0, 6]
         per = 1 << (self.n_levels - 1)
         tick = base / per
         ctl = self.ctl
@@ -197,7 +201,7 @@ class Newmark:
             if status == nk.BUFFER_FULL:
                 return int(self.clock[2]) - accepted0  # caller flushes and calls again
             if status != nk.DONE:
-                raise IntegrationError(status, self.t, f"{STATUS_TEXT[status]} at t = {self.t:.7g} s")
+                raise IntegrationError(status, self.t)
             self.t = t_start + duration
             return int(self.clock[2]) - accepted0
 

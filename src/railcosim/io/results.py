@@ -192,6 +192,32 @@ class ResultWriter:
                 or _time.monotonic() - self._last_flush >= self.flush_seconds):
             self.flush()
 
+    def append_block(self, times: np.ndarray, values: dict) -> None:
+        """Write many rows at once (``values[name]`` has shape ``(len(times), *dims)``), synced."""
+        times = np.asarray(times, dtype=float)
+        if not len(times):
+            return
+        if times[0] < self._last_t or np.any(np.diff(times) < 0):
+            raise ValueError("times must be non-decreasing and after the previous row")
+        unknown = values.keys() - self._buffers.keys()
+        if unknown:
+            raise KeyError(f"undeclared series: {sorted(unknown)}")
+        self.flush()
+        k, n = self._n_written, len(times)
+        for name, buf in self._buffers.items():
+            value = values.get(name)
+            if value is None:
+                continue
+            if np.shape(value) != (n, *buf.shape[1:]):
+                raise ValueError(f"{name!r}: shape {np.shape(value)}, expected {(n, *buf.shape[1:])}")
+            self._nc.variables[name][k:k + n] = value
+        self._nc.variables["time"][k:k + n] = times
+        self._n_written = k + n
+        self._last_t = float(times[-1])
+        self._nc.setncattr("completed_until", self._last_t)
+        self._nc.sync()
+        self._last_flush = _time.monotonic()
+
     def write_snapshot(self, t: float, values: dict) -> None:
         """Write one snapshot row now (snapshots absent from ``values`` are NaN)."""
         unknown = values.keys() - self._snapshots.keys()

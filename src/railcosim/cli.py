@@ -1,0 +1,158 @@
+"""Command line: ``railcosim run | check | plot | compare | reproduce``.
+
+Exit codes: 0 success, 2 invalid case or arguments (one message per problem, no traceback),
+3 numerical divergence (the partial result stays on disk), 130 interrupted.
+"""
+from __future__ import annotations
+
+import time
+from importlib import resources
+from pathlib import Path
+from typing import Optional
+
+import typer
+from rich.console import Console
+from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
+
+from .cosim.subsystem import SubsystemDiverged
+from .io.case import Case, CaseError, load_case
+
+app = typer.Typer(add_completion=False, no_args_is_help=True,
+                  help="Co-simulation of railway vehicle / track / soil dynamics.")
+console = Console(soft_wrap=True)
+err_console = Console(stderr=True, soft_wrap=True)
+
+DEFAULT_CASE = "paper/wheel_rigid_monolithic.toml"
+
+
+def builtin_case(name: str) -> Path:
+    """Path of a case shipped with railcosim (``cases/<name>``)."""
+    return Path(str(resources.files("railcosim") / "cases" / name))
+
+
+def _resolve(case: Optional[str]) -> Path:
+    if case is None:
+        return builtin_case(DEFAULT_CASE)
+    p = Path(case)
+    if not p.exists() and builtin_case(case).exists():
+        return builtin_case(case)
+    return p
+
+
+def _load(case: Optional[str], overrides: list[str]) -> Case:
+    try:
+        return load_case(_resolve(case), overrides)
+    except CaseError as exc:
+        for line in exc.errors:
+            err_console.print(f"[red]error[/red] {line}", highlight=False)
+        raise typer.Exit(2) from None
+
+
+def describe(case: Case) -> str:
+    v = case.vehicle
+    s = case.solver
+    what = f"{v.type} at {case.motion.speed:.2f} m/s on {case.track.n_sleepers} sleepers"
+    how = s.method
+    if s.method == "cosim":
+        c = case.cosim
+        how += f" ({c.scheme}, split {c.split}, {c.coupling}, H = {c.macro_step:g} s)"
+    return f"{what}; {how}; dt = {s.dt:g} s{' adaptive' if s.adaptive else ''}; t_end = {s.t_end:g} s"
+
+
+def simulate(case: Case, out: Path, progress=None) -> Path:
+    """Run ``case`` with the method its solver section names."""
+    if case.solver.method == "monolithic":
+        from .reference.monolithic import run_monolithic
+        return run_monolithic(case, out, progress)
+    if case.solver.method == "cosim":
+        from .cosim.run import run_cosim
+        return run_cosim(case, out, progress)
+    from .reference.two_step import run_two_step
+    return run_two_step(case, out, progress)
+
+
+@app.command()
+def run(
+    case: Optional[str] = typer.Argument(None, help="case file (default: the built-in paper case)"),
+    out: Path = typer.Option(Path("railcosim_result.nc"), "-o", "--out", help="result file"),
+    set_: list[str] = typer.Option([], "--set", help="override a case field: KEY=VALUE"),
+    plot: bool = typer.Option(True, help="also write OUT.png"),
+):
+    """Run a case and write the netCDF result (and a PNG plot)."""
+    c = _load(case, set_)
+    console.print(f"[bold]railcosim[/bold] {describe(c)}")
+    t0 = time.perf_counter()
+    with Progress(TextColumn("simulated"), BarColumn(), TextColumn("{task.fields[t]:.4f} s"),
+                  TimeRemainingColumn(), console=console, transient=True) as bar:
+        task = bar.add_task("run", total=c.solver.t_end, t=0.0)
+
+        def progress(t: float) -> None:
+            bar.update(task, completed=t, t=t)
+
+        try:
+            simulate(c, out, progress)
+        except SubsystemDiverged as exc:
+            err_console.print(f"[red]diverged[/red] {exc}; partial result in {out}")
+            raise typer.Exit(3) from None
+        except KeyboardInterrupt:
+            err_console.print(f"interrupted; partial result in {out}")
+            raise typer.Exit(130) from None
+    wall = time.perf_counter() - t0
+    from .io.results import open_result
+    with open_result(out) as ds:
+        f = ds["contact_force"].values
+        msg = ds.attrs.get("status_message", "")
+    console.print(f"wrote {out} in {wall:.2f} s wall; contact force {f.min() / 1e3:.2f} .. "
+                  f"{f.max() / 1e3:.2f} kN; {msg}", highlight=False)
+    if plot:
+        from .io.plots import plot_result
+        png = plot_result(out, out.with_suffix(".png"))
+        console.print(f"plot {png}")
+
+
+@app.command()
+def check(case: str = typer.Argument(..., help="case file"),
+          set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE")):
+    """Validate a case file without running it."""
+    c = _load(case, set_)
+    console.print(f"ok: {describe(c)}", highlight=False)
+
+
+@app.command()
+def plot(result: Path = typer.Argument(..., exists=True, help="result file (.nc)"),
+         out: Optional[Path] = typer.Option(None, "-o", "--out", help="PNG (default RESULT.png)")):
+    """Plot contact force, wheel motion and rail deflection snapshots to PNG."""
+    from .io.plots import plot_result, plot_soil_probes
+    png = plot_result(result, out or result.with_suffix(".png"))
+    console.print(f"plot {png}")
+    soil = plot_soil_probes(result, png.with_name(png.stem + "_soil.png"))
+    if soil:
+        console.print(f"plot {soil}")
+
+
+@app.command()
+def compare(reference: Path = typer.Argument(..., exists=True, help="reference result (A)"),
+            other: Path = typer.Argument(..., exists=True, help="result to judge (B)"),
+            plot: Optional[Path] = typer.Option(None, "--plot", help="write an error plot PNG")):
+    """Error metrics of B against A (rail deflection, sleepers, contact force)."""
+    from .io.compare import compare_results, format_comparison, plot_comparison
+    console.print(format_comparison(compare_results(reference, other)), highlight=False)
+    if plot:
+        console.print(f"plot {plot_comparison(reference, other, plot)}")
+
+
+@app.command()
+def reproduce(figure: str = typer.Argument(..., help="fig8 | fig9 | fig10 | fig11 | ..."),
+              out: Path = typer.Option(Path("reproduce"), "--out", help="output folder"),
+              quick: bool = typer.Option(False, "--quick", help="coarser, faster version")):
+    """Regenerate a figure of the paper (PNG + the netCDF data behind it)."""
+    from .reproduce import FIGURES, reproduce_figure
+    if figure not in FIGURES:
+        err_console.print(f"[red]error[/red] figure: unknown {figure!r}; one of {sorted(FIGURES)}")
+        raise typer.Exit(2)
+    for line in reproduce_figure(figure, out, quick=quick, log=console.print):
+        console.print(line, highlight=False)
+
+
+if __name__ == "__main__":  # pragma: no cover
+    app()

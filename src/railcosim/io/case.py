@@ -1,0 +1,227 @@
+"""Case files: TOML, validated (pydantic) before any computation.
+
+A case has the sections ``[vehicle]``, ``[motion]``, ``[track]`` (with ``[track.rail]``),
+``[contact]``, ``[foundation]``, ``[solver]``, ``[output]`` and, for co-simulation,
+``[cosim]`` (with ``[cosim.upper]`` / ``[cosim.lower]``).  Every field has SI units (see
+``railcosim check --explain`` or the README's reference).  Unknown keys, wrong types and values
+out of range are errors; :func:`load_case` reports each as ``field: message``.
+
+``--set KEY=VALUE`` overrides use dotted keys (``solver.dt=1e-5``, ``cosim.macro_step=1e-4``);
+the value is read as a TOML value (number, boolean, string, array), else as a plain string.
+"""
+from __future__ import annotations
+
+import math
+import tomllib
+from pathlib import Path
+from typing import Annotated, Any, Literal
+
+from pydantic import Field, ValidationError, model_validator
+
+from ..model.parameters import (
+    ContactParams,
+    HalfCarParams,
+    Params,
+    TrackParams,
+    WheelParams,
+)
+
+Vehicle = Annotated[WheelParams | HalfCarParams, Field(discriminator="type")]
+
+
+class CaseError(ValueError):
+    """A case file that cannot be run; ``errors`` lists ``field: message`` lines."""
+
+    def __init__(self, errors: list[str]):
+        self.errors = errors
+        super().__init__("\n".join(errors))
+
+
+class Motion(Params):
+    """Constant forward speed; the front wheel is at ``reference_position`` at ``reference_time``."""
+
+    speed: float = Field(300 / 3.6, gt=0, le=200, description="forward speed [m/s]")
+    reference_time: float = Field(0.2, ge=0, description="time of the reference position [s]")
+    reference_position: float | Literal["middle"] = Field(
+        "middle", description="front-wheel position at reference_time [m] or 'middle' of the rail")
+
+
+class Foundation(Params):
+    """Rigid foundation (ballast to a fixed ground) or a 3D finite-element soil."""
+
+    type: Literal["rigid", "soil"] = "rigid"
+
+
+class Solver(Params):
+    """Time integration (Newmark beta = 1/4, gamma = 1/2 for the vehicle/track)."""
+
+    method: Literal["monolithic", "cosim", "two_step"] = "monolithic"
+    t_end: float = Field(0.25, gt=0, description="end time [s]")
+    dt: float = Field(1e-6, gt=0, description="(maximal) time step [s]")
+    adaptive: bool = Field(False, description="adaptive step (halve/grow, see README)")
+    levels: int = Field(10, ge=1, le=30, description="adaptive: step sizes dt/2^k, k < levels")
+    atol: float = Field(1e-9, gt=0, description="adaptive: absolute local error [m]")
+    rtol: float = Field(1e-5, ge=0, description="adaptive: relative local error [-]")
+    force_limit_factor: float = Field(
+        50.0, gt=1, description="a contact force above factor x static load is divergence [-]")
+
+
+class Output(Params):
+    """What is recorded: time series every ``dt``, rail deflection at ``snapshot_times``."""
+
+    dt: float = Field(1e-5, gt=0, description="recording interval [s]")
+    snapshot_times: list[float] = Field([0.2], description="times of the rail snapshots [s]")
+    flush_rows: int = Field(2000, ge=1, description="rows buffered before writing to disk")
+
+
+class SubsystemSolver(Params):
+    """Micro-integration of one co-simulated subsystem."""
+
+    dt_max: float | None = Field(None, gt=0, description="maximal micro-step [s]; none: solver.dt")
+    adaptive: bool | None = Field(None, description="adaptive micro-step; none: solver.adaptive")
+
+
+class Cosim(Params):
+    """Applied-force co-simulation (paper §3)."""
+
+    split: Literal["wheel_rail", "rail_sleeper", "sleeper_soil"] = "wheel_rail"
+    coupling: Literal["X-X", "X-T", "T-X"] = Field(
+        "X-T", description="what the upper / lower subsystem receives: X kinematics, T force")
+    scheme: Literal["jacobi", "gauss_seidel"] = "jacobi"
+    first: Literal["upper", "lower"] = Field("upper", description="Gauss-Seidel: which goes first")
+    macro_step: float = Field(1e-4, gt=0, description="macro (exchange) step H [s]")
+    feedthrough: Literal["held", "exchange"] = Field(
+        "exchange", description="X-T: force evaluated with the kinematics held over the last "
+        "macro step ('held') or with the partner's kinematics at the exchange time ('exchange')")
+    upper: SubsystemSolver = Field(default_factory=SubsystemSolver)
+    lower: SubsystemSolver = Field(default_factory=SubsystemSolver)
+
+
+class Case(Params):
+    title: str = ""
+    vehicle: Vehicle = Field(default_factory=WheelParams)
+    motion: Motion = Field(default_factory=Motion)
+    track: TrackParams = Field(default_factory=TrackParams)
+    contact: ContactParams = Field(default_factory=ContactParams)
+    foundation: Foundation = Field(default_factory=Foundation)
+    solver: Solver = Field(default_factory=Solver)
+    output: Output = Field(default_factory=Output)
+    cosim: Cosim = Field(default_factory=Cosim)
+
+    @property
+    def x_front_at_zero(self) -> float:
+        """Front-wheel position at t = 0 (m)."""
+        ref = self.motion.reference_position
+        x_ref = self.track.length / 2 if ref == "middle" else float(ref)
+        return x_ref - self.motion.speed * self.motion.reference_time
+
+    @property
+    def wheelbase(self) -> float:
+        return self.vehicle.axle_spacing if isinstance(self.vehicle, HalfCarParams) else 0.0
+
+    @model_validator(mode="after")
+    def _consistent(self) -> "Case":
+        errors = []
+        s = self.solver
+        if s.dt > s.t_end:
+            errors.append(f"solver.dt: {s.dt:g} s is larger than solver.t_end = {s.t_end:g} s "
+                          f"(allowed: 0 < dt <= t_end)")
+        if self.output.dt < s.dt * (1 - 1e-9):
+            errors.append(f"output.dt: {self.output.dt:g} s is smaller than solver.dt = {s.dt:g} s "
+                          f"(allowed: output.dt >= solver.dt)")
+        for t in self.output.snapshot_times:
+            if not 0 <= t <= s.t_end:
+                errors.append(f"output.snapshot_times: {t:g} s outside [0, solver.t_end = "
+                              f"{s.t_end:g}] s")
+        x0 = self.x_front_at_zero
+        x_end = x0 + self.motion.speed * s.t_end
+        L = self.track.length
+        if x0 - self.wheelbase < 0 or x_end > L:
+            errors.append(
+                f"motion: the vehicle runs from x = {x0 - self.wheelbase:.3f} m to "
+                f"{x_end:.3f} m but the rail spans [0, {L:.3f}] m (allowed: the whole run on "
+                f"the rail; lengthen track.n_sleepers, or change motion.reference_* or "
+                f"solver.t_end)")
+        if s.method == "cosim":
+            c = self.cosim
+            if c.macro_step > s.t_end:
+                errors.append(f"cosim.macro_step: {c.macro_step:g} s is larger than "
+                              f"solver.t_end = {s.t_end:g} s")
+            if c.split == "sleeper_soil" and self.foundation.type != "soil":
+                errors.append("cosim.split: 'sleeper_soil' needs foundation.type = 'soil'")
+            if c.split != "sleeper_soil" and self.foundation.type == "soil":
+                errors.append("cosim.split: with a soil foundation the split is 'sleeper_soil'")
+        if self.foundation.type == "soil" and s.method == "monolithic":
+            errors.append("solver.method: 'monolithic' is available on the rigid foundation "
+                          "(foundation.type = 'rigid')")
+        if errors:
+            raise ValueError("\n".join(errors))
+        return self
+
+
+def _set_path(data: dict, dotted: str, value: Any) -> None:
+    keys = dotted.split(".")
+    node = data
+    for k in keys[:-1]:
+        node = node.setdefault(k, {})
+        if not isinstance(node, dict):
+            raise CaseError([f"{dotted}: '{k}' is not a section"])
+    node[keys[-1]] = value
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: TOML syntax (``1e-5``, ``true``, ``[0.1, 0.2]``, ``"x"``) or a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def _format(err: dict) -> str:
+    loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith(("function-", "wheel", "halfcar")) or False)
+    loc = ".".join(str(p) for p in err["loc"] if p not in ("wheel", "halfcar"))
+    msg = err["msg"].removeprefix("Value error, ")
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key"
+    ctx = err.get("ctx") or {}
+    bounds = {k: ctx[k] for k in ("gt", "ge", "lt", "le") if k in ctx}
+    if bounds:
+        sym = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
+        msg += " (allowed: " + ", ".join(f"{sym[k]} {v}" for k, v in bounds.items()) + ")"
+    if "input" in err and err["type"] != "extra_forbidden" and not isinstance(err["input"], dict):
+        msg += f"; got {err['input']!r}"
+    return f"{loc}: {msg}" if loc else msg
+
+
+def case_from_dict(data: dict) -> Case:
+    try:
+        return Case.model_validate(data)
+    except ValidationError as exc:
+        lines = []
+        for e in exc.errors():
+            lines.extend(_format(e).split("\n"))
+        raise CaseError(lines) from None
+
+
+def load_case(path: str | Path | None = None, overrides: list[str] | None = None) -> Case:
+    """Read, override and validate a case (``path=None``: the built-in default case)."""
+    data: dict = {}
+    if path is not None:
+        p = Path(path)
+        if not p.is_file():
+            raise CaseError([f"{p}: no such case file"])
+        try:
+            data = tomllib.loads(p.read_text())
+        except tomllib.TOMLDecodeError as exc:
+            raise CaseError([f"{p}: not valid TOML ({exc})"]) from None
+    for item in overrides or []:
+        if "=" not in item:
+            raise CaseError([f"--set {item}: expected KEY=VALUE"])
+        key, value = item.split("=", 1)
+        _set_path(data, key.strip(), parse_value(value.strip()))
+    return case_from_dict(data)
+
+
+def n_steps(duration: float, dt: float) -> int:
+    """Whole number of steps of at most ``dt`` in ``duration``."""
+    return max(int(math.ceil(duration / dt - 1e-9)), 1)

@@ -1,0 +1,89 @@
+"""The monolithic reference: the whole vehicle/track system in one Newmark integration."""
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+import numpy as np
+
+from ..cosim.subsystem import SubsystemDiverged
+from ..integrate.newmark import IntegrationError, Newmark, Record, static_equilibrium
+from ..io.recorder import SystemRecorder
+from ..io.results import ResultWriter
+from ..model.assembly import Structure, assemble
+from ..model.build import build_system
+
+Progress = Callable[[float], None]
+
+
+def kinetic_energy(s: Structure, v: np.ndarray) -> float:
+    return 0.5 * float(v @ (s.M @ v))
+
+
+def energy_limit(s: Structure) -> float:
+    """Kinetic energy no physical run of the system reaches: its weight falling 1 m (J)."""
+    return float(abs(s.load).sum()) * 1.0
+
+
+def integrator_for(case, s: Structure, dt: float, adaptive: bool, static_force) -> Newmark:
+    sv = case.solver
+    limit = sv.force_limit_factor * max(float(np.max(static_force, initial=0.0)), 1e3)
+    return Newmark(s, dt, adaptive=adaptive, levels=sv.levels, atol=sv.atol, rtol=sv.rtol,
+                   force_limit=limit)
+
+
+def run_attrs(case, **extra) -> dict:
+    return {"title": case.title, "case": case.model_dump(mode="json"), **extra}
+
+
+def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> Path:
+    """Integrate ``case`` monolithically, writing results to ``out`` incrementally."""
+    system = build_system(case)
+    s = assemble(system, list(system.parts))
+    m = len(s.contacts)
+    x0, f0 = static_equilibrium(s, s.load, np.zeros(m), 0.0)
+    integ = integrator_for(case, s, case.solver.dt, case.solver.adaptive, f0)
+    integ.set_state(0.0, x0, np.zeros(s.n), np.zeros(s.n), f0)
+    integ.c_delta[:] = (f0 / integ.c_K) ** (2 / 3)
+    veh, slp, rail = s.dofs("vehicle"), s.dofs("sleepers"), s.dofs("rail")
+    rec = Record.allocate(np.concatenate([veh, slp]), m, case.output.flush_rows)
+    nv = len(veh)
+    e_limit = energy_limit(s)
+    snapshots = sorted(set(case.output.snapshot_times))
+    t_end = case.solver.t_end
+    with ResultWriter(out, run_attrs(case, method="monolithic"), case.output.flush_rows) as w:
+        recorder = SystemRecorder(w, system)
+        recorder.rows(np.zeros(1), f0[None], integ.c_delta[None].copy(), x0[veh][None],
+                      x0[slp][None])
+        if 0.0 in snapshots:
+            recorder.snapshot(0.0, x0[rail[0::2]], x0[slp])
+
+        def flush() -> None:
+            k = int(rec.count[0])
+            if k:
+                recorder.rows(rec.t[:k], rec.f[:k], rec.delta[:k], rec.x[:k, :nv], rec.x[:k, nv:])
+                rec.count[0] = 0
+            if progress:
+                progress(integ.t)
+
+        try:
+            for te in [t for t in snapshots if t > 0] + [t_end]:
+                while integ.t < te - 1e-12:
+                    integ.advance(te - integ.t, rec, case.output.dt)
+                    flush()
+                    ke = kinetic_energy(s, integ.v)
+                    if not ke <= e_limit:
+                        raise SubsystemDiverged("monolithic", integ.t, "kinetic energy [J]", ke)
+                if te in snapshots:
+                    recorder.snapshot(te, integ.x[rail[0::2]], integ.x[slp])
+        except IntegrationError as exc:
+            flush()
+            w.set_status("diverged", f"monolithic: {exc}")
+            raise SubsystemDiverged("monolithic", exc.time, exc.quantity) from exc
+        except SubsystemDiverged as exc:
+            flush()
+            w.set_status("diverged", str(exc))
+            raise
+        w.set_status("completed", f"t_end = {t_end} s; accepted steps {int(integ.clock[2])}, "
+                     f"rejected {int(integ.clock[1])}, Newton iterations {int(integ.clock[0])}")
+    return Path(out)
