@@ -239,6 +239,7 @@ def static_equilibrium(s: Structure, load: np.ndarray, prescribed: np.ndarray, t
     delta0 = (weight / Kh) ** (2 / 3) if m else np.zeros(0)
     x = np.zeros(n)
     K = s.K.tocsc()
+    scale = max(np.max(np.abs(rhs)), weight)
     f = np.zeros(m)
     for it in range(maxit):
         delta = B @ x + offset
@@ -250,6 +251,8 @@ def static_equilibrium(s: Structure, load: np.ndarray, prescribed: np.ndarray, t
         if it == 0:
             f = f - kt * (delta - (B @ x + offset))  # secant start from delta0
         R = K @ x + B.T @ f - rhs
+        if it > 0 and np.max(np.abs(R)) <= 1e-11 * scale:
+            break
         J = (K + B.T @ sp.diags(kt) @ B).tocsc()
         dx = spla.spsolve(J, -R)
         x = x + dx

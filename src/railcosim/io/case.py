@@ -40,7 +40,7 @@ class CaseError(ValueError):
 class Motion(Params):
     """Constant forward speed; the front wheel is at ``reference_position`` at ``reference_time``."""
 
-    speed: float = Field(300 / 3.6, gt=0, le=200, description="forward speed [m/s]")
+    speed: float = Field(300 / 3.6, gt=0, le=400, description="forward speed [m/s]")
     reference_time: float = Field(0.2, ge=0, description="time of the reference position [s]")
     reference_position: float | Literal["middle"] = Field(
         "middle", description="front-wheel position at reference_time [m] or 'middle' of the rail")

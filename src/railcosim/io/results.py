@@ -281,6 +281,8 @@ class ResultWriter:
                 self.close()
             else:
                 self.close(self._status, self._message)
+        elif self._status == "diverged":  # the solver already said why it stopped
+            self.close(self._status, self._message)
         else:
             status = "interrupted" if issubclass(exc_type, KeyboardInterrupt) else "failed"
             self.close(status, f"{exc_type.__name__}: {exc}" if str(exc) else exc_type.__name__)

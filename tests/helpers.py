@@ -1,0 +1,28 @@
+"""Small builders shared by the tests (public API only)."""
+from __future__ import annotations
+
+import numpy as np
+
+from railcosim.io.case import load_case
+from railcosim.model.assembly import assemble
+from railcosim.model.build import build_system
+
+
+def case(*overrides: str):
+    return load_case(None, list(overrides))
+
+
+def track_with_force(*overrides: str):
+    """Rail + sleepers of a case, loaded by the (cut) contact force as a prescribed input."""
+    c = case(*overrides)
+    system = build_system(c)
+    return c, system, assemble(system, ["rail", "sleepers"], {"contact": "T"})
+
+
+def rail_w(s, x):
+    """Rail deflections (w DOFs) in node order."""
+    return x[s.dofs("rail")[0::2]]
+
+
+def energy(s, x, v):
+    return 0.5 * v @ (s.M @ v) + 0.5 * x @ (s.K @ x)
