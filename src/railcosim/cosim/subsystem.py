@@ -55,6 +55,14 @@ class Subsystem(ABC):
     def initialize(self, t0: float, inputs: dict[str, np.ndarray]) -> None:
         """Set the state at ``t0`` (static equilibrium under the given inputs)."""
 
+    def start_from(self, t0: float, inputs: dict[str, np.ndarray], x0: np.ndarray) -> None:
+        """Start at rest from a given static displacement field ``x0`` (own DOF order).
+
+        Used when a consistent static state of the whole system is known (for instance a
+        subsystem receiving forces only, whose own static problem is singular).
+        """
+        raise NotImplementedError(f"{self.name}: no start from a given state")
+
     @abstractmethod
     def set_inputs(
         self, values: dict[str, np.ndarray], rates: dict[str, np.ndarray] | None = None

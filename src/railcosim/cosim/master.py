@@ -1,0 +1,178 @@
+"""The co-simulation master: Jacobi and Gauss–Seidel schemes over macro steps (paper §3, Fig. 5).
+
+Two subsystems exchange coupling variables, connected by name (an output of one is the
+input of the same name of the other), every macro step ``H``; each integrates over
+``[t, t + H]`` with its inputs held (zero-order hold; no iteration, no extrapolation — the
+paper's schemes).
+
+* **Jacobi**: both subsystems step from the values at ``t`` (concurrently when they run in
+  separate processes), then exchange.
+* **Gauss–Seidel**: the first subsystem steps with the values at ``t``; the second with the
+  first's outputs at ``t + H``.
+
+Direct feed-through (X–T): the X side's force output depends on the kinematics it receives.
+``feedthrough="held"`` evaluates it with the kinematics held over the last macro step (outputs
+are all read before any input is set); ``"exchange"`` first passes the partner's kinematics at
+the exchange time, then evaluates the force.  The two coincide for Gauss–Seidel and for X–X.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .subsystem import StepReport, Subsystem, SubsystemDiverged
+
+SCHEMES = ("jacobi", "gauss_seidel")
+FEEDTHROUGH = ("held", "exchange")
+
+
+class CoSimulationDiverged(SubsystemDiverged):
+    """A divergence with the co-simulation configuration in its message."""
+
+    def __init__(self, cause: SubsystemDiverged, config: str):
+        self.cause, self.config = cause, config
+        RuntimeError.__init__(self, f"{cause} [{config}]")
+        self.subsystem, self.time, self.quantity, self.value = (
+            cause.subsystem, cause.time, cause.quantity, cause.value)
+
+
+@dataclass
+class MacroReport:
+    t: float
+    reports: list[StepReport] = field(default_factory=list)
+
+
+class Master:
+    """Drive ``subsystems`` (two, connected by input/output names) with a scheme.
+
+    Parameters
+    ----------
+    subsystems : [first, second]
+        For Gauss–Seidel the order of integration.
+    scheme : "jacobi" | "gauss_seidel"
+    feedthrough : "held" | "exchange"
+    config : str
+        Description used in divergence messages (scheme, split, type, H).
+    """
+
+    def __init__(self, subsystems: list[Subsystem], scheme: str = "jacobi",
+                 feedthrough: str = "exchange", config: str = ""):
+        if scheme not in SCHEMES:
+            raise ValueError(f"scheme: unknown {scheme!r}; one of {SCHEMES}")
+        if feedthrough not in FEEDTHROUGH:
+            raise ValueError(f"feedthrough: unknown {feedthrough!r}; one of {FEEDTHROUGH}")
+        if len(subsystems) != 2:
+            raise ValueError("the master couples exactly two subsystems")
+        self.subs = subsystems
+        self.scheme, self.feedthrough, self.config = scheme, feedthrough, config
+        for i, sub in enumerate(subsystems):
+            other = subsystems[1 - i]
+            missing = set(sub.inputs) - set(other.outputs)
+            if missing:
+                raise ValueError(f"{sub.name}: inputs {sorted(missing)} are no output of {other.name}")
+        self.t = 0.0
+
+    # -- helpers -----------------------------------------------------------------------------
+    def _pass(self, src: int, names=None) -> dict[str, np.ndarray]:
+        """Read outputs of ``src`` (all, or ``names``) and hand them to the other subsystem."""
+        out = self.subs[src].get_outputs()
+        dst = self.subs[1 - src]
+        self._inputs[1 - src].update({k: v for k, v in out.items()
+                                      if k in dst.inputs and (names is None or k in names)})
+        return out
+
+    def _check(self, values: dict[str, np.ndarray], who: str) -> None:
+        for k, v in values.items():
+            if not np.all(np.isfinite(v)):
+                raise CoSimulationDiverged(SubsystemDiverged(who, self.t, f"coupling variable {k}"),
+                                           self.config)
+
+    # -- public ------------------------------------------------------------------------------
+    def initialize(self, t0: float, guess: list[dict[str, np.ndarray]] | None = None,
+                   states: list[np.ndarray] | None = None, tol: float = 1e-11,
+                   maxit: int = 500) -> int:
+        """Consistent static start.
+
+        With ``states`` (static displacement fields of both subsystems, e.g. from the
+        monolithic static solution) and matching ``guess`` inputs, the subsystems start from
+        them.  Otherwise each subsystem's static equilibrium is solved under the other's
+        outputs until the coupling variables agree (fixed point, Aitken-accelerated), starting
+        from ``guess``.  Returns the number of fixed-point iterations (0 with ``states``).
+        """
+        self.t = float(t0)
+        inputs = [dict(g) for g in guess] if guess else [
+            {k: np.zeros(n) for k, n in s.inputs.items()} for s in self.subs]
+        self._inputs = inputs
+        if states is not None:
+            for sub, inp, x0 in zip(self.subs, inputs, states):
+                sub.start_from(t0, inp, x0)
+            return 0
+        names0 = sorted(self.subs[0].inputs)
+        prev_r, omega = None, 1.0
+        for it in range(1, maxit + 1):
+            self.subs[0].initialize(t0, inputs[0])
+            self._pass(0)
+            self.subs[1].initialize(t0, inputs[1])
+            y = self.subs[1].get_outputs()
+            new = np.concatenate([y[k] for k in names0])
+            old = np.concatenate([inputs[0][k] for k in names0])
+            r = new - old
+            if np.max(np.abs(r)) <= tol * max(np.max(np.abs(new)), 1e-300):
+                inputs[0].update({k: y[k] for k in names0})
+                break
+            if prev_r is not None:
+                dr = r - prev_r
+                omega = -omega * float(prev_r @ dr) / float(dr @ dr) if dr @ dr > 0 else omega
+            prev_r = r
+            relaxed = old + omega * r
+            pos = 0
+            for k in names0:
+                n = self.subs[0].inputs[k]
+                inputs[0][k] = relaxed[pos:pos + n]
+                pos += n
+        else:
+            raise RuntimeError(f"co-simulation static start did not converge in {maxit} iterations")
+        self.subs[0].initialize(t0, inputs[0])
+        self._pass(0)
+        self.subs[1].initialize(t0, inputs[1])
+        self._pass(1)
+        for i, s in enumerate(self.subs):
+            s.set_inputs(inputs[i])
+        return it
+
+    def step(self, H: float) -> MacroReport:
+        """One macro step ``t -> t + H``."""
+        t, subs = self.t, self.subs
+        rep = MacroReport(t + H)
+        try:
+            if self.scheme == "gauss_seidel":
+                rep.reports.append(subs[0].do_step(t, H))
+                self._check(self._pass(0), subs[0].name)
+                subs[1].set_inputs(self._inputs[1])
+                rep.reports.append(subs[1].do_step(t, H))
+                self._check(self._pass(1), subs[1].name)
+                subs[0].set_inputs(self._inputs[0])
+            else:
+                rep.reports = [s.do_step(t, H) for s in subs]
+                if self.feedthrough == "held":
+                    for i in (0, 1):
+                        self._check(self._pass(i), subs[i].name)
+                else:  # kinematics first, then the forces that depend on them
+                    order = sorted((0, 1), key=lambda i: bool(subs[i].feedthrough))
+                    for i in order:
+                        self._check(self._pass(i), subs[i].name)
+                        subs[1 - i].set_inputs(self._inputs[1 - i])
+                for i in (0, 1):
+                    subs[i].set_inputs(self._inputs[i])
+        except CoSimulationDiverged:
+            raise
+        except SubsystemDiverged as exc:
+            raise CoSimulationDiverged(exc, self.config) from exc
+        self.t = t + H
+        return rep
+
+    def coupling_values(self) -> dict[str, np.ndarray]:
+        """The inputs each subsystem holds for the next macro step (``name -> array``)."""
+        return {k: v.copy() for inp in self._inputs for k, v in inp.items()}

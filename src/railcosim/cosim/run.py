@@ -1,0 +1,165 @@
+"""Run a co-simulation case: split, subsystems, master, recording."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..integrate.newmark import contact_vector, static_equilibrium
+from ..io.recorder import SystemRecorder
+from ..io.results import ResultWriter
+from ..model.assembly import assemble
+from ..model.build import build_system
+from ..reference.monolithic import Progress, run_attrs
+from .master import CoSimulationDiverged, Master
+from .split import make_split
+from .structural import StructuralSubsystem
+
+GROUP_DIM = {"contact": "contact", "railpad": "sleeper", "ballast": "sleeper"}
+
+
+def config_label(case) -> str:
+    c = case.cosim
+    return (f"scheme {c.scheme}{' (' + c.first + ' first)' if c.scheme == 'gauss_seidel' else ''}, "
+            f"split {c.split}, type {c.coupling}, feedthrough {c.feedthrough}, H = {c.macro_step:g} s")
+
+
+def structural_subsystems(case, system=None) -> tuple[list[StructuralSubsystem], object]:
+    """Upper and lower subsystems of a rigid-foundation co-simulation case."""
+    c, sv = case.cosim, case.solver
+    system = system or build_system(case)
+    split = make_split(c.split, c.coupling)
+    static_f = case.vehicle.wheel_load if case.vehicle.type == "halfcar" else (
+        case.vehicle.mass * 9.81)
+    subs = []
+    for name, parts, role, prole, opts in (
+            ("upper", split.upper_parts, split.upper_role, split.lower_role, c.upper),
+            ("lower", split.lower_parts, split.lower_role, split.upper_role, c.lower)):
+        subs.append(StructuralSubsystem(
+            name, system, parts, split.group, role, prole,
+            dt_max=opts.dt_max or sv.dt, adaptive=sv.adaptive if opts.adaptive is None else opts.adaptive,
+            levels=sv.levels, atol=sv.atol, rtol=sv.rtol,
+            force_limit=sv.force_limit_factor * static_f))
+    return subs, system
+
+
+def monolithic_start(system, subs) -> tuple[list[dict[str, np.ndarray]], list[np.ndarray]]:
+    """Coupling inputs and subsystem states from the monolithic static equilibrium."""
+    s = assemble(system, list(system.parts))
+    x, f = static_equilibrium(s, s.load, np.zeros(len(s.contacts)), 0.0)
+    index = {lab: i for i, lab in enumerate(s.labels)}
+    states = [x[[index[lab] for lab in sub.labels()]] for sub in subs]
+    guess = []
+    for sub in subs:
+        g = {}
+        for key in sub.inputs:
+            group, tip, q = (key.split(".") + [""])[:3]
+            if q == "":  # force
+                if group == "contact":
+                    g[key] = f.copy()
+                else:
+                    els = sorted(system.spring_group(group), key=lambda e: e.index)
+                    d = np.array([s.tip_vector(e.a) @ x - s.tip_vector(e.b) @ x for e in els])
+                    g[key] = np.array([e.stiffness for e in els]) * d
+            elif q == "x":
+                if group == "contact":
+                    vals = []
+                    for k, cc in enumerate(s.contacts):
+                        if tip == "a":
+                            vals.append(x[cc.wheel])
+                        else:
+                            N, dofs, _ = contact_vector(s, k, 0.0)
+                            vals.append(N @ x[dofs])
+                    g[key] = np.array(vals)
+                else:
+                    els = sorted(system.spring_group(group), key=lambda e: e.index)
+                    g[key] = np.array([s.tip_vector(getattr(e, tip)) @ x for e in els])
+            else:
+                g[key] = np.zeros(sub.inputs[key])
+        guess.append(g)
+    return guess, states
+
+
+def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
+    """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
+    c = case.cosim
+    subs, system = structural_subsystems(case)
+    upper, lower = subs
+    order = [upper, lower] if (c.scheme == "jacobi" or c.first == "upper") else [lower, upper]
+    label = config_label(case)
+    master = Master(order, c.scheme, c.feedthrough, label)
+    guess, states = monolithic_start(system, order)
+    n_iter = master.initialize(0.0, guess, states)
+    H, t_end = c.macro_step, case.solver.t_end
+    n_macro = int(round(t_end / H))
+    if abs(n_macro * H - t_end) > 1e-9 * t_end:
+        n_macro = int(np.ceil(t_end / H - 1e-9))
+    every = max(int(round(case.output.dt / H)), 1)
+    snap_steps = {int(round(ts / H)): ts for ts in case.output.snapshot_times}
+    group = make_split(c.split, c.coupling).group
+    dim = GROUP_DIM[group]
+    coupling_names = sorted(master.coupling_values())
+    extra = {f"coupling_{k.replace('.', '_')}": ((dim,), "N" if k.endswith("force") else
+                                                   ("m/s" if k.endswith(".v") else "m"),
+                                                   f"coupling variable {k} (held input)")
+             for k in coupling_names}
+    for who in ("upper", "lower"):
+        extra[f"micro_steps_{who}"] = ((), "1", f"micro-steps of the {who} subsystem in the macro step")
+        extra[f"newton_iterations_{who}"] = ((), "1", f"contact Newton iterations ({who})")
+    flush_rows = case.output.flush_rows
+    attrs = run_attrs(case, method="cosim", cosim=label, static_start_iterations=n_iter)
+    with ResultWriter(out, attrs, flush_rows) as w:
+        rec = SystemRecorder(w, system, extra)
+        buf: dict[str, list] = {}
+        kh = case.contact.hertz_constant
+
+        def sample(t: float, reports=None) -> None:
+            pr = {**lower.probes(), **upper.probes()}  # upper's contact force wins (X-X)
+            row = {"t": t, "contact_force": pr.get("contact_force"),
+                   "contact_compression": pr.get("contact_compression"),
+                   "vehicle": pr["vehicle"], "sleepers": pr["sleepers"]}
+            if row["contact_force"] is None:  # the track holds the contact (T-X)
+                row["contact_force"] = master.coupling_values()["contact.force"]
+                row["contact_compression"] = (row["contact_force"] / kh) ** (2 / 3)
+            cv = master.coupling_values()
+            for k in coupling_names:
+                row[f"coupling_{k.replace('.', '_')}"] = cv[k]
+            for who, r in zip([s.name for s in order], reports or [None, None]):
+                row[f"micro_steps_{who}"] = r.micro_steps if r else 0
+                row[f"newton_iterations_{who}"] = r.newton_iterations if r else 0
+            for k, v in row.items():
+                buf.setdefault(k, []).append(v)
+            if len(buf["t"]) >= flush_rows:
+                flush()
+
+        def flush() -> None:
+            if not buf.get("t"):
+                return
+            arr = {k: np.asarray(v, float) for k, v in buf.items()}
+            rec.rows(arr.pop("t"), arr.pop("contact_force"), arr.pop("contact_compression"),
+                     arr.pop("vehicle"), arr.pop("sleepers"), **arr)
+            buf.clear()
+            if progress:
+                progress(master.t)
+
+        def snapshot(t: float) -> None:
+            pr = {**lower.probes(), **upper.probes()}
+            rec.snapshot(t, pr["rail_w"], pr["sleepers"])
+
+        sample(0.0)
+        if 0 in snap_steps:
+            snapshot(0.0)
+        try:
+            for k in range(1, n_macro + 1):
+                step = master.step(H)
+                if k % every == 0 or k == n_macro:
+                    sample(master.t, step.reports)
+                if k in snap_steps:
+                    snapshot(master.t)
+        except CoSimulationDiverged as exc:
+            flush()
+            w.set_status("diverged", str(exc))
+            raise
+        flush()
+        w.set_status("completed", f"{label}; {n_macro} macro steps")
+    return Path(out)

@@ -1,0 +1,214 @@
+"""A vehicle/track subsystem: part of a :class:`System` integrated by Newmark micro-steps.
+
+Coupling variables of a cut group ``g`` (``contact``, ``railpad`` or ``ballast``), one entry per
+cut element, named by the tip (``a`` upper, ``b`` lower end of the element) they describe:
+
+* ``g.a.x`` / ``g.b.x`` — tip displacement (m, down), ``g.a.v`` / ``g.b.v`` — tip velocity
+  (m/s, exchanged when the group has damping); for the contact, ``a`` is the wheel and ``b``
+  the rail under it (Hermite interpolation at the moving contact point);
+* ``g.force`` — element force (N, compression positive).
+
+A side with role ``X`` receives the partner tip's kinematics and holds the elements; a side with
+role ``T`` receives their force.  An ``X`` side whose partner is ``T`` outputs the force, which
+depends on its current inputs (direct feed-through, see :mod:`railcosim.cosim.master`).
+"""
+from __future__ import annotations
+
+import numpy as np
+import scipy.sparse as sp
+
+from ..integrate.newmark import IntegrationError, Newmark, contact_vector, static_equilibrium
+from ..model.assembly import assemble
+from ..model.system import System
+from .subsystem import StepReport, Subsystem, SubsystemDiverged
+
+ENERGY_CHECK_EVERY = 64  # macro steps between kinetic-energy checks
+
+
+class StructuralSubsystem(Subsystem):
+    """Parts of ``system`` with the elements of ``group`` cut.
+
+    Parameters
+    ----------
+    role, partner_role : "X" or "T"
+        What this side and the other side receive.
+    integrator : dict
+        Keyword arguments of :class:`~railcosim.integrate.newmark.Newmark` (``dt_max``, ...).
+    """
+
+    def __init__(self, name: str, system: System, parts: tuple[str, ...], group: str,
+                 role: str, partner_role: str, **integrator):
+        if role == "T" and partner_role == "T":
+            raise ValueError("coupling: both sides cannot receive forces (T-T)")
+        self.name = name
+        self.group, self.role, self.partner_role = group, role, partner_role
+        self.s = s = assemble(system, list(parts), {group: role})
+        self.integ = Newmark(s, **integrator)
+        self.springs = sorted((c for c in s.cut_springs if c.element.group == group),
+                              key=lambda c: c.element.index)
+        self.cut_contacts = [i for i, cc in enumerate(s.contacts) if (cc.wheel >= 0) != cc.rail]
+        if group == "contact":
+            if not self.cut_contacts:
+                raise ValueError(f"{name}: no contact is cut by these parts")
+            self.own = "a" if s.contacts[self.cut_contacts[0]].wheel >= 0 else "b"
+            n_el, damped = len(self.cut_contacts), False
+        else:
+            if not self.springs:
+                raise ValueError(f"{name}: no '{group}' element is cut by these parts")
+            self.own = self.springs[0].own
+            n_el = len(self.springs)
+            self.V = sp.csr_matrix(np.array([c.vector for c in self.springs]).T)
+            self.k = np.array([c.element.stiffness for c in self.springs])
+            self.d = np.array([c.element.damping for c in self.springs])
+            damped = bool(np.any(self.d > 0))
+        self.n_el, self.damped = n_el, damped
+        partner = "b" if self.own == "a" else "a"
+        kin = ("x", "v") if damped else ("x",)
+        self.inputs = ({f"{group}.{partner}.{q}": n_el for q in kin} if role == "X"
+                       else {f"{group}.force": n_el})
+        self.outputs = ({f"{group}.{self.own}.{q}": n_el for q in kin} if partner_role == "X"
+                        else {f"{group}.force": n_el})
+        self.feedthrough = tuple(k for k in self.outputs if k.endswith(".force"))
+        self._partner = partner
+        self._u: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
+        self._r: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
+        self._t_set = 0.0
+        self._calls = 0
+        self._energy_limit = float(abs(s.load).sum()) * 1.0 + 1.0
+
+    # -- inputs ------------------------------------------------------------------------------
+    def set_inputs(self, values, rates=None) -> None:
+        for k in self.inputs:
+            self._u[k] = np.asarray(values[k], float).copy()
+            self._r[k] = np.zeros(self.inputs[k]) if rates is None else np.asarray(rates[k], float)
+        self._t_set = self.integ.t
+        integ, s, g = self.integ, self.s, self.group
+        if g == "contact":
+            key = f"{g}.{self._partner}.x" if self.role == "X" else f"{g}.force"
+            integ.c_p0[self.cut_contacts] = self._u[key]
+            integ.c_p1[self.cut_contacts] = self._r[key]
+            return
+        if self.role == "X":
+            u, r = self._u[f"{g}.{self._partner}.x"], self._r[f"{g}.{self._partner}.x"]
+            ud = self._u.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
+            rd = self._r.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
+            integ.f0[:] = s.load + self.V @ (self.k * u + self.d * ud)
+            integ.f1[:] = self.V @ (self.k * r + self.d * rd)
+        else:
+            sign = -1.0 if self.own == "a" else 1.0
+            integ.f0[:] = s.load + self.V @ (sign * self._u[f"{g}.force"])
+            integ.f1[:] = self.V @ (sign * self._r[f"{g}.force"])
+
+    def _input_now(self, key: str) -> np.ndarray:
+        return self._u[key] + self._r[key] * (self.integ.t - self._t_set)
+
+    # -- outputs -----------------------------------------------------------------------------
+    def _own_kinematics(self) -> tuple[np.ndarray, np.ndarray]:
+        x, v, s = self.integ.x, self.integ.v, self.s
+        if self.group != "contact":
+            return self.V.T @ x, self.V.T @ v
+        xs, vs = [], []
+        for i in self.cut_contacts:
+            cc = s.contacts[i]
+            if self.own == "a":
+                xs.append(x[cc.wheel])
+                vs.append(v[cc.wheel])
+            else:
+                N, dofs, _ = contact_vector(s, i, self.integ.t)
+                xs.append(N @ x[dofs])
+                vs.append(N @ v[dofs])
+        return np.array(xs), np.array(vs)
+
+    def element_force(self) -> np.ndarray:
+        """Force of the held cut elements from the own state and the current inputs (N)."""
+        own_x, own_v = self._own_kinematics()
+        ux = self._input_now(f"{self.group}.{self._partner}.x")
+        sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
+        delta = sign * (own_x - ux)
+        if self.group == "contact":
+            K = np.array([self.s.contacts[i].contact.hertz_constant for i in self.cut_contacts])
+            return K * np.maximum(delta, 0.0) ** 1.5
+        uv = (self._input_now(f"{self.group}.{self._partner}.v") if self.damped
+              else np.zeros(self.n_el))
+        return self.k * delta + self.d * sign * (own_v - uv)
+
+    def get_outputs(self) -> dict[str, np.ndarray]:
+        if self.partner_role == "T":
+            return {f"{self.group}.force": self.element_force()}
+        own_x, own_v = self._own_kinematics()
+        out = {f"{self.group}.{self.own}.x": own_x}
+        if self.damped:
+            out[f"{self.group}.{self.own}.v"] = own_v
+        return out
+
+    # -- integration -------------------------------------------------------------------------
+    def initialize(self, t0: float, inputs) -> None:
+        self.integ.t = float(t0)
+        self.set_inputs(inputs)
+        x, _ = static_equilibrium(self.s, self.integ.f0, self.integ.c_p0, t0)
+        self.start_from(t0, inputs, x)
+
+    def start_from(self, t0: float, inputs, x0: np.ndarray) -> None:
+        integ, n = self.integ, self.s.n
+        integ.t = float(t0)
+        self.set_inputs(inputs)
+        integ.set_state(t0, x0, np.zeros(n), np.zeros(n))
+        for i, cc in enumerate(self.s.contacts):  # forces and compressions of the start
+            if cc.mode == 1:
+                integ.c_force[i] = integ.c_p0[i]
+                continue
+            N, dofs, _ = contact_vector(self.s, i, t0)
+            delta = ((x0[cc.wheel] if cc.wheel >= 0 else integ.c_p0[i])
+                     - (N @ x0[dofs] if cc.rail else integ.c_p0[i]))
+            integ.c_delta[i] = delta
+            integ.c_force[i] = cc.contact.hertz_constant * max(delta, 0.0) ** 1.5
+
+    def labels(self) -> list[str]:
+        """DOF labels in the subsystem's own order (for mapping states between systems)."""
+        return list(self.s.labels)
+
+    def do_step(self, t: float, H: float) -> StepReport:
+        integ = self.integ
+        if abs(integ.t - t) > 1e-9 * max(H, 1e-300) + 1e-15:
+            raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {integ.t} s")
+        before = integ.clock.copy()
+        try:
+            integ.advance(H)
+        except IntegrationError as exc:
+            raise SubsystemDiverged(self.name, exc.time, exc.quantity) from exc
+        self._calls += 1
+        if self._calls % ENERGY_CHECK_EVERY == 0:
+            ke = 0.5 * float(integ.v @ (self.s.M @ integ.v))
+            if not ke <= self._energy_limit:
+                raise SubsystemDiverged(self.name, integ.t, "kinetic energy [J]", ke)
+        d = integ.clock - before
+        return StepReport(micro_steps=int(d[2]), newton_iterations=int(d[0]),
+                          rejected_steps=int(d[1]))
+
+    def save_state(self) -> np.ndarray:
+        return np.concatenate([self.integ.state(), [self._t_set],
+                               *self._u.values(), *self._r.values()])
+
+    def restore_state(self, state: np.ndarray) -> None:
+        k = len(self.integ.state())
+        self.integ.restore(state[:k])
+        self._t_set = float(state[k])
+        pos = k + 1
+        for store in (self._u, self._r):
+            for key, n in self.inputs.items():
+                store[key] = state[pos:pos + n].copy()
+                pos += n
+
+    def probes(self) -> dict[str, np.ndarray]:
+        """Standard recorded quantities this subsystem owns (see ``io.recorder``)."""
+        s, x, out = self.s, self.integ.x, {}
+        if s.has("vehicle"):
+            out["vehicle"] = x[s.dofs("vehicle")].copy()
+        if s.has("sleepers"):
+            out["sleepers"] = x[s.dofs("sleepers")].copy()
+        if s.has("rail"):
+            out["rail_w"] = x[s.dofs("rail")[0::2]].copy()
+        if np.all(self.integ.c_mode == 0) and len(s.contacts):
+            out["contact_force"] = self.integ.c_force.copy()
+            out["contact_compression"] = self.integ.c_delta.copy()
+        return out
