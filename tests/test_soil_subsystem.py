@@ -1,0 +1,120 @@
+"""SoilSubsystem: interface, static start, symmetry / load factor, state, snapshots."""
+import os
+
+import meshio
+import numpy as np
+import pytest
+
+from railcosim.cosim.subsystem import SubsystemDiverged
+from railcosim.model.soil import SOIL_PRESETS, SoilParams, SoilSubsystem, default_probes, soil_model
+
+SLEEPERS = (np.arange(5) - 2) * 0.6
+PARAMS = SOIL_PRESETS["stiff"].with_(radius=6.0, target_frequency=60.0, size_growth=0.3)
+PROBES = [("centre", 0.0, 0.0), ("side", 0.0, 3.0)]
+
+
+@pytest.fixture(scope="module")
+def model():
+    return soil_model(PARAMS, SLEEPERS)
+
+
+def make(model, **kw):
+    soil = SoilSubsystem(PARAMS, SLEEPERS, probes=PROBES, model=model, **kw)
+    soil.initialize(0.0, {"ballast_force": np.full(5, 20e3)})
+    return soil
+
+
+@pytest.mark.parametrize("field, value, words", [
+    ("young_modulus", -1.0, "young_modulus"), ("poisson_ratio", 0.5, "[0, 0.5)"),
+    ("element_order", 3, "element_order"), ("rayleigh_beta", -1e-4, "rayleigh_beta"),
+    ("radius", 1.0, "smaller than radius")])
+def test_params_validation(field, value, words):
+    with pytest.raises(ValueError, match=words.replace("[", r"\[").replace(")", r"\)")):
+        SOIL_PRESETS["soft"].with_(**{field: value})
+
+
+def test_presets():
+    assert [SOIL_PRESETS[k].young_modulus for k in ("soft", "medium", "stiff")] == [10e6, 155e6,
+                                                                                  750e6]
+    p = SOIL_PRESETS["medium"]
+    assert (p.density, p.poisson_ratio, p.rayleigh_beta) == (1540.0, 0.25, 4e-4)
+    assert p.shear_wave_speed == pytest.approx(np.sqrt(155e6 / 2.5 / 1540))
+    assert SoilParams(1e8, symmetry=False).load_factor == 2.0 and p.load_factor == 1.0
+
+
+def test_static_start_stays_at_rest(model):
+    soil = make(model)
+    w0 = soil.get_outputs()["footing_displacement"]
+    assert np.all(w0 > 0)  # downward under downward forces
+    for k in range(5):
+        soil.do_step(k * 1e-3, 1e-3)
+    out = soil.get_outputs()
+    np.testing.assert_allclose(out["footing_displacement"], w0, rtol=1e-9)
+    assert np.abs(out["footing_velocity"]).max() < 1e-9 * w0.max() / 1e-3
+
+
+def test_probes(model):
+    soil = make(model)
+    probes = soil.probes()
+    assert list(probes) == ["centre", "side"]
+    assert probes["centre"][0] == pytest.approx(soil.get_outputs()["footing_displacement"][2])
+    assert 0 < probes["side"][0] < probes["centre"][0]
+    names = [p[0] for p in default_probes((np.arange(81) - 40) * 0.6)]
+    assert names == ["sleeper20", "lateral5m", "lateral10m", "lateral20m"]
+
+
+def test_symmetry_matches_full_model():
+    """Half sleeper carrying F (symmetry) == whole sleeper carrying 2 F, within 3 %."""
+    out = {}
+    for symmetry in (True, False):
+        params = PARAMS.with_(symmetry=symmetry)
+        soil = SoilSubsystem(params, [0.0], probes=[("side", 0.0, -2.0)])
+        soil.initialize(0.0, {"ballast_force": np.array([50e3])})
+        out[symmetry] = (soil.get_outputs()["footing_displacement"][0], soil.probes()["side"][0])
+    np.testing.assert_allclose(out[True], out[False], rtol=0.03)
+
+
+def test_save_restore_and_micro_steps(model):
+    soil = make(model, dt=4e-4)  # does not divide H = 1e-3 -> 3 steps of H / 3
+    soil.set_inputs({"ballast_force": np.full(5, 60e3)}, {"ballast_force": np.full(5, 1e6)})
+    state = soil.save_state()
+    assert soil.do_step(0.0, 1e-3).micro_steps == 3
+    first = soil.get_outputs()
+    soil.do_step(1e-3, 1e-3)
+    soil.restore_state(state)
+    soil.do_step(0.0, 1e-3)
+    again = soil.get_outputs()
+    for key in first:
+        np.testing.assert_array_equal(first[key], again[key])
+    assert np.all(first["footing_velocity"] > 0)
+
+
+def test_explicit_matches_hht(model):
+    """Step force response at the centre footing after 20 ms: HHT (H = 0.1 ms) vs explicit, 1 %."""
+    result = []
+    for method in ("hht", "explicit"):
+        soil = make(model, method=method)
+        soil.set_inputs({"ballast_force": np.full(5, 20e3) + np.array([0, 0, 50e3, 0, 0])})
+        for k in range(200):
+            soil.do_step(k * 1e-4, 1e-4)
+        result.append(soil.get_outputs()["footing_displacement"][2])
+    assert result[1] == pytest.approx(result[0], rel=0.01)
+
+
+def test_divergence_is_reported(model):
+    soil = make(model)
+    soil.set_inputs({"ballast_force": np.full(5, np.nan)})
+    with pytest.raises(SubsystemDiverged):
+        soil.do_step(0.0, 1e-3)
+
+
+def test_surface_snapshots(model, tmp_path):
+    soil = make(model, snapshot_times=[0.0015, 0.003], snapshot_dir=str(tmp_path))
+    for k in range(4):
+        soil.do_step(k * 1e-3, 1e-3)
+    files = sorted(os.listdir(tmp_path))
+    assert files == ["surface.pvd", "surface_0000.vtu", "surface_0001.vtu"]
+    snap = meshio.read(tmp_path / "surface_0000.vtu")
+    assert np.allclose(snap.points[:, 2], 0.0)
+    u = snap.point_data["displacement"]
+    assert u.shape == (len(snap.points), 3) and u[:, 2].min() < 0
