@@ -157,16 +157,8 @@ def assemble(system: System, parts: list[str], roles: dict[str, str] | None = No
             mode = 0 if role == "X" else 1
         wheel = int(s.dofs(ct.wheel.part)[ct.wheel.dofs[0]]) if wheel_in else -1
         s.contacts.append(ContactConfig(ct, wheel, rail_in, mode))
-    for name, geo in system.rails.items():
-        if name in pset:
-            s.rail_x0, s.rail_L = geo.x0, geo.element_length
-            s.rail_dofs = s.dofs(name)[geo.element_dofs].astype(np.int64)
-            s.rail_nodes_x = geo.x_nodes
-    if not system.rails:
-        raise ValueError("the system has no rail")
-    if not any(name in pset for name in system.rails):
-        geo = next(iter(system.rails.values()))
-        s.rail_x0, s.rail_L = geo.x0, geo.element_length
-        s.rail_nodes_x = geo.x_nodes
-        s.rail_dofs = np.zeros((len(geo.element_dofs), 4), np.int64)
+    for name, geo in system.rails.items():  # the rail of the contacts (inside or not)
+        s.rail_x0, s.rail_L, s.rail_nodes_x = geo.x0, geo.element_length, geo.x_nodes
+        s.rail_dofs = (s.dofs(name)[geo.element_dofs] if name in pset
+                       else np.zeros((len(geo.element_dofs), 4))).astype(np.int64)
     return s

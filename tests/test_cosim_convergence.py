@@ -1,0 +1,55 @@
+"""Co-simulation approaches the monolithic solution; zero-order-hold coupling is first order."""
+import numpy as np
+import pytest
+from helpers import case
+
+from railcosim.cosim.master import Master
+from railcosim.cosim.run import monolithic_start, structural_subsystems
+from railcosim.integrate.newmark import Newmark, static_equilibrium
+from railcosim.model.assembly import assemble
+from railcosim.model.build import build_system
+
+T, DT = 0.01, 1e-6
+
+
+@pytest.fixture(scope="module")
+def reference():
+    c = case(f"solver.dt={DT}")
+    system = build_system(c)
+    s = assemble(system, list(system.parts))
+    x0, f0 = static_equilibrium(s, s.load, np.zeros(1), 0.0)
+    nm = Newmark(s, DT)
+    nm.set_state(0, x0, 0 * x0, 0 * x0, f0)
+    nm.advance(T)
+    return nm.x[s.dofs("rail")[0::2]]
+
+
+def rail_error(ref, H, *sets):
+    c = case(f"solver.dt={DT}", "solver.method='cosim'", f"cosim.macro_step={H}", *sets)
+    subs, system = structural_subsystems(c)
+    master = Master(subs, c.cosim.scheme, c.cosim.feedthrough)
+    guess, states = monolithic_start(system, subs)
+    master.initialize(0.0, guess, states)
+    for _ in range(int(round(T / H))):
+        master.step(H)
+    rail = {**subs[1].probes(), **subs[0].probes()}["rail_w"]
+    return np.max(np.abs(rail - ref)) / np.max(np.abs(ref))
+
+
+CONFIGS = [
+    ("cosim.split='wheel_rail'", "cosim.coupling='X-X'"),
+    ("cosim.split='wheel_rail'", "cosim.coupling='X-T'"),
+    ("cosim.split='rail_sleeper'", "cosim.coupling='X-X'"),
+    ("cosim.split='rail_sleeper'", "cosim.coupling='X-T'"),
+    ("cosim.split='wheel_rail'", "cosim.coupling='X-T'", "cosim.scheme='gauss_seidel'"),
+]
+
+
+@pytest.mark.parametrize("sets", CONFIGS)
+def test_error_first_order_in_macro_step(reference, sets):
+    """Errors at H = 1e-5, 2e-5, 4e-5 s (micro-step 1e-6 s): ratio 2 per doubling (1.7..2.3);
+    at H equal to the micro-step the error is below 1e-3 of the deflection."""
+    errs = [rail_error(reference, H, *sets) for H in (1e-5, 2e-5, 4e-5)]
+    ratios = [errs[1] / errs[0], errs[2] / errs[1]]
+    assert all(1.7 < r < 2.3 for r in ratios), (errs, ratios)
+    assert rail_error(reference, 1e-6, *sets) < min(1e-3, errs[0] / 3)
