@@ -16,6 +16,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from .cosim.subsystem import SubsystemDiverged
 from .io.case import Case, CaseError, load_case
+from .runner import simulate
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Co-simulation of railway vehicle / track / soil dynamics.")
@@ -57,18 +58,6 @@ def describe(case: Case) -> str:
         c = case.cosim
         how += f" ({c.scheme}, split {c.split}, {c.coupling}, H = {c.macro_step:g} s)"
     return f"{what}; {how}; dt = {s.dt:g} s{' adaptive' if s.adaptive else ''}; t_end = {s.t_end:g} s"
-
-
-def simulate(case: Case, out: Path, progress=None) -> Path:
-    """Run ``case`` with the method its solver section names."""
-    if case.solver.method == "monolithic":
-        from .reference.monolithic import run_monolithic
-        return run_monolithic(case, out, progress)
-    if case.solver.method == "cosim":
-        from .cosim.run import run_cosim
-        return run_cosim(case, out, progress)
-    from .reference.two_step import run_two_step
-    return run_two_step(case, out, progress)
 
 
 @app.command()

@@ -159,13 +159,12 @@ class Master:
                 if self.feedthrough == "held":
                     for i in (0, 1):
                         self._check(self._pass(i), subs[i].name)
+                    for i in (0, 1):
+                        subs[i].set_inputs(self._inputs[i])
                 else:  # kinematics first, then the forces that depend on them
-                    order = sorted((0, 1), key=lambda i: bool(subs[i].feedthrough))
-                    for i in order:
+                    for i in sorted((0, 1), key=lambda i: bool(subs[i].feedthrough)):
                         self._check(self._pass(i), subs[i].name)
                         subs[1 - i].set_inputs(self._inputs[1 - i])
-                for i in (0, 1):
-                    subs[i].set_inputs(self._inputs[i])
         except CoSimulationDiverged:
             raise
         except SubsystemDiverged as exc:

@@ -67,7 +67,7 @@ def contact_vector(s: Structure, k: int, t: float) -> tuple[np.ndarray, list[int
     if e < 0 or xc > s.rail_x0 + n_el * s.rail_L + 1e-9:
         raise ValueError(f"contact {k} at x = {xc:.4f} m is off the rail")
     xi = (xc - s.rail_x0) / s.rail_L - e
-    return hermite_shape(xi, s.rail_L), list(s.rail_dofs[e]), e
+    return hermite_shape(xi, s.rail_L), s.rail_dofs[e], e
 
 
 class Newmark:
@@ -122,6 +122,7 @@ class Newmark:
         self.err_mask = np.array([not lab.split("_")[-1].startswith(("theta", "pitch"))
                                   for lab in s.labels], np.bool_)
         self.clock = np.zeros(3, np.int64)
+        self._no_record = Record.empty(m)
         self.ctl = np.zeros(7, np.int64)
         self.work = np.zeros((7, n))
         self.t = 0.0
@@ -185,7 +186,7 @@ class Newmark:
         tick = base / per
         ctl = self.ctl
         ctl[0], ctl[1], ctl[3], ctl[4] = 0, n_base * per, self.n_levels, int(self.adaptive)
-        rec = record if record is not None else Record.empty(len(self.c_force))
+        rec = record if record is not None else self._no_record
         ctl[6] = per * max(int(round(record_every / base)), 1) if record is not None else 0
         t_start = self.t
         accepted0 = int(self.clock[2])

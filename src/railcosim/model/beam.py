@@ -16,12 +16,12 @@ def hermite_shape(xi: np.ndarray | float, length: float) -> np.ndarray:
     ``N1 = 1 - 3xi^2 + 2xi^3``, ``N2 = L (xi - 2xi^2 + xi^3)``, ``N3 = 3xi^2 - 2xi^3``,
     ``N4 = L (xi^3 - xi^2)``.  Returns an array of shape ``(..., 4)``.
     """
-    xi = np.asarray(xi, dtype=float)
     xi2, xi3 = xi * xi, xi * xi * xi
-    return np.stack(
-        [1 - 3 * xi2 + 2 * xi3, length * (xi - 2 * xi2 + xi3), 3 * xi2 - 2 * xi3, length * (xi3 - xi2)],
-        axis=-1,
-    )
+    values = (1 - 3 * xi2 + 2 * xi3, length * (xi - 2 * xi2 + xi3), 3 * xi2 - 2 * xi3,
+              length * (xi3 - xi2))
+    if np.ndim(xi) == 0:
+        return np.array(values, dtype=float)
+    return np.stack(values, axis=-1)
 
 
 def stiffness(EI: float, length: float) -> np.ndarray:

@@ -20,6 +20,11 @@ def elastic_basis(mesh: MeshTet1, order: int) -> CellBasis:
     return CellBasis(mesh, ElementVector(element), intorder=2 * order)
 
 
+def _stiffness_basis(basis: CellBasis) -> CellBasis:
+    """Same element, quadrature exact for products of gradients (one point for P1)."""
+    return CellBasis(basis.mesh, basis.elem, intorder=2 * (basis.elem.maxdeg - 1))
+
+
 @BilinearForm
 def _elasticity(u, v, w):
     eps_u, eps_v = sym_grad(u), sym_grad(v)
@@ -33,7 +38,8 @@ def _mass(u, v, w):
 
 def stiffness_matrix(basis: CellBasis, params: SoilParams) -> sp.csr_matrix:
     """K [N/m] of the isotropic elastic solid."""
-    return asm(_elasticity, basis, lam=params.lame_lambda, mu=params.shear_modulus).tocsr()
+    return asm(_elasticity, _stiffness_basis(basis), lam=params.lame_lambda,
+               mu=params.shear_modulus).tocsr()
 
 
 def mass_matrix(basis: CellBasis, params: SoilParams) -> sp.csr_matrix:

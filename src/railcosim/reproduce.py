@@ -1,0 +1,323 @@
+"""``railcosim reproduce figN``: regenerate the figures of the paper (PNG + netCDF data).
+
+§4.1 (rigid foundation, single wheel, 81 sleepers, rail snapshot at t = 0.2 s):
+
+* fig8  — rail deflection, H = 1e-4 s, W/R split, Jacobi vs Gauss–Seidel, X–X and X–T;
+* fig9  — error vs monolithic along the track, H = 1e-6 s, Jacobi, W/R vs R/S, X–X vs X–T;
+* fig10 — error vs macro step H (1e-6 .. 1e-3 s), splits x types, Jacobi and Gauss–Seidel;
+  also writes ``conclusions.md``, the paper's conclusions checked on these results;
+* fig11 — rail vs sleeper deflection error, R/S split, Jacobi, H = 1e-4 s, X–X vs X–T.
+
+Paper runs use the micro-step 1e-6 s of the paper's monolithic reference; ``--quick`` uses
+1e-5 s (and the macro steps from 1e-5 s), enough to show the same trends in a minute or two.
+X–T runs use ``feedthrough = "held"`` (the reading of the paper's Fig. 5 that reproduces its
+Jacobi instability); Fig. 8 and Fig. 10 also show ``"exchange"`` for comparison.
+"""
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Callable
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+CASE = "paper/wheel_rigid_monolithic.toml"
+Log = Callable[[str], None]
+
+
+@dataclass(frozen=True)
+class Job:
+    name: str
+    overrides: tuple[str, ...]
+
+
+def _run(job: Job, out_dir: str) -> tuple[str, str, str]:
+    """Run one case in a worker; returns (name, path, status message)."""
+    from .cli import builtin_case
+    from .cosim.subsystem import SubsystemDiverged
+    from .io.case import load_case
+    from .runner import simulate
+
+    path = Path(out_dir) / f"{job.name}.nc"
+    case = load_case(builtin_case(CASE), list(job.overrides))
+    try:
+        simulate(case, path)
+        return job.name, str(path), "completed"
+    except SubsystemDiverged as exc:
+        return job.name, str(path), f"diverged: {exc}"
+
+
+def run_jobs(jobs: list[Job], out: Path, log: Log, workers: int | None = None) -> dict:
+    """Run jobs on the machine's cores; ``{name: (path, status)}``."""
+    out.mkdir(parents=True, exist_ok=True)
+    workers = workers or min(os.cpu_count() or 1, 2, len(jobs))
+    results = {}
+    if workers == 1:
+        outs = (_run(j, str(out)) for j in jobs)
+    else:
+        pool = ProcessPoolExecutor(workers)
+        outs = pool.map(_run, jobs, [str(out)] * len(jobs))
+    for name, path, status in outs:
+        results[name] = (path, status)
+        log(f"  {name}: {status}")
+    if workers > 1:
+        pool.shutdown()
+    return results
+
+
+def _base(quick: bool) -> tuple[str, ...]:
+    dt = 1e-5 if quick else 1e-6
+    return (f"solver.dt={dt}", "solver.t_end=0.2", "output.snapshot_times=[0.2]",
+            f"output.dt={max(dt, 1e-5)}")
+
+
+def _cosim(split: str, coupling: str, scheme: str, H: float, feedthrough: str = "held") -> tuple:
+    return ("solver.method='cosim'", f"cosim.split='{split}'", f"cosim.coupling='{coupling}'",
+            f"cosim.scheme='{scheme}'", f"cosim.macro_step={H}", f"cosim.feedthrough='{feedthrough}'")
+
+
+def _tag(split, coupling, scheme, H, feedthrough="held") -> str:
+    s = {"wheel_rail": "WR", "rail_sleeper": "RS"}[split]
+    sch = {"jacobi": "J", "gauss_seidel": "GS"}[scheme]
+    ft = "" if coupling == "X-X" or feedthrough == "held" else "_exch"
+    return f"{sch}_{s}_{coupling.replace('-', '')}{ft}_H{H:.0e}"
+
+
+def _snapshot(path: str, var: str = "rail_deflection", t: float = 0.2):
+    import xarray as xr
+    with xr.open_dataset(path) as ds:
+        if var not in ds or ds.sizes.get("snapshot_time", 0) == 0:
+            return None, None
+        k = int(np.argmin(np.abs(ds["snapshot_time"].values - t)))
+        if abs(ds["snapshot_time"].values[k] - t) > 1e-9:
+            return None, None
+        coord = "x" if var == "rail_deflection" else "sleeper"
+        return ds[coord].values.astype(float), ds[var].values[k]
+
+
+def _error(ref_path: str, path: str, var: str = "rail_deflection") -> float:
+    """max |B - A| / max |A| of a snapshot at 0.2 s (inf when B has none: diverged)."""
+    _, a = _snapshot(ref_path, var)
+    _, b = _snapshot(path, var)
+    if b is None or not np.all(np.isfinite(b)):
+        return float("inf")
+    return float(np.max(np.abs(b - a)) / np.max(np.abs(a)))
+
+
+def _figure(rows: int, cols: int, size=(11, 4.2)):
+    import matplotlib
+    matplotlib.use("Agg")
+    from matplotlib.figure import Figure
+    fig = Figure(figsize=(size[0], size[1] * rows), constrained_layout=True)
+    return fig, fig.subplots(rows, cols, squeeze=False)
+
+
+# -- figures ---------------------------------------------------------------------------------
+def fig8(out: Path, quick: bool, log: Log) -> list[str]:
+    H = 1e-4
+    jobs = [Job("monolithic", _base(quick))]
+    for coupling in ("X-X", "X-T"):
+        for scheme in ("jacobi", "gauss_seidel"):
+            jobs.append(Job(_tag("wheel_rail", coupling, scheme, H),
+                            _base(quick) + _cosim("wheel_rail", coupling, scheme, H)))
+    jobs.append(Job(_tag("wheel_rail", "X-T", "jacobi", H, "exchange"),
+                    _base(quick) + _cosim("wheel_rail", "X-T", "jacobi", H, "exchange")))
+    res = run_jobs(jobs, out, log)
+    x, mono = _snapshot(res["monolithic"][0])
+    fig, ax = _figure(1, 2)
+    lines = []
+    for a, coupling in zip(ax[0], ("X-X", "X-T")):
+        a.plot(x, mono * 1e3, "k-", lw=2, label="monolithic")
+        for name, (path, status) in res.items():
+            if f"_{coupling.replace('-', '')}" not in name:
+                continue
+            xs, w = _snapshot(path)
+            err = _error(res["monolithic"][0], path)
+            lab = name.split("_H")[0].replace("_", " ")
+            lines.append(f"fig8 {name}: max error {err:.3e} of max deflection ({status})")
+            if w is not None:
+                a.plot(xs, w * 1e3, "--" if "GS" in name else "-", label=f"{lab} (err {err:.1%})")
+        a.set(title=f"W/R split, {coupling}, H = {H:g} s, t = 0.2 s", xlabel="x (m)",
+              ylabel="rail deflection (mm, + down)", xlim=(14, 34))
+        a.invert_yaxis()
+        a.legend(fontsize=8)
+    fig.savefig(out / "fig8.png", dpi=120)
+    return lines + [f"wrote {out / 'fig8.png'}"]
+
+
+def fig9(out: Path, quick: bool, log: Log) -> list[str]:
+    H = 1e-5 if quick else 1e-6
+    configs = [(s, c) for s in ("wheel_rail", "rail_sleeper") for c in ("X-X", "X-T")]
+    jobs = [Job("monolithic", _base(quick))] + [
+        Job(_tag(s, c, "jacobi", H), _base(quick) + _cosim(s, c, "jacobi", H)) for s, c in configs]
+    res = run_jobs(jobs, out, log)
+    x, mono = _snapshot(res["monolithic"][0])
+    fig, ax = _figure(1, 1)
+    lines = []
+    for s, c in configs:
+        name = _tag(s, c, "jacobi", H)
+        xs, w = _snapshot(res[name][0])
+        if w is None:
+            lines.append(f"fig9 {name}: {res[name][1]}")
+            continue
+        ax[0, 0].plot(xs, (w - mono) * 1e6, label=f"J {s} {c}")
+        lines.append(f"fig9 {name}: max |error| {np.max(np.abs(w - mono)) * 1e6:.3f} um "
+                     f"({np.max(np.abs(w - mono)) / np.max(np.abs(mono)):.2e} relative)")
+    ax[0, 0].set(title=f"Rail deflection error vs monolithic, t = 0.2 s, Jacobi, H = {H:g} s",
+                 xlabel="x (m)", ylabel="error (um)", xlim=(14, 34))
+    ax[0, 0].legend()
+    fig.savefig(out / "fig9.png", dpi=120)
+    return lines + [f"wrote {out / 'fig9.png'}"]
+
+
+FIG10_H = (1e-6, 2e-6, 5e-6, 1e-5, 2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3)
+FIG10_CONFIGS = [(s, c, sch, ft) for s in ("wheel_rail", "rail_sleeper") for c in ("X-X", "X-T")
+                 for sch in ("jacobi", "gauss_seidel") for ft in ("held",)] + [
+    ("wheel_rail", "X-T", "jacobi", "exchange"), ("rail_sleeper", "X-T", "jacobi", "exchange")]
+
+
+def fig10(out: Path, quick: bool, log: Log) -> list[str]:
+    import xarray as xr
+    Hs = tuple(h for h in FIG10_H if h >= (1e-5 if quick else 0))
+    jobs = [Job("monolithic", _base(quick))]
+    for s, c, sch, ft in FIG10_CONFIGS:
+        jobs += [Job(_tag(s, c, sch, H, ft), _base(quick) + _cosim(s, c, sch, H, ft)) for H in Hs]
+    res = run_jobs(jobs, out, log)
+    ref = res["monolithic"][0]
+    labels = [f"{'J' if sch == 'jacobi' else 'GS'} {'W/R' if s == 'wheel_rail' else 'R/S'} {c}"
+              + (" exchange" if ft == "exchange" else "") for s, c, sch, ft in FIG10_CONFIGS]
+    err = np.array([[_error(ref, res[_tag(s, c, sch, H, ft)][0]) for H in Hs]
+                    for s, c, sch, ft in FIG10_CONFIGS])
+    xr.Dataset({"error": (("config", "H"), err, {"units": "1", "long_name":
+                "max |rail deflection error| / max |monolithic| at t = 0.2 s (inf: diverged)"})},
+               coords={"config": labels, "H": ("H", np.array(Hs), {"units": "s"})}
+               ).to_netcdf(out / "fig10.nc")
+    fig, ax = _figure(1, 2)
+    for k, lab in enumerate(labels):
+        a = ax[0, 0 if lab.startswith("J") else 1]
+        e = np.where(np.isfinite(err[k]), err[k], np.nan)
+        line, = a.loglog(Hs, e, "o-" if "exchange" not in lab else "s:", label=lab)
+        bad = ~np.isfinite(err[k]) | (err[k] > 1)
+        if bad.any():
+            a.loglog(np.array(Hs)[bad], np.full(bad.sum(), 1.0), "x", color=line.get_color(), ms=9)
+    for a, t in zip(ax[0], ("Jacobi", "Gauss-Seidel")):
+        a.set(title=f"{t}: rail deflection error at 0.2 s vs macro step (x: unstable/diverged)",
+              xlabel="H (s)", ylabel="max error / max deflection")
+        a.grid(True, which="both", alpha=0.3)
+        a.legend(fontsize=7)
+    fig.savefig(out / "fig10.png", dpi=120)
+    text = conclusions(labels, np.array(Hs), err)
+    (out / "conclusions.md").write_text(text)
+    rows = [f"fig10 {lab}: " + " ".join("div" if not np.isfinite(e) else f"{e:.1e}" for e in err[k])
+            for k, lab in enumerate(labels)]
+    return [f"fig10 H = " + " ".join(f"{h:.0e}" for h in Hs)] + rows + [
+        f"wrote {out / 'fig10.png'}, {out / 'fig10.nc'}, {out / 'conclusions.md'}"]
+
+
+def fig11(out: Path, quick: bool, log: Log) -> list[str]:
+    H = 1e-4
+    jobs = [Job("monolithic", _base(quick))] + [
+        Job(_tag("rail_sleeper", c, "jacobi", H), _base(quick) + _cosim("rail_sleeper", c, "jacobi", H))
+        for c in ("X-X", "X-T")]
+    res = run_jobs(jobs, out, log)
+    ref = res["monolithic"][0]
+    x, mono_r = _snapshot(ref)
+    _, mono_s = _snapshot(ref, "sleeper_deflection")
+    fig, ax = _figure(1, 2)
+    lines = []
+    for a, c in zip(ax[0], ("X-X", "X-T")):
+        name = _tag("rail_sleeper", c, "jacobi", H)
+        path = res[name][0]
+        _, w = _snapshot(path)
+        _, sl = _snapshot(path, "sleeper_deflection")
+        if w is None:
+            lines.append(f"fig11 {name}: {res[name][1]}")
+            continue
+        xs = x[:: len(x) // (len(sl) - 1)]
+        a.plot(x, (w - mono_r) * 1e6, label="R-S1 rail")
+        a.plot(xs, (sl - mono_s) * 1e6, "o-", ms=3, label="S-S2 sleepers")
+        er = np.max(np.abs(w - mono_r)) / np.max(np.abs(mono_r))
+        es = np.max(np.abs(sl - mono_s)) / np.max(np.abs(mono_s))
+        lines.append(f"fig11 {name}: rail error {er:.3e}, sleeper error {es:.3e} (relative to max)")
+        a.set(title=f"R/S split, Jacobi, {c}, H = {H:g} s, t = 0.2 s", xlabel="x (m)",
+              ylabel="deflection error (um)", xlim=(14, 34))
+        a.legend()
+    fig.savefig(out / "fig11.png", dpi=120)
+    return lines + [f"wrote {out / 'fig11.png'}"]
+
+
+UNSTABLE = 0.5  # an error above half the deflection (or a divergence) counts as unstable
+ABNORMAL = 0.05  # an error above 5 % of the deflection: the "abnormal amplification" of Fig. 8
+
+
+def conclusions(labels: list[str], Hs: np.ndarray, err: np.ndarray) -> str:
+    """The paper's conclusions (§5, 1–4) checked on the Fig. 10 errors; markdown table."""
+    row = {lab: err[k] for k, lab in enumerate(labels)}
+    bad = {lab: ~np.isfinite(v) | (v > UNSTABLE) for lab, v in row.items()}
+
+    def max_stable(lab: str) -> float:
+        ok = ~bad[lab]
+        return float(Hs[ok].max()) if ok.any() else 0.0
+
+    def fmt(v: float) -> str:
+        return "diverged" if not np.isfinite(v) else f"{v:.1e}"
+
+    paper = [lab for lab in labels if "exchange" not in lab]
+    n_j = sum(int(bad[lab].sum()) for lab in paper if lab.startswith("J "))
+    n_gs = sum(int(bad[lab].sum()) for lab in paper if lab.startswith("GS "))
+    abn = {lab: ~np.isfinite(v) | (v > ABNORMAL) for lab, v in row.items()}
+    a_j = sum(int(abn[lab].sum()) for lab in paper if lab.startswith("J "))
+    a_gs = sum(int(abn[lab].sum()) for lab in paper if lab.startswith("GS "))
+    h0 = f"{Hs[0]:.0e} s"
+    pairs = [(f"{sch} {sp}", row[f"{sch} {sp} X-X"][0], row[f"{sch} {sp} X-T"][0])
+             for sch in ("J", "GS") for sp in ("W/R", "R/S")]
+    xt_better = all(b < a for _, a, b in pairs)
+    xt_less_stable = all(max_stable(f"{sch} {sp} X-T") <= max_stable(f"{sch} {sp} X-X")
+                         for sch in ("J", "GS") for sp in ("W/R", "R/S"))
+    wr_pairs = [(f"{sch} {c}", row[f"{sch} W/R {c}"][0], row[f"{sch} R/S {c}"][0])
+                for sch in ("J", "GS") for c in ("X-X", "X-T")]
+    wr_better = all(a < b for _, a, b in wr_pairs)
+    wr_only_unstable = [f"{sch} {c} H = {h:.0e}" for sch in ("J", "GS") for c in ("X-X", "X-T")
+                        for h, bw, br in zip(Hs, bad[f"{sch} W/R {c}"], bad[f"{sch} R/S {c}"])
+                        if bw and not br]
+    growth = {lab: (v[-1] if np.isfinite(v[-1]) else np.inf) / v[0] for lab, v in row.items()}
+    rows = [
+        ("1. Gauss–Seidel gives more stable results than Jacobi",
+         f"(config, H) pairs over H = {Hs[0]:.0e}..{Hs[-1]:.0e} s with an error above "
+         f"{ABNORMAL:.0%} or diverged: Jacobi {a_j}, Gauss–Seidel {a_gs}; above {UNSTABLE:.0%} or "
+         f"diverged: Jacobi {n_j}, Gauss–Seidel {n_gs}; largest stable H, W/R X–T: J "
+         f"{max_stable('J W/R X-T'):.0e} s, GS {max_stable('GS W/R X-T'):.0e} s",
+         "yes" if a_gs < a_j and n_gs <= n_j else ("partly" if a_gs < a_j or n_gs < n_j else "no")),
+        ("2. X–T more accurate than X–X, but with more oscillations and sometimes unstable",
+         f"error at H = {h0}: " + "; ".join(f"{n}: X–X {fmt(a)}, X–T {fmt(b)}" for n, a, b in pairs)
+         + f"; largest stable H J W/R: X–X {max_stable('J W/R X-X'):.0e} s, X–T "
+         f"{max_stable('J W/R X-T'):.0e} s",
+         "yes" if xt_better and xt_less_stable else ("accuracy only" if xt_better else "no")),
+        ("3. R/S split less accurate than W/R; W/R sometimes unstable where R/S is not",
+         f"error at H = {h0}: " + "; ".join(f"{n}: W/R {fmt(a)}, R/S {fmt(b)}" for n, a, b in wr_pairs)
+         + "; W/R unstable where R/S is stable: " + (", ".join(wr_only_unstable) or "never"),
+         "yes" if wr_better and wr_only_unstable else ("accuracy only" if wr_better else "no")),
+        ("4. The error grows with the macro step, whatever the configuration",
+         "error(H max) / error(H min): " + ", ".join(
+             f"{lab} {'diverged' if not np.isfinite(g) else f'{g:.0f}x'}" for lab, g in growth.items()),
+         "yes" if all(g > 1 for g in growth.values()) else "no"),
+    ]
+    out = ["| paper's conclusion (§5) | measured here | shown |", "|---|---|---|"]
+    out += [f"| {a} | {b} | {c} |" for a, b, c in rows]
+    out.append(f"\nUnstable: diverged, or an error above {UNSTABLE:.0%} of the deflection. "
+               "Conclusion 5 (soft soil less accurate) is checked by `railcosim reproduce fig12`.")
+    out.append("\nData: " + json.dumps({lab: [None if not np.isfinite(v) else v for v in err[k]]
+                                        for k, lab in enumerate(labels)}))
+    return "\n".join(out) + "\n"
+
+
+FIGURES = {"fig8": fig8, "fig9": fig9, "fig10": fig10, "fig11": fig11}
+
+
+def reproduce_figure(name: str, out: Path, quick: bool = False, log: Log = print) -> list[str]:
+    out = Path(out) / name
+    out.mkdir(parents=True, exist_ok=True)
+    return FIGURES[name](out, quick, log)
