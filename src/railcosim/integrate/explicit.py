@@ -83,9 +83,11 @@ class CentralDifference(LinearIntegrator):
         """Advance from t to t + dt with the load ``f_next`` at t + dt."""
         half = 0.5 * self.dt
         v_half = self.v + half * self.a
-        self.x = self.x + self.dt * v_half
+        self.x += self.dt * v_half
         self.f = np.array(f_next, dtype=float)
-        self.a = self.m_inv * (self.f - self.internal_force(self.x, v_half))
-        self.v = v_half + half * self.a
+        self.a = self.f - self.internal_force(self.x, v_half)
+        self.a *= self.m_inv
+        self.v = v_half
+        self.v += half * self.a
         self.t += self.dt
         self._check()

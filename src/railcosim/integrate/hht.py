@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ctypes
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -30,6 +31,8 @@ class _PardisoCholesky:
         from pypardiso.pardiso_wrapper import PyPardisoSolver
 
         self._solver = PyPardisoSolver(mtype=2)
+        # own settings (iparm[0] = 1): METIS ordering, parallel forward/backward substitution
+        self._solver.iparm[[0, 1, 24]] = (1, 2, 1)
         U = sp.triu(A, format="csr")
         U.sort_indices()
         self._data = np.ascontiguousarray(U.data, dtype=np.float64)
@@ -78,6 +81,17 @@ def factorize(A: sp.spmatrix):
         return spla.splu(sp.csc_matrix(A)).solve
 
 
+@numba.njit(parallel=True, cache=True)
+def _damped_matvec(indptr, indices, data, x, v, beta, out):
+    """out = A (x + beta v) for CSR A, rows in parallel (one pass over A)."""
+    for i in numba.prange(len(indptr) - 1):
+        acc = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            j = indices[k]
+            acc += data[k] * (x[j] + beta * v[j])
+        out[i] = acc
+
+
 def check_finite(x: np.ndarray, t: float, name: str, quantity: str, limit: float) -> None:
     """Raise SubsystemDiverged when ``x`` has a non-finite entry or one above ``limit``."""
     peak = float(np.max(np.abs(x))) if x.size else 0.0
@@ -97,13 +111,17 @@ class LinearIntegrator:
             raise ValueError(f"dt must be > 0, got {dt!r}")
         self.C, self.K, self.dt = sp.csr_matrix(C), sp.csr_matrix(K), float(dt)
         self.rayleigh_beta, self.name, self.limit = float(rayleigh_beta), name, float(limit)
+        self.C.sum_duplicates()
+        self.K.sum_duplicates()
         n = self.K.shape[0]
-        self.t = 0.0
-        self.x, self.v, self.a, self.f = (np.zeros(n) for _ in range(4))
+        self.set_state(*(np.zeros(n) for _ in range(4)), t=0.0)
 
     def internal_force(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """C v + K x with C = C_extra + beta K: K (x + beta v) + C_extra v."""
-        return self.K @ (x + self.rayleigh_beta * v) + self.C @ v
+        K, out = self.K, np.empty_like(x)
+        _damped_matvec(K.indptr, K.indices, K.data, x, v, self.rayleigh_beta, out)
+        out += self.C @ v
+        return out
 
     def set_state(self, x, v, a, f, t: float) -> None:
         """Set displacement, velocity, acceleration and load at time ``t`` (copies)."""

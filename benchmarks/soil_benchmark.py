@@ -1,0 +1,124 @@
+"""Soil subsystem benchmark and absorbing-boundary study.
+
+    python benchmarks/soil_benchmark.py timing [--sizes 50k 100k 200k 400k]
+    python benchmarks/soil_benchmark.py absorbing
+
+``timing``: paper geometry (81 sleepers 0.6 m apart, hemisphere R = 30 m, medium soil, P1,
+symmetry) at several mesh densities, each in a fresh process: mesh + assembly, HHT
+factorisation, time per HHT step (H = 1 ms), stable-step estimate, time per explicit step,
+peak resident memory.
+
+``absorbing``: energy coming back from the boundary.  The surface displacement at r = 3 m
+under a 10 ms half-sine footing force is computed in a kernel of R = 8 m and in a reference
+kernel of R = 24 m, identical mesh size inside r < 8 m, over the window before waves reflected
+at 24 m return to the probe; the reflection is max |w_8 - w_24| / max |w_24| in %.
+"""
+from __future__ import annotations
+
+import argparse
+import json
+import resource
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+from railcosim.integrate.explicit import stable_time_step
+from railcosim.model.soil import SOIL_PRESETS, SoilSubsystem, build_model, soil_mesh
+
+# (target_frequency [Hz], track_element_size [m], size_growth) per nominal size
+SIZES = {"50k": (25.0, 0.2, 0.3), "100k": (35.0, 0.2, 0.25), "200k": (45.0, 0.125, 0.2),
+         "400k": (60.0, 0.1, 0.15)}
+SLEEPERS = (np.arange(81) - 40) * 0.6
+
+
+def _peak_memory_gib() -> float:
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 2 ** 20
+
+
+def _timed(fn, *args, **kw):
+    t0 = time.perf_counter()
+    out = fn(*args, **kw)
+    return out, time.perf_counter() - t0
+
+
+def time_one(size: str, hht_steps: int = 20, explicit_steps: int = 200) -> dict:
+    f, h, g = SIZES[size]
+    params = SOIL_PRESETS["medium"].with_(radius=30.0, target_frequency=f,
+                                          track_element_size=h, size_growth=g)
+    (mesh, footprints), t_mesh = _timed(soil_mesh, params, SLEEPERS)
+    model, t_asm = _timed(build_model, params, footprints, mesh)
+    forces = {"ballast_force": np.full(len(SLEEPERS), 20e3)}
+    row = {"size": size, "dofs": model.n_dofs, "elements": mesh.nelements,
+           "mesh_s": t_mesh, "assembly_s": t_asm}
+    soil = SoilSubsystem(params, SLEEPERS, model=model, method="hht", dt=1e-3)
+    _, row["static_s"] = _timed(soil.initialize, 0.0, forces)
+    _, row["hht_factorisation_s"] = _timed(soil._integrator, 1e-3)
+    t0 = time.perf_counter()
+    for k in range(hht_steps):
+        soil.set_inputs({"ballast_force": forces["ballast_force"] * (1 + 0.1 * np.sin(k))})
+        soil.do_step(k * 1e-3, 1e-3)
+    row["hht_step_s"] = (time.perf_counter() - t0) / hht_steps
+    del soil
+    m = model.m_lumped
+    dt, row["stable_dt_estimate_s"] = _timed(stable_time_step, m, model.C, model.K,
+                                             params.rayleigh_beta)
+    row["explicit_dt"] = dt
+    soil = SoilSubsystem(params, SLEEPERS, model=model, method="explicit", dt=dt)
+    soil.initialize(0.0, forces)
+    integ = soil._integrator(dt)
+    integ.restore(soil.save_state())
+    f_load = integ.f.copy()
+    t0 = time.perf_counter()
+    for _ in range(explicit_steps):
+        integ.step(f_load)
+    row["explicit_step_s"] = (time.perf_counter() - t0) / explicit_steps
+    row["peak_memory_gib"] = _peak_memory_gib()
+    return row
+
+
+def absorbing_study() -> dict:
+    params = SOIL_PRESETS["medium"].with_(target_frequency=50.0, rayleigh_beta=0.0,
+                                          footing_width=0.5, footing_length=1.0,
+                                          size_growth=0.3, elements_per_wavelength=8.0)
+    H, r_probe, r_small, r_big = 2.5e-4, 3.0, 8.0, 24.0
+    # waves reflected at R = 24 m are back at the probe after (2 R - r) / c_p
+    t_window = (2 * r_big - r_probe) / params.pressure_wave_speed
+    histories = {}
+    for radius in (r_small, r_big):
+        p = params.with_(radius=radius)
+        soil = SoilSubsystem(p, [0.0], probes=[("r3", 0.0, r_probe)])
+        soil.initialize(0.0, {"ballast_force": np.zeros(1)})
+        w = []
+        for k in range(int(t_window / H)):
+            t = k * H
+            force = 1e5 * np.sin(np.pi * t / 0.01) if t < 0.01 else 0.0
+            soil.set_inputs({"ballast_force": np.array([force])})
+            soil.do_step(t, H)
+            w.append(soil.probes()["r3"][0])
+        histories[radius] = np.array(w)
+    ref = histories[r_big]
+    return {"window_s": t_window, "dofs_small": None, "peak_w_ref_m": float(np.abs(ref).max()),
+            "reflection_percent": float(100 * np.abs(histories[r_small] - ref).max()
+                                        / np.abs(ref).max())}
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("study", choices=["timing", "absorbing", "one"])
+    parser.add_argument("--sizes", nargs="+", default=list(SIZES))
+    args = parser.parse_args()
+    if args.study == "one":
+        print(json.dumps(time_one(args.sizes[0])))
+    elif args.study == "timing":
+        for size in args.sizes:
+            out = subprocess.run([sys.executable, __file__, "one", "--sizes", size],
+                                 capture_output=True, text=True)
+            print(out.stdout.strip() or out.stderr.strip().splitlines()[-1], flush=True)
+    else:
+        print(json.dumps(absorbing_study()))
+
+
+if __name__ == "__main__":
+    main()
