@@ -1,7 +1,7 @@
 """Symmetric banded matrices: storage, Cholesky factorisation and compiled kernels.
 
 Storage (``b`` = half bandwidth, ``n`` = size):
-* non-zero diagonals (:func:`diagonals`) for matrix–vector products;
+* ``2w + 1`` diagonals (:func:`diagonals`) for matrix–vector products;
 * an ``L D L^T`` factor (``L`` unit lower triangular, from the Cholesky factor) kept twice,
   ``lrow[i, k] = L[i, i - k]`` (forward sweep) and ``lcol[j, k] = L[j + k, j]`` (backward
   sweep), ``k = 1..b``, so both sweeps read memory contiguously and each row depends on the
@@ -21,7 +21,7 @@ def half_bandwidth(A: sp.spmatrix) -> int:
 
 
 def cholesky_band(A: sp.spmatrix, b: int) -> tuple[np.ndarray, np.ndarray]:
-    """Cholesky factor of a symmetric positive definite banded matrix as ``(lrow, lcol)``."""
+    """``L D L^T`` factor of a symmetric positive definite matrix of half bandwidth <= ``b``."""
     A = sp.coo_matrix(A)
     n = A.shape[0]
     low = np.zeros((b + 1, n))  # LAPACK lower storage: low[i - j, j] = A[i, j]
@@ -38,18 +38,9 @@ def cholesky_band(A: sp.spmatrix, b: int) -> tuple[np.ndarray, np.ndarray]:
     return lrow, lcol
 
 
-def diagonals(A: sp.spmatrix) -> tuple[np.ndarray, np.ndarray]:
-    """Non-zero diagonals of ``A``: ``(offsets, values)`` with ``values[d, i] = A[i, i + offsets[d]]``.
-
-    The DIA layout makes the matrix–vector product a few fully vectorised passes.
-    """
+def diagonals(A: sp.spmatrix, w: int) -> np.ndarray:
+    """``2w + 1`` diagonals of ``A``: ``D[w + o, i] = A[i, i + o]`` for ``|o| <= w`` (zero-padded)."""
     A = sp.coo_matrix(A)
-    n = A.shape[0]
-    offsets = np.unique(A.col - A.row) if A.nnz else np.zeros(1, int)
-    values = np.zeros((len(offsets), n))
-    pos = np.searchsorted(offsets, A.col - A.row)
-    np.add.at(values, (pos, A.row), A.data)
-    keep = np.any(values != 0, axis=1)
-    if not keep.any():
-        keep[0] = True
-    return offsets[keep].astype(np.int64), values[keep]
+    D = np.zeros((2 * w + 1, A.shape[0]))
+    np.add.at(D, (A.col - A.row + w, A.row), A.data)
+    return D

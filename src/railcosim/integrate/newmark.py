@@ -101,8 +101,9 @@ class Newmark:
         self.atol, self.rtol, self.force_limit = float(atol), float(rtol), float(force_limit)
         s = structure
         n = s.n
-        self.b = max(half_bandwidth(s.M), half_bandwidth(s.K), half_bandwidth(s.C), 1)
-        self.mc = (*diagonals(s.M), *diagonals(s.C))
+        # half bandwidth, at least 4 (the track's): the kernel has unrolled paths for 4
+        self.b = max(half_bandwidth(s.M), half_bandwidth(s.K), half_bandwidth(s.C), 4)
+        self.mc = (diagonals(s.M, self.b), diagonals(s.C, self.b))
         self._factors: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._base: float | None = None
         self.x, self.v, self.a = np.zeros(n), np.zeros(n), np.zeros(n)
@@ -124,7 +125,7 @@ class Newmark:
         self.clock = np.zeros(3, np.int64)
         self._no_record = Record.empty(m)
         self.ctl = np.zeros(7, np.int64)
-        self.work = np.zeros((7, n))
+        self.work = np.zeros((7, n + 2 * self.b))
         self.t = 0.0
 
     # -- factorisations ----------------------------------------------------------------------

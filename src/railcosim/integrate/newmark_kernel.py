@@ -37,34 +37,85 @@ GROW_BELOW = 0.05
 NEWTON_MAXIT = 60
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=True)
 def band_solve(lrow, lcol, rhs, out):
-    """Solve ``L D L^T out = rhs`` (``out`` may be ``rhs``); the nearest term is added last."""
+    """Solve ``L D L^T out = rhs`` (``out`` may be ``rhs``).
+
+    For half bandwidth 4 the last four results stay in registers and each row depends on the
+    previous one through one multiply-add; other widths take the generic loops.
+    """
     n, bp1 = lrow.shape
     b = bp1 - 1
+    if b == 4:
+        y1 = y2 = y3 = y4 = 0.0
+        for i in range(n):
+            t = rhs[i] - lrow[i, 4] * y4 - lrow[i, 3] * y3 - lrow[i, 2] * y2
+            t = t - lrow[i, 1] * y1
+            out[i] = t
+            y4, y3, y2, y1 = y3, y2, y1, t
+        y1 = y2 = y3 = y4 = 0.0
+        for j in range(n - 1, -1, -1):
+            t = out[j] * lrow[j, 0] - lcol[j, 4] * y4 - lcol[j, 3] * y3 - lcol[j, 2] * y2
+            t = t - lcol[j, 1] * y1
+            out[j] = t
+            y4, y3, y2, y1 = y3, y2, y1, t
+        return
     for i in range(n):
-        s = rhs[i]
+        t = rhs[i]
         for k in range(min(b, i), 0, -1):
-            s -= lrow[i, k] * out[i - k]
-        out[i] = s
+            t -= lrow[i, k] * out[i - k]
+        out[i] = t
     for i in range(n):
         out[i] *= lrow[i, 0]
     for j in range(n - 1, -1, -1):
-        s = out[j]
+        t = out[j]
         for k in range(min(b, n - 1 - j), 0, -1):
-            s -= lcol[j, k] * out[j + k]
-        out[j] = s
+            t -= lcol[j, k] * out[j + k]
+        out[j] = t
 
 
 @njit(cache=True, fastmath=True)
-def dia_matvec_add(offsets, values, x, y):
-    """``y += A x`` for ``A`` given by its diagonals (``values[d, i] = A[i, i + offsets[d]]``)."""
-    n = x.shape[0]
-    for d in range(offsets.shape[0]):
-        o = offsets[d]
-        row = values[d]
-        for i in range(max(0, -o), min(n, n - o)):
-            y[i] += row[i] * x[i + o]
+def load_and_inertia(f0, f1, tau, Md, p, Cd, q, r):
+    """``r = f0 + f1 tau + M p + C q`` with ``M``, ``C`` as ``2w + 1`` diagonals.
+
+    ``Md[w + o, i] = M[i, i + o]`` for ``|o| <= w``; ``p``, ``q`` are zero-padded by ``w`` on
+    each side.  ``w = 4`` (the track's half bandwidth) has an unrolled, vectorised path.
+    """
+    n = r.shape[0]
+    w = (Md.shape[0] - 1) // 2
+    if w == 4:
+        for i in range(n):
+            r[i] = (f0[i] + f1[i] * tau
+                    + Md[0, i] * p[i] + Md[1, i] * p[i + 1] + Md[2, i] * p[i + 2]
+                    + Md[3, i] * p[i + 3] + Md[4, i] * p[i + 4] + Md[5, i] * p[i + 5]
+                    + Md[6, i] * p[i + 6] + Md[7, i] * p[i + 7] + Md[8, i] * p[i + 8]
+                    + Cd[0, i] * q[i] + Cd[1, i] * q[i + 1] + Cd[2, i] * q[i + 2]
+                    + Cd[3, i] * q[i + 3] + Cd[4, i] * q[i + 4] + Cd[5, i] * q[i + 5]
+                    + Cd[6, i] * q[i + 6] + Cd[7, i] * q[i + 7] + Cd[8, i] * q[i + 8])
+        return
+    for i in range(n):
+        acc = f0[i] + f1[i] * tau
+        for d in range(2 * w + 1):
+            acc += Md[d, i] * p[i + d] + Cd[d, i] * q[i + d]
+        r[i] = acc
+
+
+@njit(cache=True, fastmath=True)
+def subtract_columns(x, cols, w0, w1, w2, w3, w4):
+    """``x -= sum_k w_k cols[k]`` for the five cached columns of one contact (one pass)."""
+    c0, c1, c2, c3, c4 = cols[0], cols[1], cols[2], cols[3], cols[4]
+    for i in range(x.shape[0]):
+        x[i] -= w0 * c0[i] + w1 * c1[i] + w2 * c2[i] + w3 * c3[i] + w4 * c4[i]
+
+
+@njit(cache=True, fastmath=True)
+def newmark_update(x, v, a, xn, a0, a2, a3, dt, gamma):
+    """``a' = a0 (x' - x) - a2 v - a3 a``, ``v' = v + dt ((1 - gamma) a + gamma a')``, ``x = x'``."""
+    for i in range(x.shape[0]):
+        ai = a0 * (xn[i] - x[i]) - a2 * v[i] - a3 * a[i]
+        v[i] += dt * ((1.0 - gamma) * a[i] + gamma * ai)
+        a[i] = ai
+        x[i] = xn[i]
 
 
 @njit(cache=True)
@@ -177,8 +228,8 @@ def solve_contact_forces(dlin, G, Kh, hertz, f, work_J, work_R, work_dx, tol):
 
 @njit(cache=True)
 def advance(
-    # structure: M and C as diagonals (offsets, values), LDL^T factors per level, loads
-    m_off, m_val, c_off, c_val, lrow, lcol, f0, f1,
+    # structure: M and C as 2w + 1 diagonals, LDL^T factors per level, loads
+    Md, Cd, lrow, lcol, f0, f1,
     # Newmark coefficients per level: (a0..a5, dt, gamma) and beta
     coef, beta, err_mask,
     # contacts
@@ -196,18 +247,17 @@ def advance(
     """Step until ``ticks == ticks_stop`` (or the record buffer is full); return a status code.
 
     ``clock = [newton_iterations, rejected_steps, accepted_steps]`` is accumulated;
-    ``work`` is a ``(7, n)`` scratch array.
+    ``work`` is a ``(7, n + 2w)`` zeroed scratch array (``w`` as in ``Md``).
     """
     n = x.shape[0]
     m = c_wheel.shape[0]
     n_el = rail_dofs.shape[0]
-    r = work[0]
-    xn = work[1]
-    vn = work[2]
-    an = work[3]
+    b = (work.shape[1] - n) // 2
+    r = work[0, :n]
+    xn = work[1, :n]
     p = work[4]
     q = work[5]
-    unit = work[6]
+    unit = work[6, :n]
     N = np.zeros(4)
     Ns = np.zeros((m, 4))
     elem = np.zeros(m, np.int64)
@@ -236,12 +286,9 @@ def advance(
         a4, a5, dt, gamma = coef[level, 4], coef[level, 5], coef[level, 6], coef[level, 7]
         # right-hand side: loads + M p + C q
         for i in range(n):
-            p[i] = a0 * x[i] + a2 * v[i] + a3 * a[i]
-            q[i] = a1 * x[i] + a4 * v[i] + a5 * a[i]
-        for i in range(n):
-            r[i] = f0[i] + f1[i] * tau
-        dia_matvec_add(m_off, m_val, p, r)
-        dia_matvec_add(c_off, c_val, q, r)
+            p[b + i] = a0 * x[i] + a2 * v[i] + a3 * a[i]
+            q[b + i] = a1 * x[i] + a4 * v[i] + a5 * a[i]
+        load_and_inertia(f0, f1, tau, Md, p, Cd, q, r)
         # geometry of the contacts; prescribed-force contacts act as loads
         for c in range(m):
             e = contact_geometry(c, t_new, c_x0, c_speed, rail_x0, rail_L, n_el, N)
@@ -310,31 +357,22 @@ def advance(
                     if not hertz[c] or fw[c] == 0.0:
                         continue
                     fc = fw[c]
-                    if c_wheel[c] >= 0:
-                        col = cols[c, 0]
-                        for i in range(n):
-                            xn[i] -= fc * col[i]
-                    if c_rail[c]:
-                        for s in range(4):
-                            w = -fc * Ns[c, s]
-                            col = cols[c, 1 + s]
-                            for i in range(n):
-                                xn[i] -= w * col[i]
-        # Newmark update and error estimate
+                    w0 = fc if c_wheel[c] >= 0 else 0.0
+                    wr = -fc if c_rail[c] else 0.0
+                    subtract_columns(xn, cols[c], w0, wr * Ns[c, 0], wr * Ns[c, 1],
+                                     wr * Ns[c, 2], wr * Ns[c, 3])
+        # error estimate (adaptive), then the Newmark update in place
         err = 0.0
-        if newton_ok:
+        if newton_ok and adaptive:
             xmax = 0.0
             emax = 0.0
+            fac = dt * dt * (beta - 1.0 / 6.0)
             for i in range(n):
-                an[i] = a0 * (xn[i] - x[i]) - a2 * v[i] - a3 * a[i]
-                vn[i] = v[i] + dt * ((1.0 - gamma) * a[i] + gamma * an[i])
-            if adaptive:
-                fac = dt * dt * (beta - 1.0 / 6.0)
-                for i in range(n):
-                    if err_mask[i]:
-                        xmax = max(xmax, abs(xn[i]))
-                        emax = max(emax, abs(fac * (an[i] - a[i])))
-                err = emax / (atol + rtol * xmax)
+                if err_mask[i]:
+                    ai = a0 * (xn[i] - x[i]) - a2 * v[i] - a3 * a[i]
+                    xmax = max(xmax, abs(xn[i]))
+                    emax = max(emax, abs(fac * (ai - a[i])))
+            err = emax / (atol + rtol * xmax)
         if (not newton_ok) or err > 1.0:
             if adaptive and level + 1 < n_levels:
                 ctl[2] = level + 1
@@ -343,11 +381,7 @@ def advance(
                 continue
             if not newton_ok:
                 return NEWTON_FAILED
-        # accept
-        for i in range(n):
-            x[i] = xn[i]
-            v[i] = vn[i]
-            a[i] = an[i]
+        newmark_update(x, v, a, xn, a0, a2, a3, dt, gamma)
         for c in range(m):
             if hertz[c]:
                 c_force[c] = fw[c]
