@@ -1,4 +1,6 @@
 """Command line: bad case files give one clear message and exit code 2; a run writes files."""
+from pathlib import Path
+
 import pytest
 from typer.testing import CliRunner
 
@@ -58,3 +60,28 @@ def test_run_writes_result_and_plot(tmp_path):
         assert ds.attrs["completed_until"] == pytest.approx(0.21)
         assert ds["rail_deflection"].sizes["snapshot_time"] == 1
         assert ds["contact_force"].attrs["units"] == "N"
+
+
+CASES = sorted((Path(__file__).parents[1] / "src" / "railcosim" / "cases").rglob("*.toml"))
+
+
+@pytest.mark.parametrize("path", CASES, ids=[p.name for p in CASES])
+def test_shipped_cases_validate(path):
+    res = runner.invoke(app, ["check", str(path)])
+    assert res.exit_code == 0, res.output
+
+
+def test_cosim_run_and_compare(tmp_path):
+    common = ["--set", "solver.t_end=0.21", "--set", "solver.dt=1e-5", "--set", "output.dt=1e-4",
+              "--no-plot"]
+    mono, co = tmp_path / "m.nc", tmp_path / "c.nc"
+    assert runner.invoke(app, ["run", "-o", str(mono), *common]).exit_code == 0
+    res = runner.invoke(app, ["run", "paper/wheel_rigid_cosim_WR_XT_GS.toml", "-o", str(co), *common,
+                              "--set", "cosim.upper.dt_max=1e-5", "--set", "cosim.lower.dt_max=1e-5"])
+    assert res.exit_code == 0, res.output
+    with open_result(co) as ds:
+        assert "coupling_contact_force" in ds and "micro_steps_upper" in ds
+        assert int(ds["micro_steps_lower"].values[-1]) == 10  # H = 1e-4 s of 1e-5 s micro-steps
+    res = runner.invoke(app, ["compare", str(mono), str(co), "--plot", str(tmp_path / "cmp.png")])
+    assert res.exit_code == 0 and "rail_deflection" in res.output, res.output
+    assert (tmp_path / "cmp.png").stat().st_size > 10_000
