@@ -17,7 +17,7 @@ from railcosim.verification.analytic import critical_speed, moving_load_steady_s
 
 def test_moving_load_approaches_fryba_steady_state():
     """Constant load at 200 m/s (0.39 v_cr) on a finely supported rail (k = 1e7 N/m^2,
-    c = 0.3 critical): after the start transient the profile around the load is within 1.5 %
+    c = 0.3 critical): after the start transient the profile around the load is within 0.1 %
     of the peak of the steady-state solution, and clearly not the static one."""
     s_sup, k, P, v = 0.1, 1e7, 100e3, 200.0
     ms = 0.01
@@ -46,7 +46,7 @@ def test_moving_load_approaches_fryba_steady_state():
     static = moving_load_steady_state(xn[near] - xl, P, 1e-3, rail.EI, m, k, c)
     assert v / critical_speed(rail.EI, m, k) == pytest.approx(0.39, abs=0.01)
     err = np.max(np.abs(w - ref)) / ref.max()
-    assert err < 0.015
+    assert err < 1e-3
     assert np.max(np.abs(w - static)) / ref.max() > 4 * err
 
 

@@ -89,7 +89,7 @@ def test_point_load_matches_transfer_matrix_solution():
 
 
 def test_densely_supported_rail_approaches_winkler():
-    """Supports every 0.05 m (k = 1e8 N/m^2): within 0.5 % of the Winkler closed form."""
+    """Supports every 0.05 m (k = 1e8 N/m^2): within 0.05 % of the Winkler closed form."""
     spacing, k_w, P = 0.05, 1e8, 100e3
     c, system, s = track_with_force(
         "track.gravity=false", f"track.sleeper_spacing={spacing}", "track.n_sleepers=401",
@@ -101,4 +101,4 @@ def test_densely_supported_rail_approaches_winkler():
     ref = winkler_point_load(xn - 10.0, P, c.track.rail.EI, k_w)
     w = rail_w(s, x)
     near = np.abs(xn - 10.0) < 4.0
-    assert np.max(np.abs(w - ref)[near]) < 5e-3 * ref.max()
+    assert np.max(np.abs(w - ref)[near]) < 5e-4 * ref.max()
