@@ -102,3 +102,28 @@ def test_divergence_is_reported_with_time_and_quantity(tmp_path):
         assert "contact force" in ds.attrs["status_message"]
         assert ds.sizes["time"] > 1 and float(ds["time"][-1]) <= info.value.time + 1e-12
         assert np.isfinite(ds["contact_force"].values).all()
+
+
+def test_adaptive_step_error_follows_tolerance():
+    """Adaptive Newmark (dt_max = 1e-4 s) on the wheel case over 20 ms, against dt = 1e-6 s:
+    tightening atol from 1e-8 to 1e-12 m cuts the contact-force error >= 10x, with fewer steps
+    than the fixed fine run, and atol = 1e-8 m beats the fixed step dt_max."""
+    c = case("output.snapshot_times=[]")
+    system = build_system(c)
+    s = assemble(system, list(system.parts))
+    x0, f0 = static_equilibrium(s, s.load, np.zeros(1), 0.0)
+
+    def run(dt, **kw):
+        nm = Newmark(s, dt, levels=12, rtol=0.0, **kw)
+        nm.set_state(0.0, x0, 0 * x0, 0 * x0, f0)
+        nm.advance(0.02)
+        return nm.c_force[0], nm.clock.copy()
+
+    ref, _ = run(1e-6)
+    loose, clock_loose = run(1e-4, adaptive=True, atol=1e-8)
+    tight, clock_tight = run(1e-4, adaptive=True, atol=1e-12)
+    fixed, _ = run(1e-4)
+    assert abs(tight - ref) * 10 < abs(loose - ref)
+    assert clock_loose[2] < clock_tight[2] < 20_000
+    assert clock_tight[1] > 0  # some steps were rejected and halved
+    assert abs(loose - ref) < abs(fixed - ref)
