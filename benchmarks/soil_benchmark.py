@@ -8,14 +8,16 @@ symmetry) at several mesh densities, each in a fresh process: mesh + assembly, H
 factorisation, time per HHT step (H = 1 ms), stable-step estimate, time per explicit step,
 peak resident memory.
 
-``absorbing``: energy coming back from the boundary.  The surface displacement at r = 3 m
-under a 10 ms half-sine footing force is computed in a kernel of R = 8 m and in a reference
-kernel of R = 24 m, identical mesh size inside r < 8 m, over the window before waves reflected
-at 24 m return to the probe; the reflection is max |w_8 - w_24| / max |w_24| in %.
+``absorbing``: what comes back from the boundary.  The surface displacement at r = 4 m under
+a 40 ms sin^2 force pulse on a centred footing is computed in a kernel of R = 10 m and in a
+reference kernel of R = 30 m (same element sizes, no Rayleigh damping, HHT, H = 0.5 ms) over
+the window before waves reflected at 30 m return to the probe; the reflection is
+max |w_10 - w_30| / max |w_30| (and the same in the L2 norm) in %, with and without dashpots.
 """
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import resource
 import subprocess
@@ -25,7 +27,7 @@ import time
 import numpy as np
 
 from railcosim.integrate.explicit import stable_time_step
-from railcosim.model.soil import SOIL_PRESETS, SoilSubsystem, build_model, soil_mesh
+from railcosim.model.soil import SOIL_PRESETS, SoilSubsystem, build_model, soil_mesh, soil_model
 
 # (target_frequency [Hz], track_element_size [m], size_growth) per nominal size
 SIZES = {"50k": (25.0, 0.2, 0.3), "100k": (35.0, 0.2, 0.25), "200k": (45.0, 0.125, 0.2),
@@ -78,30 +80,40 @@ def time_one(size: str, hht_steps: int = 20, explicit_steps: int = 200) -> dict:
     return row
 
 
-def absorbing_study() -> dict:
-    params = SOIL_PRESETS["medium"].with_(target_frequency=50.0, rayleigh_beta=0.0,
+def _probe_history(params, radius, t_end, H, pulse, r_probe, dashpots=True):
+    p = params.with_(radius=radius)
+    model = soil_model(p, [0.0])
+    if not dashpots:
+        model = dataclasses.replace(model, C=0 * model.C)
+    soil = SoilSubsystem(p, [0.0], probes=[("probe", 0.0, r_probe)], model=model)
+    soil.initialize(0.0, {"ballast_force": np.zeros(1)})
+    w = np.empty(int(round(t_end / H)))
+    for k in range(w.size):
+        t = k * H
+        force = 1e5 * np.sin(np.pi * t / pulse) ** 2 if t < pulse else 0.0
+        soil.set_inputs({"ballast_force": np.array([force])})
+        soil.do_step(t, H)
+        w[k] = soil.probes()["probe"][0]
+    return w, model.n_dofs
+
+
+def absorbing_study(r_small: float = 10.0, r_big: float = 30.0, r_probe: float = 4.0) -> dict:
+    """Reflection from the R = r_small boundary, measured against an R = r_big kernel."""
+    params = SOIL_PRESETS["medium"].with_(target_frequency=40.0, rayleigh_beta=0.0,
                                           footing_width=0.5, footing_length=1.0,
-                                          size_growth=0.3, elements_per_wavelength=8.0)
-    H, r_probe, r_small, r_big = 2.5e-4, 3.0, 8.0, 24.0
-    # waves reflected at R = 24 m are back at the probe after (2 R - r) / c_p
-    t_window = (2 * r_big - r_probe) / params.pressure_wave_speed
-    histories = {}
-    for radius in (r_small, r_big):
-        p = params.with_(radius=radius)
-        soil = SoilSubsystem(p, [0.0], probes=[("r3", 0.0, r_probe)])
-        soil.initialize(0.0, {"ballast_force": np.zeros(1)})
-        w = []
-        for k in range(int(t_window / H)):
-            t = k * H
-            force = 1e5 * np.sin(np.pi * t / 0.01) if t < 0.01 else 0.0
-            soil.set_inputs({"ballast_force": np.array([force])})
-            soil.do_step(t, H)
-            w.append(soil.probes()["r3"][0])
-        histories[radius] = np.array(w)
-    ref = histories[r_big]
-    return {"window_s": t_window, "dofs_small": None, "peak_w_ref_m": float(np.abs(ref).max()),
-            "reflection_percent": float(100 * np.abs(histories[r_small] - ref).max()
-                                        / np.abs(ref).max())}
+                                          size_growth=0.3, elements_per_wavelength=6.0)
+    H, pulse = 5e-4, 0.04  # sin^2 pulse of 40 ms: content below about 50 Hz
+    # waves reflected at r_big come back to the probe after (2 r_big - r_probe) / c_p
+    t_end = (2 * r_big - r_probe) / params.pressure_wave_speed
+    ref, n_big = _probe_history(params, r_big, t_end, H, pulse, r_probe)
+    row = {"window_s": t_end, "dofs_big": n_big, "peak_w_ref_m": float(np.abs(ref).max())}
+    for label, dashpots in (("dashpots", True), ("no_dashpots", False)):
+        w, row["dofs_small"] = _probe_history(params, r_small, t_end, H, pulse, r_probe, dashpots)
+        row[f"peak_reflection_percent_{label}"] = float(100 * np.abs(w - ref).max()
+                                                        / np.abs(ref).max())
+        row[f"rms_reflection_percent_{label}"] = float(100 * np.linalg.norm(w - ref)
+                                                       / np.linalg.norm(ref))
+    return row
 
 
 def main() -> None:

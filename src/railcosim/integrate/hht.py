@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import ctypes
 
-import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -73,23 +72,17 @@ class _PardisoCholesky:
 def factorize(A: sp.spmatrix):
     """Factorise a sparse symmetric positive definite ``A`` once; returns ``solve(b)``.
 
-    MKL PARDISO (pypardiso) when available, else SuperLU (``scipy.sparse.linalg.splu``).
+    MKL PARDISO (pypardiso) when available, else CHOLMOD (scikit-sparse), else SuperLU.
     """
     try:
         return _PardisoCholesky(A)
     except ImportError:
+        pass
+    try:
+        from sksparse.cholmod import cholesky
+    except ImportError:
         return spla.splu(sp.csc_matrix(A)).solve
-
-
-@numba.njit(parallel=True, cache=True)
-def _damped_matvec(indptr, indices, data, x, v, beta, out):
-    """out = A (x + beta v) for CSR A, rows in parallel (one pass over A)."""
-    for i in numba.prange(len(indptr) - 1):
-        acc = 0.0
-        for k in range(indptr[i], indptr[i + 1]):
-            j = indices[k]
-            acc += data[k] * (x[j] + beta * v[j])
-        out[i] = acc
+    return cholesky(sp.csc_matrix(A))
 
 
 def check_finite(x: np.ndarray, t: float, name: str, quantity: str, limit: float) -> None:
@@ -113,14 +106,15 @@ class LinearIntegrator:
         self.rayleigh_beta, self.name, self.limit = float(rayleigh_beta), name, float(limit)
         self.C.sum_duplicates()
         self.K.sum_duplicates()
+        self._c_rows = np.flatnonzero(np.diff(self.C.indptr))  # boundary dashpots: few rows
+        self._c_sub = self.C[self._c_rows]
         n = self.K.shape[0]
         self.set_state(*(np.zeros(n) for _ in range(4)), t=0.0)
 
     def internal_force(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """C v + K x with C = C_extra + beta K: K (x + beta v) + C_extra v."""
-        K, out = self.K, np.empty_like(x)
-        _damped_matvec(K.indptr, K.indices, K.data, x, v, self.rayleigh_beta, out)
-        out += self.C @ v
+        out = self.K @ (x + self.rayleigh_beta * v)
+        out[self._c_rows] += self._c_sub @ v
         return out
 
     def set_state(self, x, v, a, f, t: float) -> None:
