@@ -175,3 +175,40 @@ class Master:
     def coupling_values(self) -> dict[str, np.ndarray]:
         """The inputs each subsystem holds for the next macro step (``name -> array``)."""
         return {k: v.copy() for inp in self._inputs for k, v in inp.items()}
+
+
+class OneWay(Master):
+    """One-way coupling, the *two-step model*: the first subsystem never hears back.
+
+    Each macro step the first subsystem steps with its inputs at their initial values (for the
+    vehicle/track: footings held at rest, i.e. the rigid foundation), then the second steps with
+    the first's outputs interpolated linearly between ``t`` and ``t + H``.
+    """
+
+    def __init__(self, subsystems: list[Subsystem], config: str = ""):
+        super().__init__(subsystems, "gauss_seidel", "held", config)
+
+    def step(self, H: float) -> MacroReport:
+        t, (first, second) = self.t, self.subs
+        rep = MacroReport(t + H)
+        old = {k: v.copy() for k, v in self._inputs[1].items()}
+        try:
+            rep.reports.append(first.do_step(t, H))
+            self._check(self._pass(0), first.name)
+            new = self._inputs[1]
+            second.set_inputs(old, {k: (new[k] - old[k]) / H for k in new})
+            rep.reports.append(second.do_step(t, H))
+        except SubsystemDiverged as exc:
+            raise CoSimulationDiverged(exc, self.config) from exc
+        self.t = t + H
+        return rep
+
+    def initialize(self, t0: float, guess=None, states=None, tol: float = 1e-11,
+                   maxit: int = 500) -> int:
+        """Statics in sequence: the first under its initial inputs, the second under its outputs."""
+        self.t = float(t0)
+        self._inputs = [dict(g) for g in guess]
+        self.subs[0].initialize(t0, self._inputs[0])
+        self._pass(0)
+        self.subs[1].initialize(t0, self._inputs[1])
+        return 1

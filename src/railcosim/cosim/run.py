@@ -5,12 +5,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..integrate.newmark import contact_vector, static_equilibrium
+from ..integrate.newmark import contact_vector
 from ..io.recorder import SystemRecorder
 from ..io.results import ResultWriter
-from ..model.assembly import assemble
 from ..model.build import build_system
-from ..reference.monolithic import Progress, run_attrs
+from ..reference.monolithic import Progress, monolithic_static, run_attrs
 from .master import CoSimulationDiverged, Master
 from .split import make_split
 from .structural import StructuralSubsystem
@@ -45,8 +44,7 @@ def structural_subsystems(case, system=None) -> tuple[list[StructuralSubsystem],
 
 def monolithic_start(system, subs) -> tuple[list[dict[str, np.ndarray]], list[np.ndarray]]:
     """Coupling inputs and subsystem states from the monolithic static equilibrium."""
-    s = assemble(system, list(system.parts))
-    x, f = static_equilibrium(s, s.load, np.zeros(len(s.contacts)), 0.0)
+    s, x, f = monolithic_static(system)
     index = {lab: i for i, lab in enumerate(s.labels)}
     states = [x[[index[lab] for lab in sub.labels()]] for sub in subs]
     guess = []
@@ -84,16 +82,25 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
     c = case.cosim
     subs, system = structural_subsystems(case)
-    upper, lower = subs
-    order = [upper, lower] if (c.scheme == "jacobi" or c.first == "upper") else [lower, upper]
-    label = config_label(case)
-    master = Master(order, c.scheme, c.feedthrough, label)
+    order = subs if (c.scheme == "jacobi" or c.first == "upper") else subs[::-1]
+    master = Master(order, c.scheme, c.feedthrough, config_label(case))
     guess, states = monolithic_start(system, order)
     n_iter = master.initialize(0.0, guess, states)
+    return drive(case, out, system, master, *subs, progress, static_start_iterations=n_iter)
+
+
+def drive(case, out: str | Path, system, master: Master, upper, lower,
+          progress: Progress | None = None, soil_probes: list[str] | None = None,
+          **attrs) -> Path:
+    """Macro-step an initialised ``master`` to ``solver.t_end``, recording as it goes.
+
+    ``upper`` holds the vehicle (and the rail and sleepers unless ``lower`` does);
+    ``soil_probes`` names the ``lower.probes()`` recorded as ``soil_displacement``.
+    """
+    c = case.cosim
+    label = master.config
     H, t_end = c.macro_step, case.solver.t_end
-    n_macro = int(round(t_end / H))
-    if abs(n_macro * H - t_end) > 1e-9 * t_end:
-        n_macro = int(np.ceil(t_end / H - 1e-9))
+    n_macro = int(np.ceil(t_end / H - 1e-9))
     every = max(int(round(case.output.dt / H)), 1)
     snap_steps = {int(round(ts / H)): ts for ts in case.output.snapshot_times}
     group = make_split(c.split, c.coupling).group
@@ -103,13 +110,13 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
                                                    ("m/s" if k.endswith(".v") else "m"),
                                                    f"coupling variable {k} (held input)")
              for k in coupling_names}
-    for who in ("upper", "lower"):
+    for who in [s.name for s in master.subs]:
         extra[f"micro_steps_{who}"] = ((), "1", f"micro-steps of the {who} subsystem in the macro step")
         extra[f"newton_iterations_{who}"] = ((), "1", f"contact Newton iterations ({who})")
     flush_rows = case.output.flush_rows
-    attrs = run_attrs(case, method="cosim", cosim=label, static_start_iterations=n_iter)
+    attrs = run_attrs(case, method=case.solver.method, cosim=label, **attrs)
     with ResultWriter(out, attrs, flush_rows) as w:
-        rec = SystemRecorder(w, system, extra)
+        rec = SystemRecorder(w, system, extra, soil_probes)
         buf: dict[str, list] = {}
         kh = case.contact.hertz_constant
 
@@ -118,15 +125,17 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
             row = {"t": t, "contact_force": pr.get("contact_force"),
                    "contact_compression": pr.get("contact_compression"),
                    "vehicle": pr["vehicle"], "sleepers": pr["sleepers"]}
-            if row["contact_force"] is None:  # the track holds the contact (T-X)
-                row["contact_force"] = master.coupling_values()["contact.force"]
-                row["contact_compression"] = (row["contact_force"] / kh) ** (2 / 3)
             cv = master.coupling_values()
+            if row["contact_force"] is None:  # the track holds the contact (T-X)
+                row["contact_force"] = cv["contact.force"]
+                row["contact_compression"] = (row["contact_force"] / kh) ** (2 / 3)
             for k in coupling_names:
                 row[f"coupling_{k.replace('.', '_')}"] = cv[k]
-            for who, r in zip([s.name for s in order], reports or [None, None]):
+            for who, r in zip([s.name for s in master.subs], reports or [None, None]):
                 row[f"micro_steps_{who}"] = r.micro_steps if r else 0
                 row[f"newton_iterations_{who}"] = r.newton_iterations if r else 0
+            if soil_probes:
+                row["soil_displacement"] = np.concatenate([pr[p] for p in soil_probes])
             for k, v in row.items():
                 buf.setdefault(k, []).append(v)
             if len(buf["t"]) >= flush_rows:

@@ -47,9 +47,41 @@ class Motion(Params):
 
 
 class Foundation(Params):
-    """Rigid foundation (ballast to a fixed ground) or a 3D finite-element soil."""
+    """Rigid foundation (ballast to a fixed ground) or a 3D finite-element soil (paper §2.1).
+
+    With ``type = "soil"`` the ballast of each sleeper rests on a rigid footing on a homogeneous
+    elastic hemisphere with an absorbing boundary; ``soil`` picks a preset Young's modulus
+    (soft 10 MPa, medium 155 MPa, stiff 750 MPa) that ``young_modulus`` overrides.
+    """
 
     type: Literal["rigid", "soil"] = "rigid"
+    soil: Literal["soft", "medium", "stiff"] = Field("medium", description="preset soil")
+    young_modulus: float | None = Field(None, gt=0, description="E [Pa]; none: the preset's")
+    poisson_ratio: float = Field(0.25, ge=0, lt=0.5, description="nu [-]")
+    density: float = Field(1540.0, gt=0, description="rho [kg/m^3]")
+    rayleigh_beta: float = Field(4e-4, ge=0, lt=1, description="C = beta K [s]")
+    radius: float = Field(30.0, gt=0, description="radius of the hemispherical kernel [m]")
+    target_frequency: float = Field(40.0, gt=0, description="highest frequency meshed [Hz]")
+    elements_per_wavelength: float = Field(6.0, gt=0, description="per shear wavelength [-]")
+    element_order: Literal[1, 2] = Field(1, description="linear (1) or quadratic (2) tetrahedra")
+    symmetry: bool = Field(True, description="half model, symmetry plane on the track axis")
+    footing_length: float = Field(2.6, gt=0, description="sleeper length across the track [m]")
+    footing_width: float = Field(0.25, gt=0, description="sleeper width along the track [m]")
+    method: Literal["hht", "explicit"] = Field("hht", description="soil time integration")
+    dt: float | None = Field(None, gt=0, description="soil step [s]; none: the macro step")
+    snapshot_times: list[float] = Field([], description="surface VTU snapshots (ParaView) [s]")
+
+    def soil_params(self):
+        """The :class:`~railcosim.model.soil.SoilParams` of this foundation."""
+        from ..model.soil import SOIL_PRESETS
+        base = SOIL_PRESETS[self.soil]
+        return base.with_(
+            young_modulus=self.young_modulus or base.young_modulus, poisson_ratio=self.poisson_ratio,
+            density=self.density, rayleigh_beta=self.rayleigh_beta, radius=self.radius,
+            target_frequency=self.target_frequency,
+            elements_per_wavelength=self.elements_per_wavelength, element_order=self.element_order,
+            symmetry=self.symmetry, footing_length=self.footing_length,
+            footing_width=self.footing_width)
 
 
 class Solver(Params):
@@ -147,13 +179,28 @@ class Case(Params):
             if c.macro_step > s.t_end:
                 errors.append(f"cosim.macro_step: {c.macro_step:g} s is larger than "
                               f"solver.t_end = {s.t_end:g} s")
+            if c.split == "sleeper_soil" and c.coupling != "X-T":
+                errors.append("cosim.coupling: the soil receives the ballast forces: 'X-T' "
+                              "(allowed with split 'sleeper_soil')")
             if c.split == "sleeper_soil" and self.foundation.type != "soil":
                 errors.append("cosim.split: 'sleeper_soil' needs foundation.type = 'soil'")
             if c.split != "sleeper_soil" and self.foundation.type == "soil":
                 errors.append("cosim.split: with a soil foundation the split is 'sleeper_soil'")
-        if self.foundation.type == "soil" and s.method == "monolithic":
-            errors.append("solver.method: 'monolithic' is available on the rigid foundation "
-                          "(foundation.type = 'rigid')")
+        if self.foundation.type == "soil":
+            if s.method == "monolithic":
+                errors.append("solver.method: 'monolithic' is available on the rigid foundation "
+                              "(foundation.type = 'rigid'); use 'cosim' or 'two_step'")
+            half = self.track.length / 2
+            if half >= self.foundation.radius:
+                errors.append(f"foundation.radius: {self.foundation.radius:g} m must exceed half "
+                              f"the track length ({half:g} m)")
+            if s.method == "two_step" or s.method == "cosim":
+                try:
+                    self.foundation.soil_params()
+                except ValueError as exc:
+                    errors.append(f"foundation: {exc}")
+        elif s.method == "two_step":
+            errors.append("solver.method: 'two_step' needs foundation.type = 'soil'")
         if errors:
             raise ValueError("\n".join(errors))
         return self

@@ -2,6 +2,7 @@
 
 Series (``time``): ``contact_force`` (N, compression positive), ``contact_compression`` (m),
 ``wheel_displacement`` (m), ``vehicle_displacement`` (m or rad), ``sleeper_displacement`` (m).
+With a soil: ``soil_displacement(time, probe)`` (m, down).
 Snapshots (``snapshot_time``): ``rail_deflection(x)`` at the rail nodes and
 ``sleeper_deflection(sleeper)``.  Displacements are positive downward from the unloaded geometry.
 """
@@ -16,7 +17,8 @@ from .results import ResultWriter
 class SystemRecorder:
     """Declares the standard variables of ``system`` in ``writer`` and writes them."""
 
-    def __init__(self, writer: ResultWriter, system: System, extra: dict | None = None):
+    def __init__(self, writer: ResultWriter, system: System, extra: dict | None = None,
+                 soil_probes: list[str] | None = None):
         self.w = writer
         veh = system.parts["vehicle"]
         self.wheel_dofs = np.array([c.wheel.dofs[0] for c in system.contacts])
@@ -35,6 +37,10 @@ class SystemRecorder:
                           "vehicle DOFs", positive="down (pitch: nose down)")
         writer.add_series("sleeper_displacement", ("sleeper",), "m", "sleeper displacement",
                           positive="down")
+        if soil_probes:
+            writer.add_coordinate("probe", np.array(soil_probes), "1", "soil surface point")
+            writer.add_series("soil_displacement", ("probe",), "m",
+                              "vertical soil displacement at the probe points", positive="down")
         for name, (dims, units, long_name) in (extra or {}).items():
             writer.add_series(name, dims, units, long_name)
         writer.add_snapshot("rail_deflection", ("x",), "m", "rail deflection along the track")

@@ -49,8 +49,12 @@ def sleeper_part(track: TrackParams, name: str = "sleepers") -> Part:
     )
 
 
-def add_track(system: System, track: TrackParams) -> None:
-    """Add rail, sleepers, railpads (rail/sleeper) and ballast (sleeper/ground) to ``system``."""
+def add_track(system: System, track: TrackParams, foundation: str | None = None) -> None:
+    """Add rail, sleepers, railpads (rail/sleeper) and ballast to ``system``.
+
+    The ballast joins sleeper ``i`` to the rigid ground (``foundation=None``) or to DOF ``i``
+    (the footing under sleeper ``i``) of an external part named ``foundation`` (the soil).
+    """
     rail, geometry = rail_part(track)
     system.add_part(rail)
     system.rails[rail.name] = geometry
@@ -61,5 +65,6 @@ def add_track(system: System, track: TrackParams) -> None:
             "railpad", i, Tip("rail", (2 * node,), (1.0,)), Tip("sleepers", (i,), (1.0,)),
             track.railpad_stiffness, track.railpad_damping))
         system.springs.append(SpringDamper(
-            "ballast", i, Tip("sleepers", (i,), (1.0,)), GROUND,
+            "ballast", i, Tip("sleepers", (i,), (1.0,)),
+            GROUND if foundation is None else Tip(foundation, (i,), (1.0,)),
             track.ballast_stiffness, track.ballast_damping))

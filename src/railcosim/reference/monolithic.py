@@ -36,12 +36,18 @@ def run_attrs(case, **extra) -> dict:
     return {"title": case.title, "case": case.model_dump(mode="json"), **extra}
 
 
+def monolithic_static(system) -> tuple[Structure, np.ndarray, np.ndarray]:
+    """The assembled whole ``system``, its static displacements and contact forces at t = 0."""
+    s = assemble(system, list(system.parts))
+    x0, f0 = static_equilibrium(s, s.load, np.zeros(len(s.contacts)), 0.0)
+    return s, x0, f0
+
+
 def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Integrate ``case`` monolithically, writing results to ``out`` incrementally."""
     system = build_system(case)
-    s = assemble(system, list(system.parts))
+    s, x0, f0 = monolithic_static(system)
     m = len(s.contacts)
-    x0, f0 = static_equilibrium(s, s.load, np.zeros(m), 0.0)
     integ = integrator_for(case, s, case.solver.dt, case.solver.adaptive, f0)
     integ.set_state(0.0, x0, np.zeros(s.n), np.zeros(s.n), f0)
     integ.c_delta[:] = (f0 / integ.c_K) ** (2 / 3)

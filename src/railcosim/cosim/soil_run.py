@@ -1,0 +1,85 @@
+"""Vehicle/track co-simulated with the 3D soil (sleeper/soil split), and the two-step model.
+
+The upper subsystem is the whole vehicle/track (the ballast elements are held there, role X:
+they receive the footing displacement and velocity); the soil receives the ballast forces
+(role T) at the footings' reference points and returns their motion (paper §2.2, §4.2).
+The two-step model (:class:`~railcosim.cosim.master.OneWay`) runs the same upper subsystem on
+footings held at rest — the rigid foundation — and forces the soil with its ballast forces.
+"""
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from ..model.build import build_system
+from ..model.soil import SoilSubsystem, default_probes
+from ..reference.monolithic import Progress, monolithic_static
+from .master import Master, OneWay
+from .rename import Renamed
+from .run import config_label, drive, monolithic_start
+from .structural import StructuralSubsystem
+
+SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast.b.x",
+              "footing_velocity": "ballast.b.v"}
+
+
+def sleeper_positions(case) -> np.ndarray:
+    """Sleeper x in the soil's frame (hemisphere centred at the middle of the track) [m]."""
+    t = case.track
+    return np.arange(t.n_sleepers) * t.sleeper_spacing - t.length / 2
+
+
+def soil_subsystem(case, out: str | Path, model=None) -> tuple[Renamed, list[str]]:
+    """The soil subsystem of ``case`` (names of its probes); snapshots next to ``out``."""
+    f = case.foundation
+    x = sleeper_positions(case)
+    probes = default_probes(x)
+    snap_dir = str(Path(out).with_suffix("")) + "_soil" if f.snapshot_times else None
+    soil = SoilSubsystem(f.soil_params(), x, probes, method=f.method, dt=f.dt,
+                         snapshot_times=f.snapshot_times, snapshot_dir=snap_dir, model=model)
+    return Renamed(soil, SOIL_NAMES), [p[0] for p in probes]
+
+
+def track_subsystem(case, system) -> StructuralSubsystem:
+    sv, up = case.solver, case.cosim.upper
+    static_f = case.vehicle.wheel_load if case.vehicle.type == "halfcar" else case.vehicle.mass * 9.81
+    return StructuralSubsystem(
+        "upper", system, ("vehicle", "rail", "sleepers"), "ballast", "X", "T",
+        dt_max=up.dt_max or sv.dt, adaptive=sv.adaptive if up.adaptive is None else up.adaptive,
+        levels=sv.levels, atol=sv.atol, rtol=sv.rtol, force_limit=sv.force_limit_factor * static_f)
+
+
+def _start(case) -> list[dict[str, np.ndarray]]:
+    """Inputs of the rigid-foundation static state: footings at rest, its ballast forces."""
+    s, x, _ = monolithic_static(build_system(case))
+    n = case.track.n_sleepers
+    forces = case.track.ballast_stiffness * x[s.dofs("sleepers")]
+    return [{"ballast.b.x": np.zeros(n), "ballast.b.v": np.zeros(n)}, {"ballast.force": forces}]
+
+
+def run_soil_cosim(case, out: str | Path, progress: Progress | None = None, model=None) -> Path:
+    """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
+    c = case.cosim
+    system = build_system(case, foundation="soil")
+    upper = track_subsystem(case, system)
+    lower, probes = soil_subsystem(case, out, model)
+    guess = _start(case)
+    if c.scheme == "gauss_seidel" and c.first == "lower":
+        master, guess = Master([lower, upper], c.scheme, c.feedthrough, config_label(case)), guess[::-1]
+    else:
+        master = Master([upper, lower], c.scheme, c.feedthrough, config_label(case))
+    n_iter = master.initialize(0.0, guess)
+    return drive(case, out, system, master, upper, lower, progress, probes,
+                 static_start_iterations=n_iter, soil_dofs=lower.sub.model.n_dofs)
+
+
+def run_two_step(case, out: str | Path, progress: Progress | None = None, model=None) -> Path:
+    """Step 1: vehicle/track on the rigid foundation; step 2: the soil under its ballast forces."""
+    system = build_system(case, foundation="soil")
+    upper = track_subsystem(case, system)
+    lower, probes = soil_subsystem(case, out, model)
+    master = OneWay([upper, lower], f"two-step, H = {case.cosim.macro_step:g} s")
+    master.initialize(0.0, _start(case))
+    return drive(case, out, system, master, upper, lower, progress, probes,
+                 soil_dofs=lower.sub.model.n_dofs)
