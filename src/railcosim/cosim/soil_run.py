@@ -37,7 +37,8 @@ def soil_subsystem(case, out: str | Path, model=None) -> tuple[Renamed, list[str
     probes = default_probes(x)
     snap_dir = str(Path(out).with_suffix("")) + "_soil" if f.snapshot_times else None
     soil = SoilSubsystem(f.soil_params(), x, probes, method=f.method, dt=f.dt,
-                         snapshot_times=f.snapshot_times, snapshot_dir=snap_dir, model=model)
+                         snapshot_times=f.snapshot_times, snapshot_dir=snap_dir, model=model,
+                         alpha=f.hht_alpha)
     return Renamed(soil, SOIL_NAMES), [p[0] for p in probes]
 
 

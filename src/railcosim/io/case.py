@@ -68,6 +68,7 @@ class Foundation(Params):
     footing_length: float = Field(2.6, gt=0, description="sleeper length across the track [m]")
     footing_width: float = Field(0.25, gt=0, description="sleeper width along the track [m]")
     method: Literal["hht", "explicit"] = Field("hht", description="soil time integration")
+    hht_alpha: float = Field(-0.05, ge=-1 / 3, le=0, description="HHT alpha (0: Newmark) [-]")
     dt: float | None = Field(None, gt=0, description="soil step [s]; none: the macro step")
     snapshot_times: list[float] = Field([], description="surface VTU snapshots (ParaView) [s]")
 

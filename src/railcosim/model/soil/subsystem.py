@@ -126,16 +126,18 @@ class SoilSubsystem(Subsystem):
     dt : float or None
         Own step [s]; None: the macro step H (hht) or the stable step (explicit).  A step that
         does not divide H is reduced to H / ceil(H / dt).
+    alpha : float
+        HHT-alpha parameter (the paper's -0.05; 0 gives Newmark's average acceleration).
     snapshot_times, snapshot_dir :
         Write the surface (VTU + ``surface.pvd``) at the first step reaching each time [s].
     """
 
     def __init__(self, params: SoilParams, sleeper_x, probes=None, method: str = "hht",
                  dt: float | None = None, snapshot_times=(), snapshot_dir: str | None = None,
-                 name: str = "soil", model: SoilModel | None = None):
+                 name: str = "soil", model: SoilModel | None = None, alpha: float = -0.05):
         if method not in ("hht", "explicit"):
             raise ValueError(f"method must be 'hht' or 'explicit', got {method!r}")
-        self.name, self.method, self.dt = name, method, dt
+        self.name, self.method, self.dt, self.alpha = name, method, dt, float(alpha)
         self.sleeper_x = np.asarray(sleeper_x, float)
         n = len(self.sleeper_x)
         self.inputs = {"ballast_force": n}
@@ -159,8 +161,8 @@ class SoilSubsystem(Subsystem):
             m = self.model
             beta = m.params.rayleigh_beta
             if self.method == "hht":
-                integ = HHTAlpha(m.M, m.C, m.K, dt, rayleigh_beta=beta, name=self.name,
-                                 limit=m.params.radius)
+                integ = HHTAlpha(m.M, m.C, m.K, dt, alpha=self.alpha, rayleigh_beta=beta,
+                                 name=self.name, limit=m.params.radius)
             else:
                 integ = CentralDifference(m.m_lumped, m.C, m.K, dt, rayleigh_beta=beta,
                                           name=self.name, limit=m.params.radius)

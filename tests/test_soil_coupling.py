@@ -1,0 +1,74 @@
+"""Vehicle/track/soil: co-simulation (sleeper/soil split) approaches the monolithic solution.
+
+A short track (21 sleepers) on a small soil mesh (radius 12 m, ~12k DOFs); the monolithic
+vehicle/track/soil reference uses Newmark on the whole sparse system, the co-simulation the
+banded Newmark for the track and HHT with alpha = 0 (= Newmark) for the soil, all at
+dt = 0.2 ms, so that the difference comes from the coupling alone.
+"""
+import numpy as np
+import pytest
+from helpers import case
+
+from railcosim.cosim.master import Master, OneWay
+from railcosim.cosim.rename import Renamed
+from railcosim.cosim.soil_run import SOIL_NAMES, _start, sleeper_positions, track_subsystem
+from railcosim.model.build import build_system
+from railcosim.model.soil import SoilSubsystem, soil_model
+from railcosim.reference.monolithic_soil import run_track_soil
+
+DT, T = 2e-4, 0.04
+BASE = ("track.n_sleepers=21", "motion.reference_time=0", "motion.reference_position=4.0",
+        f"solver.t_end={T}", "output.snapshot_times=[]", "output.dt=1e-3",
+        "foundation.type='soil'", "foundation.radius=12", "foundation.target_frequency=15",
+        "foundation.hht_alpha=0", f"solver.dt={DT}", f"foundation.dt={DT}",
+        "solver.method='cosim'", "cosim.split='sleeper_soil'", "cosim.coupling='X-T'")
+
+
+@pytest.fixture(scope="module")
+def setup():
+    c = case(*BASE)
+    x = sleeper_positions(c)
+    model = soil_model(c.foundation.soil_params(), x)
+    probes = [("under", float(x[10]), 0.0)]
+    return c, x, model, probes, run_track_soil(c, model, probes, DT, T)
+
+
+def cosim(setup, H, scheme, one_way=False):
+    c0, x, model, probes, _ = setup
+    c = case(*BASE, f"cosim.macro_step={H}", f"cosim.scheme='{scheme}'")
+    up = track_subsystem(c, build_system(c, foundation="soil"))
+    soil = Renamed(SoilSubsystem(c.foundation.soil_params(), x, probes, dt=DT, model=model,
+                                 alpha=0.0), SOIL_NAMES)
+    master = OneWay([up, soil]) if one_way else Master([up, soil], scheme, "exchange")
+    master.initialize(0.0, _start(c))
+    w = [soil.probes()["under"][0]]
+    for _ in range(int(round(T / H))):
+        master.step(H)
+        w.append(soil.probes()["under"][0])
+    return np.array(w)
+
+
+def soil_error(setup, w, H):
+    ref = setup[4]["soil_displacement"][:: int(round(H / DT)), 0]
+    return np.max(np.abs(w - ref)) / np.max(np.abs(ref))
+
+
+def test_static_start_matches_monolithic(setup):
+    w = cosim(setup, DT, "gauss_seidel")
+    ref = setup[4]["soil_displacement"][0, 0]
+    assert w[0] == pytest.approx(ref, rel=1e-6)
+
+
+@pytest.mark.parametrize("scheme", ["gauss_seidel", "jacobi"])
+def test_cosim_converges_to_monolithic_track_soil(setup, scheme):
+    errs = [soil_error(setup, cosim(setup, H, scheme), H) for H in (DT, 2 * DT, 4 * DT)]
+    assert errs[0] < errs[1] < errs[2], errs
+    assert errs[0] < 0.02
+
+
+def test_two_step_differs_from_coupled_solution(setup):
+    """The two-step model neglects the soil's feedback: on this soft-ish medium soil its error is
+    larger than the Gauss–Seidel co-simulation's at the same H."""
+    e_ts = soil_error(setup, cosim(setup, DT, "gauss_seidel", one_way=True), DT)
+    e_gs = soil_error(setup, cosim(setup, DT, "gauss_seidel"), DT)
+    assert e_ts > 2 * e_gs
