@@ -133,13 +133,14 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
 @app.command()
 def reproduce(figure: str = typer.Argument(..., help="fig8 | fig9 | fig10 | fig11 | ..."),
               out: Path = typer.Option(Path("reproduce"), "--out", help="output folder"),
-              quick: bool = typer.Option(False, "--quick", help="coarser, faster version")):
+              quick: bool = typer.Option(False, "--quick", help="coarser, faster version"),
+              fine: bool = typer.Option(False, "--fine", help="soil figures: the paper's size")):
     """Regenerate a figure of the paper (PNG + the netCDF data behind it)."""
     from .reproduce import FIGURES, reproduce_figure
     if figure not in FIGURES:
         err_console.print(f"[red]error[/red] figure: unknown {figure!r}; one of {sorted(FIGURES)}")
         raise typer.Exit(2)
-    for line in reproduce_figure(figure, out, quick=quick, log=console.print):
+    for line in reproduce_figure(figure, out, quick=quick, log=console.print, fine=fine):
         console.print(line, highlight=False)
 
 

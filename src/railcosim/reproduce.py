@@ -8,6 +8,13 @@
   also writes ``conclusions.md``, the paper's conclusions checked on these results;
 * fig11 — rail vs sleeper deflection error, R/S split, Jacobi, H = 1e-4 s, X–X vs X–T.
 
+§4.2 (3D soil, H = 1e-3 s; the runs are shared, under ``out/soil``):
+
+* fig12 — soil displacement under sleeper 20, soft / medium / stiff, Jacobi vs Gauss–Seidel vs
+  two-step;
+* fig13 — the same point, single wheel vs half-car, Gauss–Seidel vs two-step;
+* fig14 — the wheel motion of both vehicles, Gauss–Seidel vs two-step.
+
 Paper runs use the micro-step 1e-6 s of the paper's monolithic reference; ``--quick`` uses
 1e-5 s (and the macro steps from 1e-5 s), enough to show the same trends in a minute or two.
 X–T runs use ``feedthrough = "held"`` (the reading of the paper's Fig. 5 that reproduces its
@@ -32,17 +39,39 @@ Log = Callable[[str], None]
 class Job:
     name: str
     overrides: tuple[str, ...]
+    case: str = CASE
+
+
+def _done(path: Path, case) -> str | None:
+    """Status of an earlier run of the same case at ``path`` (None: run it)."""
+    if not path.exists():
+        return None
+    from .io.results import open_result
+    try:
+        with open_result(path) as ds:
+            same = ds.attrs.get("case") == case.model_dump(mode="json")
+            status, msg = ds.attrs.get("status"), ds.attrs.get("status_message", "")
+    except (OSError, ValueError):
+        return None
+    if same and status == "completed":
+        return "completed (earlier run)"
+    if same and status == "diverged":
+        return f"diverged (earlier run): {msg}"
+    return None
 
 
 def _run(job: Job, out_dir: str) -> tuple[str, str, str]:
-    """Run one case in a worker; returns (name, path, status message)."""
+    """Run one case in a worker (or reuse a finished run of the same case)."""
     from .cli import builtin_case
     from .cosim.subsystem import SubsystemDiverged
     from .io.case import load_case
     from .runner import simulate
 
     path = Path(out_dir) / f"{job.name}.nc"
-    case = load_case(builtin_case(CASE), list(job.overrides))
+    case = load_case(builtin_case(job.case), list(job.overrides))
+    earlier = _done(path, case)
+    if earlier:
+        return job.name, str(path), earlier
     try:
         simulate(case, path)
         return job.name, str(path), "completed"
@@ -314,10 +343,100 @@ def conclusions(labels: list[str], Hs: np.ndarray, err: np.ndarray) -> str:
     return "\n".join(out) + "\n"
 
 
-FIGURES = {"fig8": fig8, "fig9": fig9, "fig10": fig10, "fig11": fig11}
+# -- §4.2: soil ----------------------------------------------------------------------------
+SOILS = ("soft", "medium", "stiff")
 
 
-def reproduce_figure(name: str, out: Path, quick: bool = False, log: Log = print) -> list[str]:
-    out = Path(out) / name
+def _soil_jobs(vehicle: str, methods: tuple[str, ...], quick: bool, fine: bool) -> list[Job]:
+    """Runs of the shipped soil cases; resolution: far-field element size 1 m (default),
+    0.6 m (``fine``), 2.5 m and 0.2 s simulated (``quick``)."""
+    h = 2.5 if quick else (0.6 if fine else 1.0)
+    from .model.soil import SOIL_PRESETS
+    jobs = []
+    for soil in SOILS:
+        cs = SOIL_PRESETS[soil].shear_wave_speed
+        res = (f"foundation.target_frequency={cs / (6 * h):.4g}",) + (
+            ("solver.t_end=0.2", "solver.dt=1e-5") if quick else ())
+        for m in methods:
+            jobs.append(Job(f"{vehicle}_{soil}_{m}", res, f"paper/{vehicle}_{soil}_{m}.toml"))
+    return jobs
+
+
+def _series(path: str, var: str, index: int = 0):
+    import xarray as xr
+    with xr.open_dataset(path) as ds:
+        if var not in ds:
+            return None, None
+        return ds["time"].values, ds[var].values[:, index]
+
+
+def _soil_figure(out: Path, res: dict, names: list[list[str]], var: str, scale: float,
+                 ylabel: str, title: str, png: str) -> list[str]:
+    fig, ax = _figure(1, len(names), size=(5.5 * len(names) / 3 + 5, 4))
+    lines = []
+    for a, row in zip(ax[0], names):
+        ref_t, ref = _series(res[row[-1]][0], var)
+        for name in row:
+            t, y = _series(res[name][0], var)
+            if y is None:
+                continue
+            a.plot(t, y * scale, label=name.split("_", 2)[-1].replace("_", "-"))
+            if name != row[-1] and ref is not None:
+                n = min(len(y), len(ref))
+                err = np.max(np.abs(y[:n] - ref[:n])) / np.max(np.abs(ref[:n]))
+                lines.append(f"{png[:-4]} {name}: max |difference| to {row[-1]} = {err:.3f} of its peak")
+        a.set(title=row[0].split("_")[1] + f" soil ({row[0].split('_')[0]})", xlabel="time (s)",
+              ylabel=ylabel)
+        a.invert_yaxis()
+        a.legend()
+    fig.suptitle(title)
+    fig.savefig(out / png, dpi=120)
+    return lines + [f"wrote {out / png}"]
+
+
+def fig12(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
+    res = run_jobs(_soil_jobs("wheel", ("J", "GS", "two_step"), quick, fine), out, log, workers=1)
+    names = [[f"wheel_{s}_{m}" for m in ("J", "GS", "two_step")] for s in SOILS]
+    lines = _soil_figure(out, res, names, "soil_displacement", 1e6, "soil displacement (um, + down)",
+                         "Soil surface under sleeper 20: Jacobi, Gauss-Seidel, two-step", "fig12.png")
+    return lines + [f"  {n}: {st}" for n, (_, st) in res.items() if "diverged" in st]
+
+
+def _vehicle_jobs(quick: bool, log: Log, out: Path, fine: bool) -> dict:
+    jobs = (_soil_jobs("wheel", ("GS", "two_step"), quick, fine)
+            + _soil_jobs("halfcar", ("GS", "two_step"), quick, fine))
+    return run_jobs(jobs, out, log, workers=1)
+
+
+def fig13(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
+    res = _vehicle_jobs(quick, log, out, fine)
+    names = [[f"{v}_{s}_{m}" for v in ("wheel", "halfcar") for m in ("GS", "two_step")] for s in SOILS]
+    return _soil_figure(out, res, [r[:2] for r in names], "soil_displacement", 1e6,
+                        "soil displacement (um, + down)", "Wheel: GS vs two-step", "fig13a.png") + \
+        _soil_figure(out, res, [r[2:] for r in names], "soil_displacement", 1e6,
+                     "soil displacement (um, + down)", "Half-car: GS vs two-step", "fig13b.png")
+
+
+def fig14(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
+    res = _vehicle_jobs(quick, log, out, fine)
+    names = [[f"{v}_{s}_{m}" for v in ("wheel", "halfcar") for m in ("GS", "two_step")] for s in SOILS]
+    return _soil_figure(out, res, [r[:2] for r in names], "wheel_displacement", 1e3,
+                        "wheel displacement (mm, + down)", "Wheel motion: single wheel", "fig14a.png") + \
+        _soil_figure(out, res, [r[2:] for r in names], "wheel_displacement", 1e3,
+                     "wheel displacement (mm, + down)", "Wheel motion: half-car (front wheel)",
+                     "fig14b.png")
+
+
+FIGURES = {"fig8": fig8, "fig9": fig9, "fig10": fig10, "fig11": fig11, "fig12": fig12,
+           "fig13": fig13, "fig14": fig14}
+SOIL_FIGURES = ("fig12", "fig13", "fig14")
+
+
+def reproduce_figure(name: str, out: Path, quick: bool = False, log: Log = print,
+                     fine: bool = False) -> list[str]:
+    """Run (or reuse) the runs of figure ``name`` under ``out/<name>`` and draw it."""
+    out = Path(out) / (name if name not in SOIL_FIGURES else "soil")
     out.mkdir(parents=True, exist_ok=True)
+    if name in SOIL_FIGURES:
+        return FIGURES[name](out, quick, log, fine)
     return FIGURES[name](out, quick, log)
