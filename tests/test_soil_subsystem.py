@@ -118,3 +118,15 @@ def test_surface_snapshots(model, tmp_path):
     assert np.allclose(snap.points[:, 2], 0.0)
     u = snap.point_data["displacement"]
     assert u.shape == (len(snap.points), 3) and u[:, 2].min() < 0
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_lumped_mass_positive_and_total(model, order):
+    from railcosim.model.soil.assembly import elastic_basis, lumped_mass, mass_matrix
+
+    basis = elastic_basis(model.basis.mesh, order)
+    m = lumped_mass(mass_matrix(basis, PARAMS))
+    volume = basis.dx.sum()
+    assert np.all(m > 0)  # HRZ: positive also for P2, where row sums are not
+    assert m.sum() == pytest.approx(3 * PARAMS.density * volume, rel=1e-10)
+    assert volume == pytest.approx(np.pi * PARAMS.radius ** 3 / 3, rel=0.05)  # quarter ball
