@@ -233,7 +233,7 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
         if bad.any():
             a.loglog(np.array(Hs)[bad], np.full(bad.sum(), 1.0), "x", color=line.get_color(), ms=9)
     for a, t in zip(ax[0], ("Jacobi", "Gauss-Seidel")):
-        a.set(title=f"{t}: rail deflection error at 0.2 s vs macro step (x: unstable/diverged)",
+        a.set(title=f"{t} (x: error > 1 or diverged)",
               xlabel="H (s)", ylabel="max error / max deflection")
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=7)

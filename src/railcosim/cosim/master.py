@@ -85,7 +85,7 @@ class Master:
 
     def _check(self, values: dict[str, np.ndarray], who: str) -> None:
         for k, v in values.items():
-            if not np.all(np.isfinite(v)):
+            if not np.isfinite(v.sum()):
                 raise CoSimulationDiverged(SubsystemDiverged(who, self.t, f"coupling variable {k}"),
                                            self.config)
 

@@ -106,6 +106,7 @@ class Newmark:
         self.mc = (diagonals(s.M, self.b), diagonals(s.C, self.b))
         self._factors: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._base: float | None = None
+        self._last = None
         self.x, self.v, self.a = np.zeros(n), np.zeros(n), np.zeros(n)
         self.f0, self.f1 = s.load.copy(), np.zeros(n)
         m = len(s.contacts)
@@ -179,10 +180,13 @@ class Newmark:
         (rounded to a multiple of the base step); the call returns early when the buffer is
         full (call again to continue).  Returns the number of accepted steps.
         """
-        n_base = max(int(np.ceil(duration / self.dt_max - 1e-9)), 1)
-        base = duration / n_base
-        lrow, lcol, coef = self._factor(base)
-        base = coef[0, 6]
+        if self._last is not None and self._last[0] == duration:  # macro steps repeat
+            _, n_base, base, (lrow, lcol, coef) = self._last
+        else:
+            n_base = max(int(np.ceil(duration / self.dt_max - 1e-9)), 1)
+            lrow, lcol, coef = factors = self._factor(duration / n_base)
+            base = coef[0, 6]
+            self._last = (duration, n_base, base, factors)
         per = 1 << (self.n_levels - 1)
         tick = base / per
         ctl = self.ctl

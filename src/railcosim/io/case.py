@@ -102,7 +102,7 @@ class Solver(Params):
 class Output(Params):
     """What is recorded: time series every ``dt``, rail deflection at ``snapshot_times``."""
 
-    dt: float = Field(1e-5, gt=0, description="recording interval [s]")
+    dt: float = Field(1e-5, gt=0, description="recording interval [s] (at least one step)")
     snapshot_times: list[float] = Field([0.2], description="times of the rail snapshots [s]")
     flush_rows: int = Field(2000, ge=1, description="rows buffered before writing to disk")
 
@@ -159,9 +159,6 @@ class Case(Params):
         if s.dt > s.t_end:
             errors.append(f"solver.dt: {s.dt:g} s is larger than solver.t_end = {s.t_end:g} s "
                           f"(allowed: 0 < dt <= t_end)")
-        if self.output.dt < s.dt * (1 - 1e-9):
-            errors.append(f"output.dt: {self.output.dt:g} s is smaller than solver.dt = {s.dt:g} s "
-                          f"(allowed: output.dt >= solver.dt)")
         for t in self.output.snapshot_times:
             if not 0 <= t <= s.t_end:
                 errors.append(f"output.snapshot_times: {t:g} s outside [0, solver.t_end = "
