@@ -32,12 +32,14 @@ from numba import njit
 
 # status codes returned by ``advance``
 DONE, BUFFER_FULL, NEWTON_FAILED, NON_FINITE, FORCE_LIMIT, OFF_RAIL = 0, 1, -1, -2, -3, -4
+# fast-math without "nnan"/"ninf": the divergence checks must still see NaN and infinity
+FAST = {"contract", "arcp", "nsz", "reassoc", "afn"}
 GROW_AFTER = 8
 GROW_BELOW = 0.05
 NEWTON_MAXIT = 60
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=FAST)
 def band_solve(lrow, lcol, rhs, out):
     """Solve ``L D L^T out = rhs`` (``out`` may be ``rhs``).
 
@@ -74,7 +76,7 @@ def band_solve(lrow, lcol, rhs, out):
         out[j] = t
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=FAST)
 def load_and_inertia(f0, f1, tau, Md, p, Cd, q, r):
     """``r = f0 + f1 tau + M p + C q`` with ``M``, ``C`` as ``2w + 1`` diagonals.
 
@@ -100,7 +102,7 @@ def load_and_inertia(f0, f1, tau, Md, p, Cd, q, r):
         r[i] = acc
 
 
-@njit(cache=True, fastmath=True)
+@njit(cache=True, fastmath=FAST)
 def subtract_columns(x, cols, w0, w1, w2, w3, w4):
     """``x -= sum_k w_k cols[k]`` for the five cached columns of one contact (one pass)."""
     c0, c1, c2, c3, c4 = cols[0], cols[1], cols[2], cols[3], cols[4]
@@ -108,14 +110,17 @@ def subtract_columns(x, cols, w0, w1, w2, w3, w4):
         x[i] -= w0 * c0[i] + w1 * c1[i] + w2 * c2[i] + w3 * c3[i] + w4 * c4[i]
 
 
-@njit(cache=True, fastmath=True)
-def newmark_update(x, v, a, xn, a0, a2, a3, dt, gamma):
-    """``a' = a0 (x' - x) - a2 v - a3 a``, ``v' = v + dt ((1 - gamma) a + gamma a')``, ``x = x'``."""
+@njit(cache=True, fastmath=FAST)
+def newmark_update(x, v, a, xn, a0, a1, a2, a3, a4, a5, dt, gamma, p, q, b):
+    """``a' = a0 (x' - x) - a2 v - a3 a``, ``v' = v + dt ((1 - gamma) a + gamma a')``, ``x = x'``;
+    also the next step's ``p = a0 x + a2 v + a3 a`` and ``q = a1 x + a4 v + a5 a`` (offset ``b``)."""
     for i in range(x.shape[0]):
-        ai = a0 * (xn[i] - x[i]) - a2 * v[i] - a3 * a[i]
-        v[i] += dt * ((1.0 - gamma) * a[i] + gamma * ai)
-        a[i] = ai
-        x[i] = xn[i]
+        xi = xn[i]
+        ai = a0 * (xi - x[i]) - a2 * v[i] - a3 * a[i]
+        vi = v[i] + dt * ((1.0 - gamma) * a[i] + gamma * ai)
+        x[i], v[i], a[i] = xi, vi, ai
+        p[b + i] = a0 * xi + a2 * vi + a3 * ai
+        q[b + i] = a1 * xi + a4 * vi + a5 * ai
 
 
 @njit(cache=True)
@@ -226,7 +231,7 @@ def solve_contact_forces(dlin, G, Kh, hertz, f, work_J, work_R, work_dx, tol):
     return -1
 
 
-@njit(cache=True)
+@njit(cache=True, fastmath=FAST)
 def advance(
     # structure: M and C as 2w + 1 diagonals, LDL^T factors per level, loads
     Md, Cd, lrow, lcol, f0, f1,
@@ -273,6 +278,7 @@ def advance(
     adaptive = ctl[4]
     rec_every = ctl[6]
     since_check = 0
+    pq_level = -1
     while ctl[0] < ctl[1]:
         if rec_every > 0 and rec_count[0] >= cap:
             return BUFFER_FULL
@@ -285,9 +291,11 @@ def advance(
         a0, a1, a2, a3 = coef[level, 0], coef[level, 1], coef[level, 2], coef[level, 3]
         a4, a5, dt, gamma = coef[level, 4], coef[level, 5], coef[level, 6], coef[level, 7]
         # right-hand side: loads + M p + C q
-        for i in range(n):
-            p[b + i] = a0 * x[i] + a2 * v[i] + a3 * a[i]
-            q[b + i] = a1 * x[i] + a4 * v[i] + a5 * a[i]
+        if pq_level != level:  # p, q are left by the previous accepted step of this level
+            for i in range(n):
+                p[b + i] = a0 * x[i] + a2 * v[i] + a3 * a[i]
+                q[b + i] = a1 * x[i] + a4 * v[i] + a5 * a[i]
+            pq_level = level
         load_and_inertia(f0, f1, tau, Md, p, Cd, q, r)
         # geometry of the contacts; prescribed-force contacts act as loads
         for c in range(m):
@@ -381,7 +389,7 @@ def advance(
                 continue
             if not newton_ok:
                 return NEWTON_FAILED
-        newmark_update(x, v, a, xn, a0, a2, a3, dt, gamma)
+        newmark_update(x, v, a, xn, a0, a1, a2, a3, a4, a5, dt, gamma, p, q, b)
         for c in range(m):
             if hertz[c]:
                 c_force[c] = fw[c]
