@@ -4,7 +4,7 @@
     python benchmarks/soil_benchmark.py absorbing
 
 ``timing``: paper geometry (81 sleepers 0.6 m apart, hemisphere R = 30 m, medium soil, P1,
-symmetry) at several mesh densities, each in a fresh process: mesh + assembly, HHT
+symmetry; one P2 case) at several mesh densities, each in a fresh process: mesh + assembly, HHT
 factorisation, time per HHT step (H = 1 ms), stable-step estimate, time per explicit step,
 peak resident memory.
 
@@ -29,9 +29,9 @@ import numpy as np
 from railcosim.integrate.explicit import stable_time_step
 from railcosim.model.soil import SOIL_PRESETS, SoilSubsystem, build_model, soil_mesh, soil_model
 
-# (target_frequency [Hz], track_element_size [m], size_growth) per nominal size
-SIZES = {"50k": (25.0, 0.2, 0.3), "100k": (35.0, 0.2, 0.25), "200k": (45.0, 0.125, 0.2),
-         "400k": (60.0, 0.1, 0.15)}
+# (target_frequency [Hz], track_element_size [m], size_growth, element_order) per nominal size
+SIZES = {"50k": (25.0, 0.2, 0.3, 1), "100k": (35.0, 0.2, 0.25, 1), "200k": (45.0, 0.125, 0.2, 1),
+         "400k": (60.0, 0.1, 0.15, 1), "200k-P2": (20.0, 0.25, 0.35, 2)}
 SLEEPERS = (np.arange(81) - 40) * 0.6
 
 
@@ -46,9 +46,9 @@ def _timed(fn, *args, **kw):
 
 
 def time_one(size: str, hht_steps: int = 20, explicit_steps: int = 200) -> dict:
-    f, h, g = SIZES[size]
-    params = SOIL_PRESETS["medium"].with_(radius=30.0, target_frequency=f,
-                                          track_element_size=h, size_growth=g)
+    f, h, g, order = SIZES[size]
+    params = SOIL_PRESETS["medium"].with_(radius=30.0, target_frequency=f, track_element_size=h,
+                                          size_growth=g, element_order=order)
     (mesh, footprints), t_mesh = _timed(soil_mesh, params, SLEEPERS)
     model, t_asm = _timed(build_model, params, footprints, mesh)
     forces = {"ballast_force": np.full(len(SLEEPERS), 20e3)}
@@ -119,7 +119,7 @@ def absorbing_study(r_small: float = 10.0, r_big: float = 30.0, r_probe: float =
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("study", choices=["timing", "absorbing", "one"])
-    parser.add_argument("--sizes", nargs="+", default=list(SIZES))
+    parser.add_argument("--sizes", nargs="+", default=[k for k in SIZES if k != "400k"])
     args = parser.parse_args()
     if args.study == "one":
         print(json.dumps(time_one(args.sizes[0])))
