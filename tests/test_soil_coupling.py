@@ -72,3 +72,32 @@ def test_two_step_differs_from_coupled_solution(setup):
     e_ts = soil_error(setup, cosim(setup, DT, "gauss_seidel", one_way=True), DT)
     e_gs = soil_error(setup, cosim(setup, DT, "gauss_seidel"), DT)
     assert e_ts > 2 * e_gs
+
+
+@pytest.mark.parametrize("method", ["two_step", "cosim"])
+def test_run_soil_case_writes_probes_and_paraview_snapshots(tmp_path, method):
+    import meshio
+    from typer.testing import CliRunner
+
+    from railcosim.cli import app
+    from railcosim.io.results import open_result
+
+    out = tmp_path / "soil.nc"
+    sets = [s for s in BASE if not s.startswith(("solver.method", "foundation.hht_alpha",
+                                                 "foundation.dt", "solver.dt"))]
+    sets += [f"solver.method='{method}'", "solver.dt=1e-5", "cosim.macro_step=1e-3",
+             "foundation.target_frequency=8", "foundation.snapshot_times=[0.01, 0.02]",
+             "solver.t_end=0.02"]
+    args = ["run", "paper/wheel_medium_GS.toml", "-o", str(out), "--no-plot"]
+    for s in sets:
+        args += ["--set", s]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    with open_result(out) as ds:
+        assert ds.attrs["status"] == "completed"
+        w = ds["soil_displacement"].values
+        assert w.shape == (21, 3) and np.all(np.isfinite(w)) and w[:, 0].max() > 0  # 20 m > R
+    pvd = tmp_path / "soil_soil" / "surface.pvd"
+    assert pvd.exists() and pvd.read_text().count("<DataSet") == 2
+    mesh = meshio.read(tmp_path / "soil_soil" / "surface_0001.vtu")
+    assert mesh.point_data["displacement"].shape[1] == 3
