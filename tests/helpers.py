@@ -1,7 +1,6 @@
 """Small builders shared by the tests (public API only)."""
 from __future__ import annotations
 
-import numpy as np
 
 from railcosim.io.case import load_case
 from railcosim.model.assembly import assemble

@@ -242,7 +242,7 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
     (out / "conclusions.md").write_text(text)
     rows = [f"fig10 {lab}: " + " ".join("div" if not np.isfinite(e) else f"{e:.1e}" for e in err[k])
             for k, lab in enumerate(labels)]
-    return [f"fig10 H = " + " ".join(f"{h:.0e}" for h in Hs)] + rows + [
+    return ["fig10 H = " + " ".join(f"{h:.0e}" for h in Hs)] + rows + [
         f"wrote {out / 'fig10.png'}, {out / 'fig10.nc'}, {out / 'conclusions.md'}"]
 
 

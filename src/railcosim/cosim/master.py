@@ -17,7 +17,6 @@ the exchange time, then evaluates the force.  The two coincide for Gauss–Seide
 """
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import numpy as np

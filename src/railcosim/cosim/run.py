@@ -25,20 +25,15 @@ def config_label(case) -> str:
 
 def structural_subsystems(case, system=None) -> tuple[list[StructuralSubsystem], object]:
     """Upper and lower subsystems of a rigid-foundation co-simulation case."""
-    c, sv = case.cosim, case.solver
+    c = case.cosim
     system = system or build_system(case)
     split = make_split(c.split, c.coupling)
-    static_f = case.vehicle.wheel_load if case.vehicle.type == "halfcar" else (
-        case.vehicle.mass * 9.81)
     subs = []
     for name, parts, role, prole, opts in (
             ("upper", split.upper_parts, split.upper_role, split.lower_role, c.upper),
             ("lower", split.lower_parts, split.lower_role, split.upper_role, c.lower)):
-        subs.append(StructuralSubsystem(
-            name, system, parts, split.group, role, prole,
-            dt_max=opts.dt_max or sv.dt, adaptive=sv.adaptive if opts.adaptive is None else opts.adaptive,
-            levels=sv.levels, atol=sv.atol, rtol=sv.rtol,
-            force_limit=sv.force_limit_factor * static_f))
+        subs.append(StructuralSubsystem(name, system, parts, split.group, role, prole,
+                                        **case.integrator_options(opts)))
     return subs, system
 
 

@@ -17,7 +17,7 @@ from ..model.soil import SoilSubsystem, default_probes
 from ..reference.monolithic import Progress, monolithic_static
 from .master import Master, OneWay
 from .rename import Renamed
-from .run import config_label, drive, monolithic_start
+from .run import config_label, drive
 from .structural import StructuralSubsystem
 
 SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast.b.x",
@@ -48,12 +48,8 @@ def soil_subsystem(case, out: str | Path, model=None) -> tuple[Renamed, list[str
 
 
 def track_subsystem(case, system) -> StructuralSubsystem:
-    sv, up = case.solver, case.cosim.upper
-    static_f = case.vehicle.wheel_load if case.vehicle.type == "halfcar" else case.vehicle.mass * 9.81
-    return StructuralSubsystem(
-        "upper", system, ("vehicle", "rail", "sleepers"), "ballast", "X", "T",
-        dt_max=up.dt_max or sv.dt, adaptive=sv.adaptive if up.adaptive is None else up.adaptive,
-        levels=sv.levels, atol=sv.atol, rtol=sv.rtol, force_limit=sv.force_limit_factor * static_f)
+    return StructuralSubsystem("upper", system, ("vehicle", "rail", "sleepers"), "ballast", "X",
+                               "T", **case.integrator_options(case.cosim.upper))
 
 
 def _start(case) -> list[dict[str, np.ndarray]]:

@@ -74,7 +74,6 @@ class StructuralSubsystem(Subsystem):
         self._r: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
         self._t_set = 0.0
         self._calls = 0
-        self._energy_limit = float(abs(s.load).sum()) * 1.0 + 1.0
 
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None) -> None:
@@ -178,8 +177,8 @@ class StructuralSubsystem(Subsystem):
             raise SubsystemDiverged(self.name, exc.time, exc.quantity) from exc
         self._calls += 1
         if self._calls % ENERGY_CHECK_EVERY == 0:
-            ke = 0.5 * float(integ.v @ (self.s.M @ integ.v))
-            if not ke <= self._energy_limit:
+            ke = self.s.kinetic_energy(integ.v)
+            if not ke <= self.s.energy_limit:
                 raise SubsystemDiverged(self.name, integ.t, "kinetic energy [J]", ke)
         d = integ.clock - before
         return StepReport(micro_steps=int(d[2]), newton_iterations=int(d[0]),

@@ -16,11 +16,37 @@ bounds of the modal values and is applied with a safety factor, 0.9 by default).
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from railcosim.cosim.subsystem import SubsystemDiverged
+
 from .hht import LinearIntegrator
+
+
+@numba.njit(cache=True)
+def _drift(x, v, a, dt, beta, z):
+    """In place: v <- v + dt/2 a, x <- x + dt v, z = x + beta v; returns max |x| (NaN if any)."""
+    peak = 0.0
+    for i in range(x.size):
+        vi = v[i] + 0.5 * dt * a[i]
+        xi = x[i] + dt * vi
+        v[i], x[i], z[i] = vi, xi, xi + beta * vi
+        ax = abs(xi)
+        if not ax <= peak and peak == peak:
+            peak = ax
+    return peak
+
+
+@numba.njit(cache=True)
+def _kick(a, v, f, g, m_inv, dt):
+    """In place: a <- M^-1 (f - g), v <- v + dt/2 a."""
+    for i in range(a.size):
+        ai = m_inv[i] * (f[i] - g[i])
+        a[i] = ai
+        v[i] += 0.5 * dt * ai
 
 
 def _lambda_max(A: sp.spmatrix, m: np.ndarray, tol: float) -> float:
@@ -81,13 +107,10 @@ class CentralDifference(LinearIntegrator):
 
     def step(self, f_next: np.ndarray) -> None:
         """Advance from t to t + dt with the load ``f_next`` at t + dt."""
-        half = 0.5 * self.dt
-        v_half = self.v + half * self.a
-        self.x += self.dt * v_half
-        self.f = np.array(f_next, dtype=float)
-        self.a = self.f - self.internal_force(self.x, v_half)
-        self.a *= self.m_inv
-        self.v = v_half
-        self.v += half * self.a
+        z = np.empty_like(self.x)
+        peak = _drift(self.x, self.v, self.a, self.dt, self.rayleigh_beta, z)  # v: v_{n+1/2}
         self.t += self.dt
-        self._check()
+        if not peak < self.limit:
+            raise SubsystemDiverged(self.name, self.t, "max |x|", peak)
+        self.f = np.array(f_next, dtype=float)
+        _kick(self.a, self.v, self.f, self._force(z, self.v), self.m_inv, self.dt)

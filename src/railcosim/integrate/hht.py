@@ -85,6 +85,66 @@ def factorize(A: sp.spmatrix):
     return cholesky(sp.csc_matrix(A))
 
 
+class _MKLMatrix:
+    """y = A x with MKL sparse BLAS (inspector-executor, multithreaded) for a CSR matrix A."""
+
+    _OP, _GENERAL, _UPPER, _NON_UNIT = 10, 20, 41, 50  # sparse_operation/matrix/fill/diag enums
+
+    class _Descr(ctypes.Structure):
+        _fields_ = [("type", ctypes.c_int), ("mode", ctypes.c_int), ("diag", ctypes.c_int)]
+
+    def __init__(self, A: sp.csr_matrix):
+        from pypardiso.pardiso_wrapper import PyPardisoSolver
+
+        self._lib = PyPardisoSolver().libmkl
+        self._lib.mkl_sparse_d_mv.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_void_p,
+                                              self._Descr, ctypes.c_void_p, ctypes.c_double,
+                                              ctypes.c_void_p]
+        A = sp.csr_matrix(A)
+        A.sort_indices()
+        self._ptr, self._ind = A.indptr.astype(np.int32), A.indices.astype(np.int32)
+        self._val = np.ascontiguousarray(A.data, dtype=np.float64)
+        self._handle, i32 = ctypes.c_void_p(), ctypes.POINTER(ctypes.c_int32)
+        status = self._lib.mkl_sparse_d_create_csr(
+            ctypes.byref(self._handle), 0, A.shape[0], A.shape[1],
+            self._ptr.ctypes.data_as(i32), self._ptr[1:].ctypes.data_as(i32),
+            self._ind.ctypes.data_as(i32), self._val.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+        self._descr = self._Descr(self._GENERAL, self._UPPER, self._NON_UNIT)
+        if status == 0:
+            self._lib.mkl_sparse_set_mv_hint(self._handle, self._OP, self._descr, 10 ** 6)
+            status = self._lib.mkl_sparse_optimize(self._handle)
+        if status != 0:
+            raise ImportError(f"MKL sparse BLAS unavailable (status {status})")
+        self.shape = A.shape
+
+    def __matmul__(self, x: np.ndarray) -> np.ndarray:
+        x = np.ascontiguousarray(x, dtype=np.float64)
+        y = np.empty(self.shape[0])
+        status = self._lib.mkl_sparse_d_mv(self._OP, 1.0, self._handle, self._descr,
+                                           x.ctypes.data, 0.0, y.ctypes.data)
+        if status != 0:
+            raise RuntimeError(f"mkl_sparse_d_mv failed (status {status})")
+        return y
+
+    def __del__(self):
+        try:
+            self._lib.mkl_sparse_destroy(self._handle)
+        except Exception:  # interpreter shutdown
+            pass
+
+
+def fast_matvec(A: sp.spmatrix, min_size: int = 20000):
+    """An object with ``A @ x``: MKL sparse BLAS (multithreaded, 1.5x scipy on 2 cores at 200k
+    DOFs) for matrices of at least ``min_size`` rows when available, else the scipy CSR matrix
+    (faster for small matrices, where MKL's per-call overhead dominates)."""
+    if A.shape[0] < min_size:
+        return sp.csr_matrix(A)
+    try:
+        return _MKLMatrix(A)
+    except (ImportError, OSError, AttributeError):
+        return sp.csr_matrix(A)
+
+
 def check_finite(x: np.ndarray, t: float, name: str, quantity: str, limit: float) -> None:
     """Raise SubsystemDiverged when ``x`` has a non-finite entry or one above ``limit``."""
     peak = float(np.max(np.abs(x))) if x.size else 0.0
@@ -108,12 +168,17 @@ class LinearIntegrator:
         self.K.sum_duplicates()
         self._c_rows = np.flatnonzero(np.diff(self.C.indptr))  # boundary dashpots: few rows
         self._c_sub = self.C[self._c_rows]
+        self._K_mv = fast_matvec(self.K)
         n = self.K.shape[0]
         self.set_state(*(np.zeros(n) for _ in range(4)), t=0.0)
 
     def internal_force(self, x: np.ndarray, v: np.ndarray) -> np.ndarray:
         """C v + K x with C = C_extra + beta K: K (x + beta v) + C_extra v."""
-        out = self.K @ (x + self.rayleigh_beta * v)
+        return self._force(x + self.rayleigh_beta * v, v)
+
+    def _force(self, z: np.ndarray, v: np.ndarray) -> np.ndarray:
+        """K z + C_extra v."""
+        out = self._K_mv @ z
         out[self._c_rows] += self._c_sub @ v
         return out
 

@@ -211,9 +211,6 @@ class Newmark:
             self.t = t_start + duration
             return int(self.clock[2]) - accepted0
 
-    def remaining(self, t_stop: float) -> float:
-        return t_stop - self.t
-
 
 def static_equilibrium(s: Structure, load: np.ndarray, prescribed: np.ndarray, t: float,
                        tol: float = 1e-12, maxit: int = 100) -> tuple[np.ndarray, np.ndarray]:

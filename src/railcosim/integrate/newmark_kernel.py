@@ -152,7 +152,6 @@ def _refresh_columns(c, e, level, c_wheel, c_rail, rail_dofs, lrow, lcol, cols, 
     """Columns ``A^-1 e_k`` for the wheel DOF (slot 0) and the rail DOFs of element ``e``."""
     if col_key[c, 0] == e and col_key[c, 1] == level:
         return
-    n = cols.shape[2]
     if c_wheel[c] >= 0 and col_key[c, 1] != level:
         unit[:] = 0.0
         unit[c_wheel[c]] = 1.0

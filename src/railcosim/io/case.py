@@ -19,6 +19,7 @@ from typing import Annotated, Any, Literal
 from pydantic import Field, ValidationError, model_validator
 
 from ..model.parameters import (
+    GRAVITY,
     ContactParams,
     HalfCarParams,
     Params,
@@ -147,6 +148,21 @@ class Case(Params):
         ref = self.motion.reference_position
         x_ref = self.track.length / 2 if ref == "middle" else float(ref)
         return x_ref - self.motion.speed * self.motion.reference_time
+
+    @property
+    def static_wheel_load(self) -> float:
+        """Static load of one wheel on the rail (N)."""
+        v = self.vehicle
+        return v.wheel_load if isinstance(v, HalfCarParams) else v.mass * GRAVITY
+
+    def integrator_options(self, sub: "SubsystemSolver | None" = None) -> dict:
+        """Keyword arguments of :class:`~railcosim.integrate.newmark.Newmark` for the whole
+        system (``sub=None``) or a co-simulated subsystem (its ``dt_max``/``adaptive``)."""
+        s = self.solver
+        dt = (sub.dt_max if sub and sub.dt_max else None) or s.dt
+        adaptive = s.adaptive if sub is None or sub.adaptive is None else sub.adaptive
+        return dict(dt_max=dt, adaptive=adaptive, levels=s.levels, atol=s.atol, rtol=s.rtol,
+                    force_limit=s.force_limit_factor * self.static_wheel_load)
 
     @property
     def wheelbase(self) -> float:

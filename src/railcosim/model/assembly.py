@@ -73,6 +73,15 @@ class Structure:
     def has(self, part: str) -> bool:
         return part in self.offsets
 
+    def kinetic_energy(self, v: np.ndarray) -> float:
+        """1/2 v^T M v (J)."""
+        return 0.5 * float(v @ (self.M @ v))
+
+    @property
+    def energy_limit(self) -> float:
+        """A kinetic energy no physical run reaches: the structure's weight falling 1 m (J)."""
+        return float(abs(self.load).sum()) * 1.0 + 1.0
+
     def tip_vector(self, tip: Tip) -> np.ndarray:
         v = np.zeros(self.n)
         if tip.part is not None and tip.part in self.offsets:

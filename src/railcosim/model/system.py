@@ -109,11 +109,3 @@ class System:
     def total_weight(self) -> float:
         """Sum of all part loads (N, downward positive) — the weight for a gravity-only system."""
         return float(sum(p.load.sum() for p in self.parts.values()))
-
-
-def tip_vector(tip: Tip, offsets: dict[str, int], n: int) -> sp.csr_matrix:
-    """Row vector ``c`` of a tip in a DOF numbering where part ``p`` starts at ``offsets[p]``."""
-    if tip.part is None or tip.part not in offsets:
-        return sp.csr_matrix((1, n))
-    cols = offsets[tip.part] + np.asarray(tip.dofs, dtype=int)
-    return sp.csr_matrix((np.asarray(tip.coef, float), (np.zeros(len(cols), int), cols)), shape=(1, n))

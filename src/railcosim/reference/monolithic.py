@@ -16,22 +16,6 @@ from ..model.build import build_system
 Progress = Callable[[float], None]
 
 
-def kinetic_energy(s: Structure, v: np.ndarray) -> float:
-    return 0.5 * float(v @ (s.M @ v))
-
-
-def energy_limit(s: Structure) -> float:
-    """Kinetic energy no physical run of the system reaches: its weight falling 1 m (J)."""
-    return float(abs(s.load).sum()) * 1.0
-
-
-def integrator_for(case, s: Structure, dt: float, adaptive: bool, static_force) -> Newmark:
-    sv = case.solver
-    limit = sv.force_limit_factor * max(float(np.max(static_force, initial=0.0)), 1e3)
-    return Newmark(s, dt, adaptive=adaptive, levels=sv.levels, atol=sv.atol, rtol=sv.rtol,
-                   force_limit=limit)
-
-
 def run_attrs(case, **extra) -> dict:
     return {"title": case.title, "case": case.model_dump(mode="json"), **extra}
 
@@ -48,13 +32,13 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
     system = build_system(case)
     s, x0, f0 = monolithic_static(system)
     m = len(s.contacts)
-    integ = integrator_for(case, s, case.solver.dt, case.solver.adaptive, f0)
+    integ = Newmark(s, **case.integrator_options())
     integ.set_state(0.0, x0, np.zeros(s.n), np.zeros(s.n), f0)
     integ.c_delta[:] = (f0 / integ.c_K) ** (2 / 3)
     veh, slp, rail = s.dofs("vehicle"), s.dofs("sleepers"), s.dofs("rail")
     rec = Record.allocate(np.concatenate([veh, slp]), m, case.output.flush_rows)
     nv = len(veh)
-    e_limit = energy_limit(s)
+    e_limit = s.energy_limit
     snapshots = sorted(set(case.output.snapshot_times))
     t_end = case.solver.t_end
     with ResultWriter(out, run_attrs(case, method="monolithic"), case.output.flush_rows) as w:
@@ -77,7 +61,7 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
                 while integ.t < te - 1e-12:
                     integ.advance(te - integ.t, rec, case.output.dt)
                     flush()
-                    ke = kinetic_energy(s, integ.v)
+                    ke = s.kinetic_energy(integ.v)
                     if not ke <= e_limit:
                         raise SubsystemDiverged("monolithic", integ.t, "kinetic energy [J]", ke)
                 if te in snapshots:
