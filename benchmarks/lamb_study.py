@@ -1,6 +1,7 @@
 """Lamb's problem: the 3D finite element soil against Pekeris' closed form (nu = 1/4).
 
-    python benchmarks/lamb_study.py [--cases P1-0.30 P2-0.40 ...] [--out benchmarks/lamb_study]
+    python benchmarks/lamb_study.py [--cases P1-0.30 P2-0.40 ...] [--png benchmarks/lamb_study.png]
+                                    [--json results.json]
 
 A vertical point load P ramped linearly to its final value over the rise time ``rise`` acts at
 a mesh vertex at the centre of the free surface of a hemispherical kernel (medium soil,
@@ -12,8 +13,9 @@ over the window t < (2R - r)/c_p before a P wave reflected at the boundary can r
 
 Reported per case and distance: the peak error max|FE - ref| / max|ref| over the window, the
 late-time level (mean over the last 10 ms of the window) against Boussinesq, and the time of the
-Rayleigh trough (minimum of w) against that of the reference.  Writes ``<out>.json`` and
-``<out>.png``.
+Rayleigh trough (minimum of w) and of the Rayleigh front (w reaching half the static level)
+against those of the reference.  Plots the cases of ``PLOTTED``; ``--json`` stores all
+histories.
 """
 from __future__ import annotations
 
@@ -59,7 +61,11 @@ CASES = {
     "P2-0.40": Case(2, 0.40, growth=0.2, h_far=2.0),
     "P2-0.28": Case(2, 0.28, growth=0.2, h_far=2.0),
     "P2-0.28-a0": Case(2, 0.28, growth=0.2, h_far=2.0, alpha=0.0),
+    "P2-0.40-dt/2": Case(2, 0.40, growth=0.2, h_far=2.0, dt=1.25e-4),
+    "P1-0.20-rise10": Case(1, 0.20, rise=10e-3),
+    "P2-0.40-rise10": Case(2, 0.40, growth=0.2, h_far=2.0, rise=10e-3),
 }
+PLOTTED = ("P1-0.30", "P1-0.14", "P2-0.28")
 
 
 def lamb_model(case: Case) -> tuple[SoilModel, int]:
@@ -126,8 +132,12 @@ def pekeris_ramp(t: np.ndarray, r: float, rise: float) -> np.ndarray:
 
 
 def half_level_time(t: np.ndarray, w: np.ndarray, static: float) -> float:
-    """First time [s] at which w reaches half the static level (the Rayleigh-wave front)."""
-    k = int(np.argmax(w >= 0.5 * static))
+    """First time [s] at which w reaches half the static level (the Rayleigh-wave front);
+    NaN if never."""
+    above = w >= 0.5 * static
+    if not above[1:].any():
+        return float("nan")
+    k = 1 + int(np.argmax(above[1:]))
     return float(np.interp(0.5 * static, w[k - 1:k + 1], t[k - 1:k + 1]))
 
 
@@ -147,6 +157,7 @@ def compare(t: np.ndarray, w: np.ndarray, r: float, case: Case) -> dict:
     static = float(boussinesq_surface(r, LOAD, SOIL.young_modulus, SOIL.poisson_ratio))
     return {"r": r, "window_s": float(t[-1]),
             "peak_error": float(np.max(np.abs(w - ref)) / np.max(np.abs(ref))),
+            "rms_error": float(np.linalg.norm(w - ref) / np.linalg.norm(ref)),
             "late_level_error": float(np.mean(w[late]) / static - 1.0),
             "ref_late_level_error": float(np.mean(ref[late]) / static - 1.0),
             "trough_time_s": float(t[np.argmin(w)]), "ref_trough_time_s": float(t[np.argmin(ref)]),
@@ -167,7 +178,8 @@ def run_case(name: str) -> dict:
     print(f"{name}: {model.n_dofs} DOFs, build {t1 - t0:.1f} s, {len(t) - 1} steps "
           f"{t2 - t1:.1f} s", flush=True)
     for row in rows:
-        print(f"  r = {row['r']:.0f} m: peak error {100 * row['peak_error']:.1f} %, late level "
+        print(f"  r = {row['r']:.0f} m: peak error {100 * row['peak_error']:.1f} %, rms error "
+              f"{100 * row['rms_error']:.1f} %, late level "
               f"{100 * row['late_level_error']:+.1f} % (ref {100 * row['ref_late_level_error']:+.1f}"
               f" %), trough {1e3 * row['trough_time_s']:.2f} ms (ref "
               f"{1e3 * row['ref_trough_time_s']:.2f} ms), half-level front "
@@ -206,12 +218,16 @@ def plot(results: list[dict], path: str) -> None:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", nargs="+", default=list(CASES), choices=list(CASES))
-    ap.add_argument("--out", default="benchmarks/lamb_study")
+    ap.add_argument("--png", default="benchmarks/lamb_study.png")
+    ap.add_argument("--json", default=None)
     args = ap.parse_args()
     results = [run_case(name) for name in args.cases]
-    with open(args.out + ".json", "w") as fh:
-        json.dump(results, fh)
-    plot(results, args.out + ".png")
+    if args.json:
+        with open(args.json, "w") as fh:
+            json.dump(results, fh)
+    plotted = [res for res in results if res["case"] in PLOTTED]
+    if plotted:
+        plot(plotted, args.png)
 
 
 if __name__ == "__main__":
