@@ -87,7 +87,7 @@ def _probe_history(params, radius, t_end, H, pulse, r_probe, dashpots=True):
         model = dataclasses.replace(model, C=0 * model.C)
     soil = SoilSubsystem(p, [0.0], probes=[("probe", 0.0, r_probe)], model=model)
     soil.initialize(0.0, {"ballast_force": np.zeros(1)})
-    w = np.empty(int(round(t_end / H)))
+    w = np.empty(round(t_end / H))
     for k in range(w.size):
         t = k * H
         force = 1e5 * np.sin(np.pi * t / pulse) ** 2 if t < pulse else 0.0
@@ -126,7 +126,7 @@ def main() -> None:
     elif args.study == "timing":
         for size in args.sizes:
             out = subprocess.run([sys.executable, __file__, "one", "--sizes", size],
-                                 capture_output=True, text=True)
+                                 capture_output=True, text=True, check=False)
             print(out.stdout.strip() or out.stderr.strip().splitlines()[-1], flush=True)
     else:
         print(json.dumps(absorbing_study()))

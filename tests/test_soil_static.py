@@ -5,7 +5,8 @@
 
 Hemisphere R = 20 m with the weak boundary springs (a_N = 2, a_T = 1), symmetry plane y = 0
 (the half model carries P / 2).  Measured errors: point load P2 < 1 % at r = 1, 2, 4 m
-(P1 about 6 %); footing P1 -15 % (a/h = 5) and -11 % (a/h = 10), P2 -3 % (a/h = 5), -1.6 % (a/h = 10).
+(P1 about 6 %); footing P1 -15 % (a/h = 5) and -11 % (a/h = 10), P2 -3 % (a/h = 5),
+-1.6 % (a/h = 10).
 """
 import numpy as np
 import pytest

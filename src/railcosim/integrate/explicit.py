@@ -8,13 +8,16 @@ Liu & Moran 2000, box 6.1):
 
 Per mode (omega, modal damping rate eta = 2 xi omega) this is x_{n+1} = (2 - W^2 - c) x_n
 - (1 - c) x_{n-1} with W = omega dt, c = eta dt; the Jury conditions give the exact bound
-W^2 + 2 c <= 4, i.e. dt <= (sqrt(eta^2 + 4 omega^2) - eta) / omega^2 = (2/omega)(sqrt(1 + xi^2) - xi).
-With C = beta K, eta = beta omega^2 and the highest mode governs.  :func:`stable_time_step`
-evaluates the bound with omega_max^2 = lambda_max(M^-1 K) and eta_max = lambda_max(M^-1 C) (exact for
+W^2 + 2 c <= 4, i.e. dt <= (sqrt(eta^2 + 4 omega^2) - eta) / omega^2
+= (2/omega)(sqrt(1 + xi^2) - xi).  With C = beta K, eta = beta omega^2 and the highest mode
+governs.  :func:`stable_time_step` evaluates the bound with omega_max^2 = lambda_max(M^-1 K) and
+eta_max = lambda_max(M^-1 C) (exact for
 Rayleigh damping; for the boundary dashpots, which do not commute with K, it combines two upper
 bounds of the modal values and is applied with a safety factor, 0.9 by default).
 """
 from __future__ import annotations
+
+import math
 
 import numba
 import numpy as np
@@ -35,7 +38,7 @@ def _drift(x, v, a, dt, beta, z):
         xi = x[i] + dt * vi
         v[i], x[i], z[i] = vi, xi, xi + beta * vi
         ax = abs(xi)
-        if not ax <= peak and peak == peak:
+        if not ax <= peak and not math.isnan(peak):
             peak = ax
     return peak
 

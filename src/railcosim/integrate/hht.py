@@ -65,7 +65,7 @@ class _PardisoCholesky:
     def __del__(self):
         try:
             self._call(-1, np.zeros(self.n))
-        except Exception:  # interpreter shutdown: the library may already be gone
+        except (AttributeError, TypeError, RuntimeError, OSError):  # at interpreter shutdown
             pass
 
 
@@ -108,7 +108,8 @@ class _MKLMatrix:
         status = self._lib.mkl_sparse_d_create_csr(
             ctypes.byref(self._handle), 0, A.shape[0], A.shape[1],
             self._ptr.ctypes.data_as(i32), self._ptr[1:].ctypes.data_as(i32),
-            self._ind.ctypes.data_as(i32), self._val.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
+            self._ind.ctypes.data_as(i32),
+            self._val.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
         self._descr = self._Descr(self._GENERAL, self._UPPER, self._NON_UNIT)
         if status == 0:
             self._lib.mkl_sparse_set_mv_hint(self._handle, self._OP, self._descr, 10 ** 6)
@@ -129,7 +130,7 @@ class _MKLMatrix:
     def __del__(self):
         try:
             self._lib.mkl_sparse_destroy(self._handle)
-        except Exception:  # interpreter shutdown
+        except (AttributeError, TypeError, OSError):  # at interpreter shutdown
             pass
 
 

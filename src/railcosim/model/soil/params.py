@@ -80,12 +80,14 @@ class SoilParams:
                 raise ValueError(f"SoilParams.{name} must be in {ranges[name]}, "
                                  f"got {getattr(self, name)!r}")
         if self.element_order not in (1, 2):
-            raise ValueError(f"SoilParams.element_order must be 1 or 2, got {self.element_order!r}")
+            raise ValueError("SoilParams.element_order must be 1 or 2, "
+                             f"got {self.element_order!r}")
         if self.track_element_size is not None and not self.track_element_size > 0:
             raise ValueError("SoilParams.track_element_size must be > 0 or None, "
                              f"got {self.track_element_size!r}")
         if self.footing_length >= self.radius or self.footing_width >= self.radius:
-            raise ValueError("SoilParams.footing_length and footing_width must be smaller than radius")
+            raise ValueError("SoilParams.footing_length and footing_width must be smaller "
+                             "than radius")
 
     @property
     def shear_modulus(self) -> float:
@@ -122,10 +124,10 @@ class SoilParams:
 
     @property
     def load_factor(self) -> float:
-        """Soil force per one-rail ballast force: 1 for the half sleeper (symmetry), 2 otherwise."""
+        """Soil force per one-rail ballast force: 1 (half sleeper, symmetry), else 2."""
         return 1.0 if self.symmetry else 2.0
 
-    def with_(self, **changes) -> "SoilParams":
+    def with_(self, **changes) -> SoilParams:
         """A copy with some fields changed (validated again)."""
         return replace(self, **changes)
 
