@@ -11,11 +11,11 @@ the downward surface displacement at r = 2, 4, 6 m (on the x axis) is compared w
 step response convolved with the same ramp, w_ramp(t) = (1/rise) int_{t-rise}^{t} w(s) ds,
 over the window t < (2R - r)/c_p before a P wave reflected at the boundary can reach the probe.
 
-Reported per case and distance: the peak error max|FE - ref| / max|ref| over the window, the
-late-time level (mean over the last 10 ms of the window) against Boussinesq, and the time of the
-Rayleigh trough (minimum of w) and of the Rayleigh front (w reaching half the static level)
-against those of the reference.  Plots the cases of ``PLOTTED``; ``--json`` stores all
-histories.
+Reported per case and distance: the peak error max|FE - ref| / max|ref| and the rms error
+||FE - ref|| / ||ref|| over the window, the late-time level (mean over the last 10 ms of the
+window) against Boussinesq, and the times of the Rayleigh trough (minimum of w) and of the
+Rayleigh front (w reaching half the static level) against those of the
+reference.  Plots the cases of ``PLOTTED``; ``--json`` stores all histories.
 """
 from __future__ import annotations
 
