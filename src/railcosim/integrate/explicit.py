@@ -97,6 +97,7 @@ class CentralDifference(LinearIntegrator):
         if dt is None:
             dt = stable_time_step(m, C, K, rayleigh_beta, safety)
         super().__init__(C, K, dt, rayleigh_beta, name, limit)
+        self._z = np.empty(0)  # x + beta v, reused by step
 
     def consistent_acceleration(self) -> None:
         """a = M^-1 (f - C v - K x)."""
@@ -110,10 +111,12 @@ class CentralDifference(LinearIntegrator):
 
     def step(self, f_next: np.ndarray) -> None:
         """Advance from t to t + dt with the load ``f_next`` at t + dt."""
-        z = np.empty_like(self.x)
+        if self._z.shape != self.x.shape:
+            self._z = np.empty_like(self.x)
+        z = self._z
         peak = _drift(self.x, self.v, self.a, self.dt, self.rayleigh_beta, z)  # v: v_{n+1/2}
         self.t += self.dt
         if not peak < self.limit:
             raise SubsystemDiverged(self.name, self.t, "max |x|", peak)
-        self.f = np.array(f_next, dtype=float)
+        self.f[:] = f_next
         _kick(self.a, self.v, self.f, self._force(z, self.v), self.m_inv, self.dt)

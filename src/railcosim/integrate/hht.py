@@ -86,21 +86,25 @@ def factorize(A: sp.spmatrix):
 
 
 class _MKLMatrix:
-    """y = A x with MKL sparse BLAS (inspector-executor, multithreaded) for a CSR matrix A."""
+    """y = A x with MKL sparse BLAS (inspector-executor, multithreaded) for a CSR matrix A.
 
-    _OP, _GENERAL, _UPPER, _NON_UNIT = 10, 20, 41, 50  # sparse_operation/matrix/fill/diag enums
+    ``symmetric``: only the upper triangle is stored and read (half the memory traffic of this
+    memory-bound product: 6.6 vs 8.0 ms at 189k DOFs, 7.8 M non-zeros).
+    """
+
+    _OP, _GENERAL, _SYMMETRIC, _UPPER, _NON_UNIT = 10, 20, 21, 41, 50  # MKL enums
 
     class _Descr(ctypes.Structure):
         _fields_ = [("type", ctypes.c_int), ("mode", ctypes.c_int), ("diag", ctypes.c_int)]
 
-    def __init__(self, A: sp.csr_matrix):
+    def __init__(self, A: sp.csr_matrix, symmetric: bool = False):
         from pypardiso.pardiso_wrapper import PyPardisoSolver
 
         self._lib = PyPardisoSolver().libmkl
         self._lib.mkl_sparse_d_mv.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_void_p,
                                               self._Descr, ctypes.c_void_p, ctypes.c_double,
                                               ctypes.c_void_p]
-        A = sp.csr_matrix(A)
+        A = sp.csr_matrix(sp.triu(A) if symmetric else A)
         A.sort_indices()
         self._ptr, self._ind = A.indptr.astype(np.int32), A.indices.astype(np.int32)
         self._val = np.ascontiguousarray(A.data, dtype=np.float64)
@@ -110,7 +114,8 @@ class _MKLMatrix:
             self._ptr.ctypes.data_as(i32), self._ptr[1:].ctypes.data_as(i32),
             self._ind.ctypes.data_as(i32),
             self._val.ctypes.data_as(ctypes.POINTER(ctypes.c_double)))
-        self._descr = self._Descr(self._GENERAL, self._UPPER, self._NON_UNIT)
+        self._descr = self._Descr(self._SYMMETRIC if symmetric else self._GENERAL, self._UPPER,
+                                  self._NON_UNIT)
         if status == 0:
             self._lib.mkl_sparse_set_mv_hint(self._handle, self._OP, self._descr, 10 ** 6)
             status = self._lib.mkl_sparse_optimize(self._handle)
@@ -134,14 +139,15 @@ class _MKLMatrix:
             pass
 
 
-def fast_matvec(A: sp.spmatrix, min_size: int = 20000):
+def fast_matvec(A: sp.spmatrix, min_size: int = 20000, symmetric: bool = False):
     """An object with ``A @ x``: MKL sparse BLAS (multithreaded, 1.5x scipy on 2 cores at 200k
-    DOFs) for matrices of at least ``min_size`` rows when available, else the scipy CSR matrix
-    (faster for small matrices, where MKL's per-call overhead dominates)."""
+    DOFs; ``symmetric`` A: upper triangle only, 1.2x more) for matrices of at least ``min_size``
+    rows when available, else the scipy CSR matrix (faster for small matrices, where MKL's
+    per-call overhead dominates)."""
     if A.shape[0] < min_size:
         return sp.csr_matrix(A)
     try:
-        return _MKLMatrix(A)
+        return _MKLMatrix(A, symmetric)
     except (ImportError, OSError, AttributeError):
         return sp.csr_matrix(A)
 
@@ -169,7 +175,7 @@ class LinearIntegrator:
         self.K.sum_duplicates()
         self._c_rows = np.flatnonzero(np.diff(self.C.indptr))  # boundary dashpots: few rows
         self._c_sub = self.C[self._c_rows]
-        self._K_mv = fast_matvec(self.K)
+        self._K_mv = fast_matvec(self.K, symmetric=True)  # K is symmetric (see the classes)
         n = self.K.shape[0]
         self.set_state(*(np.zeros(n) for _ in range(4)), t=0.0)
 

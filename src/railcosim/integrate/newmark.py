@@ -38,20 +38,31 @@ class IntegrationError(RuntimeError):
 
 @dataclass
 class Record:
-    """Buffers the kernel fills: time, selected DOFs, contact forces and compressions."""
+    """Buffers the kernel fills: selected DOFs ``x`` and ``[t, forces, compressions]``."""
 
     idx: np.ndarray
-    t: np.ndarray
     x: np.ndarray
-    f: np.ndarray
-    delta: np.ndarray
+    tfy: np.ndarray
     count: np.ndarray
+
+    @property
+    def t(self) -> np.ndarray:
+        return self.tfy[:, 0]
+
+    @property
+    def f(self) -> np.ndarray:
+        m = (self.tfy.shape[1] - 1) // 2
+        return self.tfy[:, 1:1 + m]
+
+    @property
+    def delta(self) -> np.ndarray:
+        m = (self.tfy.shape[1] - 1) // 2
+        return self.tfy[:, 1 + m:]
 
     @classmethod
     def allocate(cls, idx: np.ndarray, n_contacts: int, capacity: int) -> "Record":
-        return cls(np.asarray(idx, np.int64), np.zeros(capacity), np.zeros((capacity, len(idx))),
-                   np.zeros((capacity, n_contacts)), np.zeros((capacity, n_contacts)),
-                   np.zeros(1, np.int64))
+        return cls(np.asarray(idx, np.int64), np.zeros((capacity, len(idx))),
+                   np.zeros((capacity, 1 + 2 * n_contacts)), np.zeros(1, np.int64))
 
     @classmethod
     def empty(cls, n_contacts: int) -> "Record":
@@ -107,18 +118,22 @@ class Newmark:
         self._factors: dict[float, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
         self._base: float | None = None
         self._last = None
-        self.x, self.v, self.a = np.zeros(n), np.zeros(n), np.zeros(n)
-        self.f0, self.f1 = s.load.copy(), np.zeros(n)
+        self.vec = np.zeros((5, n))  # views: loads f0 + f1 tau, state x, v, a
+        self.f0, self.f1, self.x, self.v, self.a = self.vec
+        self.f0[:] = s.load
         m = len(s.contacts)
         cc = s.contacts
-        self.c_wheel = np.array([c.wheel for c in cc], np.int64)
-        self.c_rail = np.array([c.rail for c in cc], np.bool_)
-        self.c_mode = np.array([c.mode for c in cc], np.int64)
-        self.c_x0 = np.array([c.contact.x0 for c in cc], float)
-        self.c_speed = np.array([c.contact.speed for c in cc], float)
-        self.c_K = np.array([c.contact.hertz_constant for c in cc], float)
-        self.c_p0, self.c_p1 = np.zeros(m), np.zeros(m)
-        self.c_force, self.c_delta = np.zeros(m), np.zeros(m)
+        self.ci = np.array([[c.wheel for c in cc], [c.rail for c in cc], [c.mode for c in cc]],
+                           np.int64).reshape(3, m)
+        self.c_wheel, self.c_rail, self.c_mode = self.ci
+        self.cf = np.zeros((7, m))
+        (self.c_x0, self.c_speed, self.c_K, self.c_p0, self.c_p1, self.c_force,
+         self.c_delta) = self.cf
+        self.c_x0[:] = [c.contact.x0 for c in cc]
+        self.c_speed[:] = [c.contact.speed for c in cc]
+        self.c_K[:] = [c.contact.hertz_constant for c in cc]
+        self.sc = np.array([self.beta, s.rail_x0, s.rail_L, 0.0, 0.0, self.atol, self.rtol,
+                            self.force_limit])
         self.cols = np.zeros((m, 5, n))
         self.col_key = np.full((m, 2), -1, np.int64)
         self.err_mask = np.array([not lab.split("_")[-1].startswith(("theta", "pitch"))
@@ -194,15 +209,13 @@ class Newmark:
         rec = record if record is not None else self._no_record
         ctl[6] = per * max(int(round(record_every / base)), 1) if record is not None else 0
         t_start = self.t
+        self.sc[3], self.sc[4] = t_start, tick
         accepted0 = int(self.clock[2])
         while True:
             status = nk.advance(
-                *self.mc, lrow, lcol, self.f0, self.f1, coef, self.beta,
-                self.err_mask, self.c_wheel, self.c_rail, self.c_mode, self.c_x0, self.c_speed,
-                self.c_K, self.c_p0, self.c_p1, self.s.rail_x0, self.s.rail_L, self.s.rail_dofs,
-                self.c_force, self.c_delta, self.cols, self.col_key, self.x, self.v, self.a,
-                self.clock, ctl, t_start, tick, self.atol, self.rtol, self.force_limit,
-                rec.idx, rec.t, rec.x, rec.f, rec.delta, rec.count, self.work)
+                *self.mc, lrow, lcol, coef, self.err_mask, self.vec, self.cf, self.ci,
+                self.s.rail_dofs, self.cols, self.col_key, self.clock, ctl, self.sc,
+                rec.idx, rec.x, rec.tfy, rec.count, self.work)
             self.t = t_start + ctl[0] * tick
             if status == nk.BUFFER_FULL:
                 return int(self.clock[2]) - accepted0  # caller flushes and calls again

@@ -231,30 +231,36 @@ def solve_contact_forces(dlin, G, Kh, hertz, f, work_J, work_R, work_dx, tol):
 
 
 @njit(cache=True, fastmath=FAST)
-def advance(
-    # structure: M and C as 2w + 1 diagonals, LDL^T factors per level, loads
-    Md, Cd, lrow, lcol, f0, f1,
-    # Newmark coefficients per level: (a0..a5, dt, gamma) and beta
-    coef, beta, err_mask,
-    # contacts
-    c_wheel, c_rail, c_mode, c_x0, c_speed, c_K, c_p0, c_p1,
-    rail_x0, rail_L, rail_dofs, c_force, c_delta, cols, col_key,
-    # state
-    x, v, a, clock,
-    # control: ints [ticks, ticks_stop, level, n_levels, adaptive, good_steps, rec_every_ticks]
-    ctl, t_start, tick, atol, rtol, force_limit,
-    # recording
-    rec_idx, rec_t, rec_x, rec_f, rec_y, rec_count,
-    # work
-    work,
-):
+def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, col_key, clock,
+            ctl, sc, rec_idx, rec_x, rec_tfy, rec_count, work):
     """Step until ``ticks == ticks_stop`` (or the record buffer is full); return a status code.
 
-    ``clock = [newton_iterations, rejected_steps, accepted_steps]`` is accumulated;
-    ``work`` is a ``(7, n + 2w)`` zeroed scratch array (``w`` as in ``Md``).
+    Arguments (packed so that a call is cheap):
+
+    * ``Md, Cd``: M and C as ``2w + 1`` diagonals; ``lrow, lcol``: L D L^T factors per level;
+      ``coef[level] = (a0, a1, a2, a3, a4, a5, dt, gamma)``; ``err_mask``: translational DOFs;
+    * ``vec = [f0, f1, x, v, a]`` (loads ``f0 + f1 tau``, state);
+    * ``cf = [x0, speed, K, p0, p1, force, delta]`` and ``ci = [wheel, rail, mode]`` per contact
+      (``wheel = -1`` outside; ``rail`` 1 inside; ``mode`` 0 Hertz, 1 prescribed force
+      ``p0 + p1 tau``; otherwise ``p0 + p1 tau`` is the prescribed outside end);
+    * ``rail_dofs[e]``: the 4 DOFs of rail element e; ``cols, col_key``: cached columns;
+    * ``clock = [newton_iterations, rejected_steps, accepted_steps]`` (accumulated);
+      ``ctl = [ticks, ticks_stop, level, n_levels, adaptive, good_steps, rec_every_ticks]``;
+    * ``sc = [beta, rail_x0, rail_L, t_start, tick, atol, rtol, force_limit]``;
+    * records: DOFs ``rec_idx`` into ``rec_x``, ``[t, forces, compressions]`` into ``rec_tfy``;
+    * ``work``: a ``(7, n + 2w)`` zeroed scratch array.
     """
+    f0, f1, x, v, a = vec[0], vec[1], vec[2], vec[3], vec[4]
+    c_x0, c_speed, c_K, c_p0, c_p1 = cf[0], cf[1], cf[2], cf[3], cf[4]
+    c_force, c_delta = cf[5], cf[6]
+    c_wheel, c_rail, c_mode = ci[0], ci[1], ci[2]
+    beta, rail_x0, rail_L, t_start = sc[0], sc[1], sc[2], sc[3]
+    tick, atol, rtol, force_limit = sc[4], sc[5], sc[6], sc[7]
     n = x.shape[0]
     m = c_wheel.shape[0]
+    rec_t = rec_tfy[:, 0]
+    rec_f = rec_tfy[:, 1:1 + m]
+    rec_y = rec_tfy[:, 1 + m:1 + 2 * m]
     n_el = rail_dofs.shape[0]
     b = (work.shape[1] - n) // 2
     r = work[0, :n]
