@@ -3,7 +3,9 @@
 Reports start-up (imports, assembly, static solve, factorisation), compile (first call of the
 kernel; cached on disk after the first run), stepping time per step and peak memory, for the
 monolithic run and for the co-simulations of the overhead target (W/R X–T, H = 1e-4 s, micro-step
-1e-6 s, Jacobi and Gauss–Seidel).  Run:  python benchmarks/bench_wheel.py [--quick]
+1e-6 s, Jacobi and Gauss–Seidel).  Each timing is repeated 3 times (best and median reported:
+this virtual machine's timings scatter by up to 15 %).
+Run:  python benchmarks/bench_wheel.py [--quick]
 """
 from __future__ import annotations
 
@@ -11,6 +13,8 @@ import platform
 import resource
 import sys
 import time
+
+REPEATS = 3
 
 
 def main(quick: bool = False) -> None:
@@ -37,30 +41,39 @@ def main(quick: bool = False) -> None:
     t2 = time.perf_counter()
     nm.advance(1e-6)  # first call: compile or load the cached kernel
     t_compile = time.perf_counter() - t2
-    t3 = time.perf_counter()
-    nm.advance(t_end - 1e-6)
-    t_step = time.perf_counter() - t3
-    n_steps = int(nm.clock[2])
+    times = []
+    for _ in range(REPEATS):
+        nm.set_state(0.0, x0, np.zeros(s.n), np.zeros(s.n), f0)
+        t3 = time.perf_counter()
+        nm.advance(t_end - 1e-6)
+        times.append(time.perf_counter() - t3)
+    n_steps = int(round((t_end - 1e-6) / 1e-6))
+    t_step = min(times)
     print(f"machine: {platform.processor() or platform.machine()}, {platform.python_version()}")
     print(f"monolithic: {s.n} DOFs, {n_steps} steps")
     print(f"  imports {t_import:.2f} s, set-up {t_setup:.3f} s, compile/load {t_compile:.2f} s")
-    print(f"  stepping {t_step:.3f} s = {t_step / n_steps * 1e6:.2f} us/step")
+    print(f"  stepping best {t_step:.3f} s = {t_step / n_steps * 1e6:.2f} us/step, median "
+          f"{np.median(times):.3f} s of {REPEATS}")
+    n_macro = int(round(t_end / 1e-4)) - 1
+    mono = t_step * n_macro / (n_steps / 100)  # monolithic time for the same simulated span
     for scheme in ("jacobi", "gauss_seidel"):
         c = load_case(None, ["solver.method='cosim'", "cosim.split='wheel_rail'",
                              "cosim.coupling='X-T'", f"cosim.scheme='{scheme}'",
                              "cosim.macro_step=1e-4"])
-        subs, system = structural_subsystems(c)
-        master = Master(subs, scheme, c.cosim.feedthrough)
-        guess, states = monolithic_start(system, subs)
-        master.initialize(0.0, guess, states)
-        master.step(1e-4)
-        t4 = time.perf_counter()
-        n_macro = int(round(t_end / 1e-4)) - 1
-        for _ in range(n_macro):
+        runs = []
+        for _ in range(REPEATS):
+            subs, system = structural_subsystems(c)
+            master = Master(subs, scheme, c.cosim.feedthrough)
+            guess, states = monolithic_start(system, subs)
+            master.initialize(0.0, guess, states)
             master.step(1e-4)
-        t_co = time.perf_counter() - t4
-        print(f"cosim {scheme} W/R X-T H = 1e-4 s: {n_macro} macro steps, stepping {t_co:.3f} s, "
-              f"ratio to monolithic {t_co / (t_step * n_macro / (n_steps / 100)):.3f}")
+            t4 = time.perf_counter()
+            for _ in range(n_macro):
+                master.step(1e-4)
+            runs.append(time.perf_counter() - t4)
+        print(f"cosim {scheme} W/R X-T H = 1e-4 s: {n_macro} macro steps, stepping best "
+              f"{min(runs):.3f} s, ratio to monolithic best {min(runs) / mono:.3f}, median "
+              f"{np.median(runs) / mono:.3f}")
     peak = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     print(f"peak memory (RSS) {peak:.0f} MiB")
 
