@@ -13,7 +13,8 @@
 * fig12 — soil displacement under sleeper 20, soft / medium / stiff, Jacobi vs Gauss–Seidel vs
   two-step;
 * fig13 — the same point, single wheel vs half-car, Gauss–Seidel vs two-step;
-* fig14 — the wheel motion of both vehicles, Gauss–Seidel vs two-step.
+* fig14 — the wheel motion of both vehicles, Gauss–Seidel vs two-step (the two-step model's
+  wheel rides on the rigid foundation: its displacement lacks the soil's).
 
 Paper runs use the micro-step 1e-6 s of the paper's monolithic reference; ``--quick`` uses
 1e-5 s (and the macro steps from 1e-5 s), enough to show the same trends in a minute or two.
@@ -372,6 +373,7 @@ def _series(path: str, var: str, index: int = 0):
 
 def _soil_figure(out: Path, res: dict, names: list[list[str]], var: str, scale: float,
                  ylabel: str, title: str, png: str) -> list[str]:
+    """One panel per soil; the last name of each row is the reference of the differences."""
     fig, ax = _figure(1, len(names), size=(5.5 * len(names) / 3 + 5, 4))
     lines = []
     for a, row in zip(ax[0], names):
@@ -383,8 +385,10 @@ def _soil_figure(out: Path, res: dict, names: list[list[str]], var: str, scale: 
             a.plot(t, y * scale, label=name.split("_", 2)[-1].replace("_", "-"))
             if name != row[-1] and ref is not None:
                 n = min(len(y), len(ref))
-                err = np.max(np.abs(y[:n] - ref[:n])) / np.max(np.abs(ref[:n]))
-                lines.append(f"{png[:-4]} {name}: max |difference| to {row[-1]} = {err:.3f} of its peak")
+                diff = np.max(np.abs(y[:n] - ref[:n]))
+                lines.append(f"{png[:-4]} {name}: max |difference| to {row[-1]} = "
+                             f"{diff * scale:.4g} ({ylabel.split('(')[1].split(',')[0]}), "
+                             f"{diff / np.max(np.abs(ref[:n])):.3f} of its peak")
         a.set(title=row[0].split("_")[1] + f" soil ({row[0].split('_')[0]})", xlabel="time (s)",
               ylabel=ylabel)
         a.invert_yaxis()
@@ -420,11 +424,11 @@ def fig13(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
 def fig14(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
     res = _vehicle_jobs(quick, log, out, fine)
     names = [[f"{v}_{s}_{m}" for v in ("wheel", "halfcar") for m in ("GS", "two_step")] for s in SOILS]
-    return _soil_figure(out, res, [r[:2] for r in names], "wheel_displacement", 1e3,
-                        "wheel displacement (mm, + down)", "Wheel motion: single wheel", "fig14a.png") + \
-        _soil_figure(out, res, [r[2:] for r in names], "wheel_displacement", 1e3,
-                     "wheel displacement (mm, + down)", "Wheel motion: half-car (front wheel)",
-                     "fig14b.png")
+    label = "wheel displacement (mm, + down)"
+    return _soil_figure(out, res, [r[:2] for r in names], "wheel_displacement", 1e3, label,
+                        "Wheel motion: single wheel", "fig14a.png") + \
+        _soil_figure(out, res, [r[2:] for r in names], "wheel_displacement", 1e3, label,
+                     "Wheel motion: half-car (front wheel)", "fig14b.png")
 
 
 FIGURES = {"fig8": fig8, "fig9": fig9, "fig10": fig10, "fig11": fig11, "fig12": fig12,
