@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import ctypes
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -152,6 +153,13 @@ def fast_matvec(A: sp.spmatrix, min_size: int = 20000, symmetric: bool = False):
         return sp.csr_matrix(A)
 
 
+@numba.njit(cache=True)
+def _scatter_add(out, rows, values):
+    """``out[rows] += values`` (``rows`` unique), without numpy's fancy-indexing temporaries."""
+    for k in range(rows.size):
+        out[rows[k]] += values[k]
+
+
 def check_finite(x: np.ndarray, t: float, name: str, quantity: str, limit: float) -> None:
     """Raise SubsystemDiverged when ``x`` has a non-finite entry or one above ``limit``."""
     peak = float(np.max(np.abs(x))) if x.size else 0.0
@@ -186,7 +194,7 @@ class LinearIntegrator:
     def _force(self, z: np.ndarray, v: np.ndarray) -> np.ndarray:
         """K z + C_extra v."""
         out = self._K_mv @ z
-        out[self._c_rows] += self._c_sub @ v
+        _scatter_add(out, self._c_rows, self._c_sub @ v)
         return out
 
     def set_state(self, x, v, a, f, t: float) -> None:
