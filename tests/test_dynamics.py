@@ -127,3 +127,21 @@ def test_adaptive_step_error_follows_tolerance():
     assert clock_loose[2] < clock_tight[2] < 20_000
     assert clock_tight[1] > 0  # some steps were rejected and halved
     assert abs(loose - ref) < abs(fixed - ref)
+
+
+@pytest.mark.parametrize("n", [20, 33, 34, 101, 404])
+def test_banded_solve_matches_sparse_direct(n):
+    """The kernel's L D L^T solve (twisted from n >= 32) against SuperLU, to roundoff."""
+    from railcosim.integrate.banded import cholesky_band
+    from railcosim.integrate.newmark_kernel import band_solve
+
+    c = case()
+    system = build_system(c)
+    s = assemble(system, list(system.parts))
+    A = (s.K + 4e12 * s.M + 2e6 * s.C).tocsc()[:n, :n]
+    lrow, lcol = cholesky_band(A, 4)
+    rhs = np.random.default_rng(n).normal(size=n)
+    out = np.zeros(n)
+    band_solve(lrow, lcol, rhs, out)
+    ref = spla.spsolve(A, rhs)
+    assert np.max(np.abs(out - ref)) < 1e-12 * np.max(np.abs(ref))

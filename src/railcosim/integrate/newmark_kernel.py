@@ -41,13 +41,17 @@ NEWTON_MAXIT = 60
 
 @njit(cache=True, fastmath=FAST)
 def band_solve(lrow, lcol, rhs, out):
-    """Solve ``L D L^T out = rhs`` (``out`` may be ``rhs``).
+    """Solve ``L D L^T out = rhs`` (``out`` may be ``rhs``); factors of ``banded.cholesky_band``.
 
-    For half bandwidth 4 the last four results stay in registers and each row depends on the
-    previous one through one multiply-add; other widths take the generic loops.
+    Half bandwidth 4: the last four results stay in registers and each row depends on the
+    previous one through one multiply-add; with a twisted factor (12 extra rows of ``lrow``)
+    the top and bottom sweeps run interleaved.  Other widths take the generic loops.
     """
-    n, bp1 = lrow.shape
-    b = bp1 - 1
+    n = rhs.shape[0]
+    b = lrow.shape[1] - 1
+    if b == 4 and lrow.shape[0] == n + 12:
+        _twisted_solve(lrow, lcol, rhs, out)
+        return
     if b == 4:
         y1 = y2 = y3 = y4 = 0.0
         for i in range(n):
@@ -74,6 +78,67 @@ def band_solve(lrow, lcol, rhs, out):
         for k in range(min(b, n - 1 - j), 0, -1):
             t -= lcol[j, k] * out[j + k]
         out[j] = t
+
+
+@njit(cache=True, fastmath=FAST)
+def _twisted_solve(lrow, lcol, rhs, out):
+    """The solve of a twisted factor (see ``banded.cholesky_band``): both ends at once."""
+    n = rhs.shape[0]
+    k = (n - 4) // 2
+    nb = n - k - 4
+    t1 = t2 = t3 = t4 = 0.0
+    u1 = u2 = u3 = u4 = 0.0
+    for j in range(max(k, nb)):  # forward: T top-down, B bottom-up
+        if j < k:
+            t = rhs[j] - lrow[j, 4] * t4 - lrow[j, 3] * t3 - lrow[j, 2] * t2
+            t = t - lrow[j, 1] * t1
+            out[j] = t
+            t4, t3, t2, t1 = t3, t2, t1, t
+        if j < nb:
+            i = n - 1 - j
+            u = rhs[i] - lrow[i, 4] * u4 - lrow[i, 3] * u3 - lrow[i, 2] * u2
+            u = u - lrow[i, 1] * u1
+            out[i] = u
+            u4, u3, u2, u1 = u3, u2, u1, u
+    # separator: Schur complement, with the last 4 rows of each block (q = 0..3)
+    rs = np.empty(4)
+    for a in range(4):
+        acc = rhs[k + a]
+        for q in range(4):
+            it = k - 4 + q  # T rows k-4 .. k-1
+            ib = k + 7 - q  # B rows, bottom-up: k+7 .. k+4
+            acc -= lrow[n + q, a] * lrow[it, 0] * out[it]
+            acc -= lrow[n + 4 + q, a] * lrow[ib, 0] * out[ib]
+        rs[a] = acc
+    for a in range(4):
+        acc = 0.0
+        for c in range(4):
+            acc += lrow[n + 8 + a, c] * rs[c]
+        out[k + a] = acc
+    for q in range(4):  # w = y - Z x_S on the blocks' last rows (scaled by D^-1 below)
+        it = k - 4 + q
+        ib = k + 7 - q
+        zt = 0.0
+        zb = 0.0
+        for c in range(4):
+            zt += lrow[n + q, c] * out[k + c]
+            zb += lrow[n + 4 + q, c] * out[k + c]
+        out[it] -= zt
+        out[ib] -= zb
+    t1 = t2 = t3 = t4 = 0.0
+    u1 = u2 = u3 = u4 = 0.0
+    for j in range(max(k, nb) - 1, -1, -1):  # backward: T bottom-up, B top-down
+        if j < k:
+            t = out[j] * lrow[j, 0] - lcol[j, 4] * t4 - lcol[j, 3] * t3 - lcol[j, 2] * t2
+            t = t - lcol[j, 1] * t1
+            out[j] = t
+            t4, t3, t2, t1 = t3, t2, t1, t
+        if j < nb:
+            i = n - 1 - j
+            u = out[i] * lrow[i, 0] - lcol[i, 4] * u4 - lcol[i, 3] * u3 - lcol[i, 2] * u2
+            u = u - lcol[i, 1] * u1
+            out[i] = u
+            u4, u3, u2, u1 = u3, u2, u1, u
 
 
 @njit(cache=True, fastmath=FAST)
