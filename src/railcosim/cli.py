@@ -12,6 +12,7 @@ from typing import Optional
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from .cosim.subsystem import SubsystemDiverged
@@ -45,7 +46,7 @@ def _load(case: Optional[str], overrides: list[str]) -> Case:
         return load_case(_resolve(case), overrides)
     except CaseError as exc:
         for line in exc.errors:
-            err_console.print(f"[red]error[/red] {line}", highlight=False)
+            err_console.print(f"[red]error[/red] {escape(line)}", highlight=False)
         raise typer.Exit(2) from None
 
 
@@ -69,7 +70,11 @@ def run(
 ):
     """Run a case and write the netCDF result (and a PNG plot)."""
     c = _load(case, set_)
-    console.print(f"[bold]railcosim[/bold] {describe(c)}")
+    if out.is_dir() or not out.parent.is_dir():
+        err_console.print(f"[red]error[/red] --out: {escape(str(out))} must be a file in an "
+                          "existing folder")
+        raise typer.Exit(2)
+    console.print(f"[bold]railcosim[/bold] {escape(describe(c))}")
     t0 = time.perf_counter()
     with Progress(TextColumn("simulated"), BarColumn(), TextColumn("{task.fields[t]:.4f} s"),
                   TimeRemainingColumn(), console=console, transient=True) as bar:
@@ -81,7 +86,7 @@ def run(
         try:
             simulate(c, out, progress)
         except SubsystemDiverged as exc:
-            err_console.print(f"[red]diverged[/red] {exc}; partial result in {out}")
+            err_console.print(f"[red]diverged[/red] {escape(str(exc))}; partial result in {out}")
             raise typer.Exit(3) from None
         except KeyboardInterrupt:
             err_console.print(f"interrupted; partial result in {out}")
@@ -104,7 +109,7 @@ def check(case: str = typer.Argument(..., help="case file"),
           set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE")):
     """Validate a case file without running it."""
     c = _load(case, set_)
-    console.print(f"ok: {describe(c)}", highlight=False)
+    console.print(f"ok: {escape(describe(c))}", highlight=False)
 
 
 @app.command()
@@ -112,11 +117,24 @@ def plot(result: Path = typer.Argument(..., exists=True, help="result file (.nc)
          out: Optional[Path] = typer.Option(None, "-o", "--out", help="PNG (default RESULT.png)")):
     """Plot contact force, wheel motion and rail deflection snapshots to PNG."""
     from .io.plots import plot_result, plot_soil_probes
+    _readable(result)
     png = plot_result(result, out or result.with_suffix(".png"))
     console.print(f"plot {png}")
     soil = plot_soil_probes(result, png.with_name(png.stem + "_soil.png"))
     if soil:
         console.print(f"plot {soil}")
+
+
+def _readable(path: Path) -> None:
+    """Exit 2 with a message when ``path`` is no railcosim result file."""
+    from .io.results import open_result
+    try:
+        with open_result(path) as ds:
+            ds.attrs["status"]
+    except (OSError, ValueError, KeyError) as exc:
+        err_console.print(f"[red]error[/red] {escape(str(path))}: not a railcosim result file "
+                          f"({escape(type(exc).__name__)})")
+        raise typer.Exit(2) from None
 
 
 @app.command()
@@ -125,7 +143,15 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
             plot: Optional[Path] = typer.Option(None, "--plot", help="write an error plot PNG")):
     """Error metrics of B against A (rail deflection, sleepers, contact force)."""
     from .io.compare import compare_results, format_comparison, plot_comparison
-    console.print(format_comparison(compare_results(reference, other)), highlight=False)
+    from .io.results import open_result
+    for p in (reference, other):
+        _readable(p)
+        with open_result(p) as ds:
+            status, until = ds.attrs.get("status", "?"), ds.attrs.get("completed_until")
+        note = "" if status == "completed" else "  (partial: compared up to there)"
+        console.print(escape(f"{p}: status {status}, completed until {until} s{note}"),
+                      highlight=False)
+    console.print(escape(format_comparison(compare_results(reference, other))), highlight=False)
     if plot:
         console.print(f"plot {plot_comparison(reference, other, plot)}")
 

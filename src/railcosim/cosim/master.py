@@ -82,10 +82,10 @@ class Master:
                                       if k in dst.inputs and (names is None or k in names)})
         return out
 
-    def _check(self, values: dict[str, np.ndarray], who: str) -> None:
+    def _check(self, values: dict[str, np.ndarray], who: str, t: float) -> None:
         for k, v in values.items():
             if not np.isfinite(v.sum()):
-                raise CoSimulationDiverged(SubsystemDiverged(who, self.t, f"coupling variable {k}"),
+                raise CoSimulationDiverged(SubsystemDiverged(who, t, f"coupling variable {k}"),
                                            self.config)
 
     # -- public ------------------------------------------------------------------------------
@@ -148,21 +148,21 @@ class Master:
         try:
             if self.scheme == "gauss_seidel":
                 rep.reports.append(subs[0].do_step(t, H))
-                self._check(self._pass(0), subs[0].name)
+                self._check(self._pass(0), subs[0].name, t + H)
                 subs[1].set_inputs(self._inputs[1])
                 rep.reports.append(subs[1].do_step(t, H))
-                self._check(self._pass(1), subs[1].name)
+                self._check(self._pass(1), subs[1].name, t + H)
                 subs[0].set_inputs(self._inputs[0])
             else:
                 rep.reports = [s.do_step(t, H) for s in subs]
                 if self.feedthrough == "held":
                     for i in (0, 1):
-                        self._check(self._pass(i), subs[i].name)
+                        self._check(self._pass(i), subs[i].name, t + H)
                     for i in (0, 1):
                         subs[i].set_inputs(self._inputs[i])
                 else:  # kinematics first, then the forces that depend on them
                     for i in sorted((0, 1), key=lambda i: bool(subs[i].feedthrough)):
-                        self._check(self._pass(i), subs[i].name)
+                        self._check(self._pass(i), subs[i].name, t + H)
                         subs[1 - i].set_inputs(self._inputs[1 - i])
         except CoSimulationDiverged:
             raise
@@ -193,7 +193,7 @@ class OneWay(Master):
         old = {k: v.copy() for k, v in self._inputs[1].items()}
         try:
             rep.reports.append(first.do_step(t, H))
-            self._check(self._pass(0), first.name)
+            self._check(self._pass(0), first.name, t + H)
             new = self._inputs[1]
             second.set_inputs(old, {k: (new[k] - old[k]) / H for k in new})
             rep.reports.append(second.do_step(t, H))
@@ -202,9 +202,10 @@ class OneWay(Master):
         self.t = t + H
         return rep
 
-    def initialize(self, t0: float, guess=None, states=None, tol: float = 1e-11,
-                   maxit: int = 500) -> int:
-        """Statics in sequence: the first under its initial inputs, the second under its outputs."""
+    def initialize(self, t0: float, guess: list[dict[str, np.ndarray]], states=None,
+                   tol: float = 1e-11, maxit: int = 500) -> int:
+        """Statics in sequence: the first under its initial inputs (``guess[0]``), the second
+        under its outputs."""
         self.t = float(t0)
         self._inputs = [dict(g) for g in guess]
         self.subs[0].initialize(t0, self._inputs[0])

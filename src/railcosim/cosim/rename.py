@@ -15,7 +15,7 @@ class Renamed(Subsystem):
         self.name = sub.name
         self.inputs = {self.names.get(k, k): n for k, n in sub.inputs.items()}
         self.outputs = {self.names.get(k, k): n for k, n in sub.outputs.items()}
-        self.feedthrough = tuple(self.names.get(k, k) for k in getattr(sub, "feedthrough", ()))
+        self.feedthrough = tuple(self.names.get(k, k) for k in sub.feedthrough)
 
     def _in(self, d):
         return None if d is None else {self.back.get(k, k): v for k, v in d.items()}

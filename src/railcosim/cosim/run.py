@@ -1,6 +1,7 @@
 """Run a co-simulation case: split, subsystems, master, recording."""
 from __future__ import annotations
 
+import time
 from pathlib import Path
 
 import numpy as np
@@ -14,6 +15,7 @@ from .master import CoSimulationDiverged, Master
 from .split import make_split
 from .structural import StructuralSubsystem
 
+FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
 GROUP_DIM = {"contact": "contact", "railpad": "sleeper", "ballast": "sleeper"}
 
 
@@ -95,9 +97,11 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
     c = case.cosim
     label = master.config
     H, t_end = c.macro_step, case.solver.t_end
-    n_macro = int(np.ceil(t_end / H - 1e-9))
+    n_full = int(np.floor(t_end / H + 1e-9))
+    steps = [H] * n_full + ([t_end - n_full * H] if t_end - n_full * H > 1e-9 * H else [])
+    n_macro = len(steps)  # the last one shorter when H does not divide t_end
     every = max(int(round(case.output.dt / H)), 1)
-    snap_steps = {int(round(ts / H)): ts for ts in case.output.snapshot_times}
+    snap_steps = {min(int(round(ts / H)), n_macro): ts for ts in case.output.snapshot_times}
     group = make_split(c.split, c.coupling).group
     dim = GROUP_DIM[group]
     coupling_names = sorted(master.coupling_values())
@@ -113,7 +117,7 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
     with ResultWriter(out, attrs, flush_rows) as w:
         rec = SystemRecorder(w, system, extra, soil_probes)
         buf: dict[str, list] = {}
-        kh = case.contact.hertz_constant
+        clock = {"flush": time.monotonic(), "progress": 0.0}
 
         def sample(t: float, reports=None) -> None:
             pr = {**lower.probes(), **upper.probes()}  # upper's contact force wins (X-X)
@@ -121,9 +125,6 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
                    "contact_compression": pr.get("contact_compression"),
                    "vehicle": pr["vehicle"], "sleepers": pr["sleepers"]}
             cv = master.coupling_values()
-            if row["contact_force"] is None:  # the track holds the contact (T-X)
-                row["contact_force"] = cv["contact.force"]
-                row["contact_compression"] = (row["contact_force"] / kh) ** (2 / 3)
             for k in coupling_names:
                 row[f"coupling_{k.replace('.', '_')}"] = cv[k]
             for who, r in zip([s.name for s in master.subs], reports or [None, None]):
@@ -133,7 +134,7 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
                 row["soil_displacement"] = np.concatenate([pr[p] for p in soil_probes])
             for k, v in row.items():
                 buf.setdefault(k, []).append(v)
-            if len(buf["t"]) >= flush_rows:
+            if len(buf["t"]) >= flush_rows or time.monotonic() - clock["flush"] >= FLUSH_SECONDS:
                 flush()
 
         def flush() -> None:
@@ -143,8 +144,7 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
             rec.rows(arr.pop("t"), arr.pop("contact_force"), arr.pop("contact_compression"),
                      arr.pop("vehicle"), arr.pop("sleepers"), **arr)
             buf.clear()
-            if progress:
-                progress(master.t)
+            clock["flush"] = time.monotonic()
 
         def snapshot(t: float) -> None:
             pr = {**lower.probes(), **upper.probes()}
@@ -154,16 +154,19 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
         if 0 in snap_steps:
             snapshot(0.0)
         try:
-            for k in range(1, n_macro + 1):
-                step = master.step(H)
+            for k, h in enumerate(steps, start=1):
+                step = master.step(h)
                 if k % every == 0 or k == n_macro:
                     sample(master.t, step.reports)
                 if k in snap_steps:
                     snapshot(master.t)
+                if progress and time.monotonic() - clock["progress"] > 0.2:
+                    clock["progress"] = time.monotonic()
+                    progress(master.t)
         except CoSimulationDiverged as exc:
-            flush()
             w.set_status("diverged", str(exc))
             raise
-        flush()
+        finally:  # whatever stops the run, what was computed reaches the file
+            flush()
         w.set_status("completed", f"{label}; {n_macro} macro steps")
     return Path(out)

@@ -72,30 +72,38 @@ class StructuralSubsystem(Subsystem):
         self._partner = partner
         self._u: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
         self._r: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
-        self._t_set = 0.0
+        self._t_set = self._t_applied = 0.0
         self._calls = 0
 
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None) -> None:
         for k in self.inputs:
             self._u[k] = np.asarray(values[k], float).copy()
-            self._r[k] = np.zeros(self.inputs[k]) if rates is None else np.asarray(rates[k], float)
+            self._r[k] = (np.zeros(self.inputs[k]) if rates is None
+                          else np.asarray(rates[k], float).copy())
         self._t_set = self.integ.t
+        self._apply_inputs()
+
+    def _apply_inputs(self) -> None:
+        """Loads / prescribed contact ends of the integrator from the inputs at its time
+        (the kernel ramps them from the start of each ``advance``)."""
         integ, s, g = self.integ, self.s, self.group
+        self._t_applied = integ.t
+        now = {k: self._input_now(k) for k in self.inputs}
         if g == "contact":
             key = f"{g}.{self._partner}.x" if self.role == "X" else f"{g}.force"
-            integ.c_p0[self.cut_contacts] = self._u[key]
+            integ.c_p0[self.cut_contacts] = now[key]
             integ.c_p1[self.cut_contacts] = self._r[key]
             return
         if self.role == "X":
-            u, r = self._u[f"{g}.{self._partner}.x"], self._r[f"{g}.{self._partner}.x"]
-            ud = self._u.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
+            u, r = now[f"{g}.{self._partner}.x"], self._r[f"{g}.{self._partner}.x"]
+            ud = now.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
             rd = self._r.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
             integ.f0[:] = s.load + self.V @ (self.k * u + self.d * ud)
             integ.f1[:] = self.V @ (self.k * r + self.d * rd)
         else:
             sign = -1.0 if self.own == "a" else 1.0
-            integ.f0[:] = s.load + self.V @ (sign * self._u[f"{g}.force"])
+            integ.f0[:] = s.load + self.V @ (sign * now[f"{g}.force"])
             integ.f1[:] = self.V @ (sign * self._r[f"{g}.force"])
 
     def _input_now(self, key: str) -> np.ndarray:
@@ -170,6 +178,8 @@ class StructuralSubsystem(Subsystem):
         integ = self.integ
         if abs(integ.t - t) > 1e-9 * max(H, 1e-300) + 1e-15:
             raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {integ.t} s")
+        if integ.t != self._t_applied:  # a second step on the same inputs: ramp on from here
+            self._apply_inputs()
         before = integ.clock.copy()
         try:
             integ.advance(H)
@@ -197,6 +207,7 @@ class StructuralSubsystem(Subsystem):
             for key, n in self.inputs.items():
                 store[key] = state[pos:pos + n].copy()
                 pos += n
+        self._apply_inputs()
 
     def probes(self) -> dict[str, np.ndarray]:
         """Standard recorded quantities this subsystem owns (see ``io.recorder``)."""

@@ -45,11 +45,15 @@ class Subsystem(ABC):
         Name used in messages and result files.
     inputs, outputs : dict[str, int]
         Names of the coupling arrays and their lengths.
+    feedthrough : tuple[str, ...]
+        Outputs that depend on the current inputs (direct feed-through, e.g. the force an X
+        side evaluates from the kinematics it receives); the master orders the exchange by it.
     """
 
     name: str
     inputs: dict[str, int]
     outputs: dict[str, int]
+    feedthrough: tuple[str, ...] = ()
 
     @abstractmethod
     def initialize(self, t0: float, inputs: dict[str, np.ndarray]) -> None:
@@ -67,7 +71,7 @@ class Subsystem(ABC):
     def set_inputs(
         self, values: dict[str, np.ndarray], rates: dict[str, np.ndarray] | None = None
     ) -> None:
-        """Inputs for the next macro step: ``u(t + s) = values + s * rates`` for ``0 <= s <= H``."""
+        """Inputs from the current time ``t`` on: ``u(t + s) = values + s * rates``."""
 
     @abstractmethod
     def do_step(self, t: float, H: float) -> StepReport:

@@ -34,8 +34,6 @@ class IntegrationError(RuntimeError):
         super().__init__(f"{self.quantity} at t = {time:.7g} s")
 
 
-
-
 @dataclass
 class Record:
     """Buffers the kernel fills: selected DOFs ``x`` and ``[t, forces, compressions]``."""
@@ -140,7 +138,7 @@ class Newmark:
                                   for lab in s.labels], np.bool_)
         self.clock = np.zeros(3, np.int64)
         self._no_record = Record.empty(m)
-        self.ctl = np.zeros(7, np.int64)
+        self.ctl = np.zeros(8, np.int64)
         self.work = np.zeros((7, n + 2 * self.b))
         self.t = 0.0
 
@@ -211,18 +209,17 @@ class Newmark:
         t_start = self.t
         self.sc[3], self.sc[4] = t_start, tick
         accepted0 = int(self.clock[2])
-        while True:
-            status = nk.advance(
-                *self.mc, lrow, lcol, coef, self.err_mask, self.vec, self.cf, self.ci,
-                self.s.rail_dofs, self.cols, self.col_key, self.clock, ctl, self.sc,
-                rec.idx, rec.x, rec.tfy, rec.count, self.work)
-            self.t = t_start + ctl[0] * tick
-            if status == nk.BUFFER_FULL:
-                return int(self.clock[2]) - accepted0  # caller flushes and calls again
-            if status != nk.DONE:
-                raise IntegrationError(status, self.t)
-            self.t = t_start + duration
-            return int(self.clock[2]) - accepted0
+        status = nk.advance(
+            *self.mc, lrow, lcol, coef, self.err_mask, self.vec, self.cf, self.ci,
+            self.s.rail_dofs, self.cols, self.col_key, self.clock, ctl, self.sc,
+            rec.idx, rec.x, rec.tfy, rec.count, self.work)
+        self.t = t_start + ctl[0] * tick
+        if status == nk.BUFFER_FULL:
+            return int(self.clock[2]) - accepted0  # caller flushes and calls again
+        if status != nk.DONE:
+            raise IntegrationError(status, self.t)
+        self.t = t_start + duration
+        return int(self.clock[2]) - accepted0
 
 
 def static_equilibrium(s: Structure, load: np.ndarray, prescribed: np.ndarray, t: float,

@@ -17,7 +17,9 @@ wheel are recomputed only when the wheel enters a new element or the step size c
 
 Adaptive stepping (``adaptive = 1``): local error estimate of Zienkiewicz & Xie (1991),
 ``e = dt^2 (beta - 1/6) (a_{n+1} - a_n)``; a step is rejected and halved when
-``max|e| > atol + rtol max|x|`` (translational DOFs) or when Newton fails; the step is doubled
+``max|e| > atol + rtol max|x|`` (translational DOFs) or when Newton fails (at the smallest
+step an error above the tolerance is accepted, counted in neither statistic; a Newton failure
+stops the run); the step is doubled
 after ``GROW_AFTER`` accepted steps with ``err < GROW_BELOW`` when the time is aligned with the
 coarser grid, never beyond the maximal step ``dt0``.  Times are integer *ticks* of the finest
 level so that macro-step ends and output times are hit exactly.
@@ -310,7 +312,8 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
       ``p0 + p1 tau``; otherwise ``p0 + p1 tau`` is the prescribed outside end);
     * ``rail_dofs[e]``: the 4 DOFs of rail element e; ``cols, col_key``: cached columns;
     * ``clock = [newton_iterations, rejected_steps, accepted_steps]`` (accumulated);
-      ``ctl = [ticks, ticks_stop, level, n_levels, adaptive, good_steps, rec_every_ticks]``;
+      ``ctl = [ticks, ticks_stop, level, n_levels, adaptive, good_steps, rec_every_ticks,
+      steps_since_finite_check]``;
     * ``sc = [beta, rail_x0, rail_L, t_start, tick, atol, rtol, force_limit]``;
     * records: DOFs ``rec_idx`` into ``rec_x``, ``[t, forces, compressions]`` into ``rec_tfy``;
     * ``work``: a ``(7, n + 2w)`` zeroed scratch array.
@@ -347,15 +350,12 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
     n_levels = ctl[3]
     adaptive = ctl[4]
     rec_every = ctl[6]
-    since_check = 0
     pq_level = -1
     while ctl[0] < ctl[1]:
         if rec_every > 0 and rec_count[0] >= cap:
             return BUFFER_FULL
         level = ctl[2]
-        step = 1 << (n_levels - 1 - level)
-        if ctl[0] + step > ctl[1]:  # cannot happen on the dyadic grid, guard anyway
-            step = ctl[1] - ctl[0]
+        step = 1 << (n_levels - 1 - level)  # ticks; the dyadic grid always lands on ticks_stop
         t_new = t_start + (ctl[0] + step) * tick
         tau = t_new - t_start
         a0, a1, a2, a3 = coef[level, 0], coef[level, 1], coef[level, 2], coef[level, 3]
@@ -451,7 +451,7 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
                     xmax = max(xmax, abs(xn[i]))
                     emax = max(emax, abs(fac * (ai - a[i])))
             err = emax / (atol + rtol * xmax)
-        if (not newton_ok) or err > 1.0:
+        if (not newton_ok) or not err <= 1.0:  # also rejects a NaN estimate
             if adaptive and level + 1 < n_levels:
                 ctl[2] = level + 1
                 ctl[5] = 0
@@ -486,9 +486,9 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
             if ctl[5] >= GROW_AFTER and level > 0 and (ctl[0] % (2 * step)) == 0:
                 ctl[2] = level - 1
                 ctl[5] = 0
-        since_check += 1
-        if since_check >= 64:
-            since_check = 0
+        ctl[7] += 1
+        if ctl[7] >= 64:
+            ctl[7] = 0
             s = 0.0
             for i in range(n):
                 s += x[i] + v[i]

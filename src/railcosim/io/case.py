@@ -2,8 +2,8 @@
 
 A case has the sections ``[vehicle]``, ``[motion]``, ``[track]`` (with ``[track.rail]``),
 ``[contact]``, ``[foundation]``, ``[solver]``, ``[output]`` and, for co-simulation,
-``[cosim]`` (with ``[cosim.upper]`` / ``[cosim.lower]``).  Every field has SI units (see
-``railcosim check --explain`` or the README's reference).  Unknown keys, wrong types and values
+``[cosim]`` (with ``[cosim.upper]`` / ``[cosim.lower]``).  Every field has SI units (see the
+README's case-file reference).  Unknown keys, wrong types and values
 out of range are errors; :func:`load_case` reports each as ``field: message``.
 
 ``--set KEY=VALUE`` overrides use dotted keys (``solver.dt=1e-5``, ``cosim.macro_step=1e-4``);
@@ -175,6 +175,9 @@ class Case(Params):
         if s.dt > s.t_end:
             errors.append(f"solver.dt: {s.dt:g} s is larger than solver.t_end = {s.t_end:g} s "
                           f"(allowed: 0 < dt <= t_end)")
+        if self.output.dt > s.t_end:
+            errors.append(f"output.dt: {self.output.dt:g} s is larger than solver.t_end = "
+                          f"{s.t_end:g} s (allowed: 0 < output.dt <= t_end)")
         for t in self.output.snapshot_times:
             if not 0 <= t <= s.t_end:
                 errors.append(f"output.snapshot_times: {t:g} s outside [0, solver.t_end = "
@@ -239,8 +242,8 @@ def parse_value(text: str) -> Any:
 
 
 def _format(err: dict) -> str:
-    loc = ".".join(str(p) for p in err["loc"] if not str(p).startswith(("function-", "wheel", "halfcar")) or False)
-    loc = ".".join(str(p) for p in err["loc"] if p not in ("wheel", "halfcar"))
+    loc = ".".join(str(p) for p in err["loc"] if p not in ("wheel", "halfcar")
+                   and not str(p).startswith(("float", "literal[", "function-")))
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
         msg = "unknown key"
@@ -256,7 +259,7 @@ def _format(err: dict) -> str:
 
 def case_from_dict(data: dict) -> Case:
     try:
-        return Case.model_validate(data)
+        return Case.model_validate(data, strict=True)  # "1e-5" or 81.0 for an int: errors
     except ValidationError as exc:
         lines = []
         for e in exc.errors():

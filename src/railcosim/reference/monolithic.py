@@ -39,7 +39,8 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
     rec = Record.allocate(np.concatenate([veh, slp]), m, case.output.flush_rows)
     nv = len(veh)
     e_limit = s.energy_limit
-    snapshots = sorted(set(case.output.snapshot_times))
+    dt = case.solver.dt  # snapshots on the step grid (a segment per snapshot keeps dt)
+    snapshots = sorted({round(t / dt) * dt for t in case.output.snapshot_times})
     t_end = case.solver.t_end
     with ResultWriter(out, run_attrs(case, method="monolithic"), case.output.flush_rows) as w:
         recorder = SystemRecorder(w, system)
@@ -67,13 +68,13 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
                 if te in snapshots:
                     recorder.snapshot(te, integ.x[rail[0::2]], integ.x[slp])
         except IntegrationError as exc:
-            flush()
             w.set_status("diverged", f"monolithic: {exc}")
             raise SubsystemDiverged("monolithic", exc.time, exc.quantity) from exc
         except SubsystemDiverged as exc:
-            flush()
             w.set_status("diverged", str(exc))
             raise
+        finally:  # whatever stops the run, what was computed reaches the file
+            flush()
         w.set_status("completed", f"t_end = {t_end} s; accepted steps {int(integ.clock[2])}, "
                      f"rejected {int(integ.clock[1])}, Newton iterations {int(integ.clock[0])}")
     return Path(out)
