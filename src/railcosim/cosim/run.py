@@ -21,8 +21,9 @@ GROUP_DIM = {"contact": "contact", "railpad": "sleeper", "ballast": "sleeper"}
 
 def config_label(case) -> str:
     c = case.cosim
+    ft = f", feedthrough {c.feedthrough}" if c.coupling != "X-X" else ""
     return (f"scheme {c.scheme}{' (' + c.first + ' first)' if c.scheme == 'gauss_seidel' else ''}, "
-            f"split {c.split}, type {c.coupling}, feedthrough {c.feedthrough}, H = {c.macro_step:g} s")
+            f"split {c.split}, type {c.coupling}{ft}, H = {c.macro_step:g} s")
 
 
 def structural_subsystems(case, system=None) -> tuple[list[StructuralSubsystem], object]:
