@@ -83,5 +83,52 @@ def test_cosim_run_and_compare(tmp_path):
         assert "coupling_contact_force" in ds and "micro_steps_upper" in ds
         assert int(ds["micro_steps_lower"].values[-1]) == 10  # H = 1e-4 s of 1e-5 s micro-steps
     res = runner.invoke(app, ["compare", str(mono), str(co), "--plot", str(tmp_path / "cmp.png")])
-    assert res.exit_code == 0 and "rail_deflection" in res.output, res.output
+    assert res.exit_code == 0 and "status completed" in res.output, res.output
+    from railcosim.io.compare import compare_results
+    snap = compare_results(mono, co)["rail_deflection"]["snapshots"]
+    assert len(snap) == 1 and snap[0]["max_rel"] < 0.02  # GS W/R X-T, H = 1e-4 s
     assert (tmp_path / "cmp.png").stat().st_size > 10_000
+
+
+def test_case_files_are_package_data():
+    """The package-data patterns of pyproject.toml cover every shipped case (wheels ship them)."""
+    import tomllib
+    root = Path(__file__).parents[1]
+    patterns = tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"][
+        "package-data"]["railcosim"]
+    pkg = root / "src" / "railcosim"
+    covered = {p for pat in patterns for p in pkg.glob(pat)}
+    assert CASES and set(CASES) <= covered
+
+
+def test_bad_result_path_gives_exit_2(tmp_path):
+    bad = tmp_path / "bad.nc"
+    bad.write_text("not netcdf")
+    for args in (["plot", str(bad)], ["run", "-o", str(tmp_path / "no" / "r.nc")]):
+        res = runner.invoke(app, args)
+        assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+
+
+def test_interrupted_run_keeps_rows(tmp_path):
+    """Ctrl-C (SIGINT) during a co-simulation: the file keeps the rows computed so far."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    out = tmp_path / "int.nc"
+    proc = subprocess.Popen(
+        [sys.executable, "-m", "railcosim.cli", "run", "paper/wheel_rigid_cosim_WR_XT_GS.toml",
+         "-o", str(out), "--no-plot", "--set", "output.flush_rows=50", "--set", "output.dt=1e-4",
+         "--set", "cosim.macro_step=1e-5"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:  # wait until rows have been written
+        time.sleep(1.0)
+        if out.exists() and out.stat().st_size > 50_000:
+            break
+    proc.send_signal(signal.SIGINT)
+    proc.wait(timeout=60)
+    assert proc.returncode == 130
+    with open_result(out) as ds:
+        assert ds.attrs["status"] == "interrupted"
+        assert ds.sizes["time"] > 1 and ds.attrs["completed_until"] > 0

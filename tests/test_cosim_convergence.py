@@ -27,6 +27,8 @@ def reference():
 def rail_error(ref, H, *sets):
     c = case(f"solver.dt={DT}", "solver.method='cosim'", f"cosim.macro_step={H}", *sets)
     subs, system = structural_subsystems(c)
+    if c.cosim.first == "lower":
+        subs = subs[::-1]
     master = Master(subs, c.cosim.scheme, c.cosim.feedthrough)
     guess, states = monolithic_start(system, subs)
     master.initialize(0.0, guess, states)
@@ -42,6 +44,9 @@ CONFIGS = [
     ("cosim.split='rail_sleeper'", "cosim.coupling='X-X'"),
     ("cosim.split='rail_sleeper'", "cosim.coupling='X-T'"),
     ("cosim.split='wheel_rail'", "cosim.coupling='X-T'", "cosim.scheme='gauss_seidel'"),
+    ("cosim.split='wheel_rail'", "cosim.coupling='X-T'", "cosim.scheme='gauss_seidel'",
+     "cosim.first='lower'"),
+    ("cosim.split='wheel_rail'", "cosim.coupling='T-X'"),
 ]
 
 

@@ -6,7 +6,6 @@ from pathlib import Path
 
 import numpy as np
 
-from ..integrate.newmark import contact_vector
 from ..io.recorder import SystemRecorder
 from ..io.results import ResultWriter
 from ..model.build import build_system
@@ -41,39 +40,23 @@ def structural_subsystems(case, system=None) -> tuple[list[StructuralSubsystem],
 
 
 def monolithic_start(system, subs) -> tuple[list[dict[str, np.ndarray]], list[np.ndarray]]:
-    """Coupling inputs and subsystem states from the monolithic static equilibrium."""
-    s, x, f = monolithic_static(system)
+    """Coupling inputs and subsystem states from the monolithic static equilibrium.
+
+    Each subsystem starts from its part of the static state; the inputs are the partners'
+    outputs there, exchanged twice: kinematics first (they do not depend on the inputs), then
+    the forces the X sides evaluate from them.
+    """
+    s, x, _ = monolithic_static(system)
     index = {lab: i for i, lab in enumerate(s.labels)}
     states = [x[[index[lab] for lab in sub.labels()]] for sub in subs]
-    guess = []
-    for sub in subs:
-        g = {}
-        for key in sub.inputs:
-            group, tip, q = (key.split(".") + [""])[:3]
-            if q == "":  # force
-                if group == "contact":
-                    g[key] = f.copy()
-                else:
-                    els = sorted(system.spring_group(group), key=lambda e: e.index)
-                    d = np.array([s.tip_vector(e.a) @ x - s.tip_vector(e.b) @ x for e in els])
-                    g[key] = np.array([e.stiffness for e in els]) * d
-            elif q == "x":
-                if group == "contact":
-                    vals = []
-                    for k, cc in enumerate(s.contacts):
-                        if tip == "a":
-                            vals.append(x[cc.wheel])
-                        else:
-                            N, dofs, _ = contact_vector(s, k, 0.0)
-                            vals.append(N @ x[dofs])
-                    g[key] = np.array(vals)
-                else:
-                    els = sorted(system.spring_group(group), key=lambda e: e.index)
-                    g[key] = np.array([s.tip_vector(getattr(e, tip)) @ x for e in els])
-            else:
-                g[key] = np.zeros(sub.inputs[key])
-        guess.append(g)
-    return guess, states
+    inputs = [{k: np.zeros(n) for k, n in sub.inputs.items()} for sub in subs]
+    for _ in range(2):
+        for sub, inp, x0 in zip(subs, inputs, states):
+            sub.start_from(0.0, inp, x0)
+        for i, sub in enumerate(subs):
+            other = subs[1 - i]
+            inputs[1 - i].update({k: v for k, v in sub.get_outputs().items() if k in other.inputs})
+    return inputs, states
 
 
 def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:

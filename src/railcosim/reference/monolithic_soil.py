@@ -9,7 +9,7 @@ is the same as loading the whole soil with twice the one-rail ballast force.
 Time integration: Newmark (``beta = 1/4, gamma = 1/2``) in acceleration form with the effective
 matrix ``M + gamma dt C + beta dt^2 K`` factorised once (PARDISO); the Hertz contacts are solved
 by the same superposition as the banded kernel (columns ``A^-1 e_k`` of the element under the
-wheel, refreshed when it changes element), a scalar Newton per step.
+wheel, refreshed when it changes element), a Newton iteration on the contact forces per step.
 """
 from __future__ import annotations
 
@@ -72,7 +72,7 @@ class SparseNewmark:
         m = len(s.contacts)
         self.f = np.zeros(m)
         self.Kh = np.array([c.contact.hertz_constant for c in s.contacts])
-        self._cols: dict[int, np.ndarray] = {}
+        self._cols: dict[int, tuple[int, np.ndarray]] = {}  # contact -> (element, columns)
         self._wheel_cols = [self._unit_solve(c.wheel) for c in s.contacts]
 
     def _unit_solve(self, i: int) -> np.ndarray:
@@ -80,10 +80,11 @@ class SparseNewmark:
         e[i] = 1.0
         return self.solve(e)
 
-    def _rail_cols(self, e: int) -> np.ndarray:
-        if e not in self._cols:
-            self._cols = {e: np.array([self._unit_solve(int(d)) for d in self.s.rail_dofs[e]])}
-        return self._cols[e]
+    def _rail_cols(self, k: int, e: int) -> np.ndarray:
+        """``A^-1 e_j`` for the 4 DOFs of element ``e`` under contact ``k`` (cached per contact)."""
+        if k not in self._cols or self._cols[k][0] != e:
+            self._cols[k] = (e, np.array([self._unit_solve(int(d)) for d in self.s.rail_dofs[e]]))
+        return self._cols[k][1]
 
     def start(self, x: np.ndarray, f: np.ndarray) -> None:
         n = self.s.n
@@ -101,7 +102,7 @@ class SparseNewmark:
         B = []
         for k, cc in enumerate(s.contacts):
             N, dofs, e = contact_vector(s, k, t_new)
-            g[k] = self._wheel_cols[k] - N @ self._rail_cols(e)  # A^-1 b_k
+            g[k] = self._wheel_cols[k] - N @ self._rail_cols(k, e)  # A^-1 b_k
             B.append((cc.wheel, dofs, N))
         c2 = be * dt * dt
         dlin = np.array([(x_p[w] - N @ x_p[d]) + c2 * (a_lin[w] - N @ a_lin[d]) for w, d, N in B])
