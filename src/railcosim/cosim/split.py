@@ -34,10 +34,6 @@ class Split:
     upper_role: str
     lower_role: str
 
-    @property
-    def label(self) -> str:
-        return {"wheel_rail": "W/R", "rail_sleeper": "R/S", "sleeper_soil": "S/S"}[self.name]
-
 
 def make_split(split: str, coupling: str) -> Split:
     """The two subsystems' parts and the role of the cut elements on each side."""

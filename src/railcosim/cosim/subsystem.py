@@ -12,7 +12,7 @@ positive **downward**; displacements are measured from the unloaded geometry.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -24,7 +24,6 @@ class StepReport:
     micro_steps: int = 0
     newton_iterations: int = 0
     rejected_steps: int = 0
-    extra: dict = field(default_factory=dict)
 
 
 class SubsystemDiverged(RuntimeError):

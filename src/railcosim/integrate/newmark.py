@@ -139,7 +139,7 @@ class Newmark:
         self.clock = np.zeros(3, np.int64)
         self._no_record = Record.empty(m)
         self.ctl = np.zeros(8, np.int64)
-        self.work = np.zeros((7, n + 2 * self.b))
+        self.work = np.zeros((5, n + 2 * self.b))
         self.t = 0.0
 
     # -- factorisations ----------------------------------------------------------------------

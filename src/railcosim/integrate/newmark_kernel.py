@@ -316,7 +316,7 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
       steps_since_finite_check]``;
     * ``sc = [beta, rail_x0, rail_L, t_start, tick, atol, rtol, force_limit]``;
     * records: DOFs ``rec_idx`` into ``rec_x``, ``[t, forces, compressions]`` into ``rec_tfy``;
-    * ``work``: a ``(7, n + 2w)`` zeroed scratch array.
+    * ``work``: a ``(5, n + 2w)`` zeroed scratch array (rows: r, x_new, p, q, unit).
     """
     f0, f1, x, v, a = vec[0], vec[1], vec[2], vec[3], vec[4]
     c_x0, c_speed, c_K, c_p0, c_p1 = cf[0], cf[1], cf[2], cf[3], cf[4]
@@ -333,9 +333,9 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
     b = (work.shape[1] - n) // 2
     r = work[0, :n]
     xn = work[1, :n]
-    p = work[4]
-    q = work[5]
-    unit = work[6, :n]
+    p = work[2]
+    q = work[3]
+    unit = work[4, :n]
     N = np.zeros(4)
     Ns = np.zeros((m, 4))
     elem = np.zeros(m, np.int64)

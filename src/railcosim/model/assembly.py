@@ -60,7 +60,6 @@ class Structure:
     rail_x0: float = 0.0
     rail_L: float = 1.0
     rail_dofs: np.ndarray = field(default_factory=lambda: np.zeros((1, 4), np.int64))
-    rail_nodes_x: np.ndarray = field(default_factory=lambda: np.zeros(0))
 
     @property
     def n(self) -> int:
@@ -167,7 +166,7 @@ def assemble(system: System, parts: list[str], roles: dict[str, str] | None = No
         wheel = int(s.dofs(ct.wheel.part)[ct.wheel.dofs[0]]) if wheel_in else -1
         s.contacts.append(ContactConfig(ct, wheel, rail_in, mode))
     for name, geo in system.rails.items():  # the rail of the contacts (inside or not)
-        s.rail_x0, s.rail_L, s.rail_nodes_x = geo.x0, geo.element_length, geo.x_nodes
+        s.rail_x0, s.rail_L = geo.x0, geo.element_length
         s.rail_dofs = (s.dofs(name)[geo.element_dofs] if name in pset
                        else np.zeros((len(geo.element_dofs), 4))).astype(np.int64)
     return s

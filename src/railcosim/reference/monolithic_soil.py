@@ -58,7 +58,7 @@ def track_soil_structure(case, model, probes: list[tuple[str, float, float]]) ->
     M = sp.block_diag([t.M, Ms]).tocsr()
     s = Structure(t.labels + [f"soil{j}" for j in range(nq)], M, C, K,
                   np.concatenate([t.load, np.zeros(nq)]), dict(t.offsets), t.contacts,
-                  [], t.rail_x0, t.rail_L, t.rail_dofs, t.rail_nodes_x)
+                  [], t.rail_x0, t.rail_L, t.rail_dofs)
     P = model.probe_matrix(np.array([p[1:] for p in probes], float))
     return TrackSoil(s, nt, sp.hstack([sp.csr_matrix((len(probes), nt)), P]).tocsr())
 
