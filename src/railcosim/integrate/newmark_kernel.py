@@ -309,7 +309,8 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
     * ``vec = [f0, f1, x, v, a]`` (loads ``f0 + f1 tau``, state);
     * ``cf = [x0, speed, K, p0, p1, force, delta]`` and ``ci = [wheel, rail, mode]`` per contact
       (``wheel = -1`` outside; ``rail`` 1 inside; ``mode`` 0 Hertz, 1 prescribed force
-      ``p0 + p1 tau``; otherwise ``p0 + p1 tau`` is the prescribed outside end);
+      ``p0 + p1 tau``; otherwise ``p0 + p1 tau`` is the prescribed outside end; ``delta`` is
+      the Hertz compression, meaningless for a prescribed force);
     * ``rail_dofs[e]``: the 4 DOFs of rail element e; ``cols, col_key``: cached columns;
     * ``clock = [newton_iterations, rejected_steps, accepted_steps]`` (accumulated);
       ``ctl = [ticks, ticks_stop, level, n_levels, adaptive, good_steps, rec_every_ticks,
