@@ -58,3 +58,20 @@ def test_error_first_order_in_macro_step(reference, sets):
     ratios = [errs[1] / errs[0], errs[2] / errs[1]]
     assert all(1.7 < r < 2.3 for r in ratios), (errs, ratios)
     assert rail_error(reference, 1e-6, *sets) < min(1e-3, errs[0] / 3)
+
+
+@pytest.mark.parametrize("split", ["wheel_rail", "rail_sleeper"])
+def test_halfcar_cosim_approaches_monolithic(split):
+    """Two wheels (two contacts, suspension in the upper subsystem): at H = micro-step the
+    co-simulated rail deflection is within 1e-3 of the monolithic one."""
+    c = case("vehicle.type='halfcar'", f"solver.dt={DT}")
+    system = build_system(c)
+    s = assemble(system, list(system.parts))
+    x0, f0 = static_equilibrium(s, s.load, np.zeros(2), 0.0)
+    nm = Newmark(s, DT)
+    nm.set_state(0, x0, 0 * x0, 0 * x0, f0)
+    nm.advance(T)
+    ref = nm.x[s.dofs("rail")[0::2]]
+    err = rail_error(ref, DT, "vehicle.type='halfcar'", f"cosim.split='{split}'",
+                     "cosim.coupling='X-T'")
+    assert err < 1e-3
