@@ -5,23 +5,26 @@ from helpers import case
 
 from railcosim.cosim.master import Master
 from railcosim.cosim.run import monolithic_start, structural_subsystems
-from railcosim.integrate.newmark import Newmark, static_equilibrium
-from railcosim.model.assembly import assemble
+from railcosim.integrate.newmark import Newmark
 from railcosim.model.build import build_system
+from railcosim.reference.monolithic import monolithic_static
 
 T, DT = 0.01, 1e-6
 
 
-@pytest.fixture(scope="module")
-def reference():
-    c = case(f"solver.dt={DT}")
-    system = build_system(c)
-    s = assemble(system, list(system.parts))
-    x0, f0 = static_equilibrium(s, s.load, np.zeros(1), 0.0)
+def monolithic_rail(*sets):
+    """Rail deflection at T of the monolithic run (dt = DT) of the default case with ``sets``."""
+    system = build_system(case(f"solver.dt={DT}", *sets))
+    s, x0, f0 = monolithic_static(system)
     nm = Newmark(s, DT)
     nm.set_state(0, x0, 0 * x0, 0 * x0, f0)
     nm.advance(T)
     return nm.x[s.dofs("rail")[0::2]]
+
+
+@pytest.fixture(scope="module")
+def reference():
+    return monolithic_rail()
 
 
 def rail_error(ref, H, *sets):
@@ -64,14 +67,6 @@ def test_error_first_order_in_macro_step(reference, sets):
 def test_halfcar_cosim_approaches_monolithic(split):
     """Two wheels (two contacts, suspension in the upper subsystem): at H = micro-step the
     co-simulated rail deflection is within 1e-3 of the monolithic one."""
-    c = case("vehicle.type='halfcar'", f"solver.dt={DT}")
-    system = build_system(c)
-    s = assemble(system, list(system.parts))
-    x0, f0 = static_equilibrium(s, s.load, np.zeros(2), 0.0)
-    nm = Newmark(s, DT)
-    nm.set_state(0, x0, 0 * x0, 0 * x0, f0)
-    nm.advance(T)
-    ref = nm.x[s.dofs("rail")[0::2]]
-    err = rail_error(ref, DT, "vehicle.type='halfcar'", f"cosim.split='{split}'",
+    err = rail_error(monolithic_rail("vehicle.type='halfcar'"), DT, "vehicle.type='halfcar'", f"cosim.split='{split}'",
                      "cosim.coupling='X-T'")
     assert err < 1e-3
