@@ -4,7 +4,7 @@ import pytest
 from helpers import case
 
 from railcosim.cosim.master import Master
-from railcosim.cosim.run import monolithic_start, structural_subsystems
+from railcosim.cosim.run import integration_order, monolithic_start, structural_subsystems
 from railcosim.integrate.newmark import Newmark
 from railcosim.model.build import build_system
 from railcosim.reference.monolithic import monolithic_static
@@ -30,8 +30,7 @@ def reference():
 def rail_error(ref, H, *sets):
     c = case(f"solver.dt={DT}", "solver.method='cosim'", f"cosim.macro_step={H}", *sets)
     subs, system = structural_subsystems(c)
-    if c.cosim.first == "lower":
-        subs = subs[::-1]
+    subs = integration_order(c, *subs)
     master = Master(subs, c.cosim.scheme, c.cosim.feedthrough)
     guess, states = monolithic_start(system, subs)
     master.initialize(0.0, guess, states)

@@ -25,6 +25,12 @@ def config_label(case) -> str:
             f"split {c.split}, type {c.coupling}{ft}, H = {c.macro_step:g} s")
 
 
+def integration_order(case, upper, lower) -> list:
+    """The two subsystems in the master's order: Gauss–Seidel may integrate the lower first."""
+    c = case.cosim
+    return [lower, upper] if c.scheme == "gauss_seidel" and c.first == "lower" else [upper, lower]
+
+
 def structural_subsystems(case, system=None) -> tuple[list[StructuralSubsystem], object]:
     """Upper and lower subsystems of a rigid-foundation co-simulation case."""
     c = case.cosim
@@ -63,7 +69,7 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
     c = case.cosim
     subs, system = structural_subsystems(case)
-    order = subs if (c.scheme == "jacobi" or c.first == "upper") else subs[::-1]
+    order = integration_order(case, *subs)
     master = Master(order, c.scheme, c.feedthrough, config_label(case))
     guess, states = monolithic_start(system, order)
     n_iter = master.initialize(0.0, guess, states)

@@ -17,7 +17,7 @@ from ..model.soil import SoilSubsystem, default_probes
 from ..reference.monolithic import Progress, monolithic_static
 from .master import Master, OneWay
 from .rename import Renamed
-from .run import config_label, drive
+from .run import config_label, drive, integration_order
 from .structural import StructuralSubsystem
 
 SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast.b.x",
@@ -66,12 +66,10 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None, mode
     system = build_system(case, foundation="soil")
     upper = track_subsystem(case, system)
     lower, probes = soil_subsystem(case, out, model)
-    guess = _start(case)
-    if c.scheme == "gauss_seidel" and c.first == "lower":
-        master, guess = Master([lower, upper], c.scheme, c.feedthrough, config_label(case)), guess[::-1]
-    else:
-        master = Master([upper, lower], c.scheme, c.feedthrough, config_label(case))
-    n_iter = master.initialize(0.0, guess)
+    order = integration_order(case, upper, lower)
+    guess = _start(case)  # [upper's inputs, lower's inputs]
+    master = Master(order, c.scheme, c.feedthrough, config_label(case))
+    n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
     return drive(case, out, system, master, upper, lower, progress, probes,
                  static_start_iterations=n_iter, soil_dofs=lower.sub.model.n_dofs)
 

@@ -52,6 +52,8 @@ class StructuralSubsystem(Subsystem):
                 raise ValueError(f"{name}: no contact is cut by these parts")
             self.own = "a" if s.contacts[self.cut_contacts[0]].wheel >= 0 else "b"
             n_el, damped = len(self.cut_contacts), False
+            self._hertz = np.array([s.contacts[i].contact.hertz_constant
+                                    for i in self.cut_contacts])
         else:
             if not self.springs:
                 raise ValueError(f"{name}: no '{group}' element is cut by these parts")
@@ -110,42 +112,41 @@ class StructuralSubsystem(Subsystem):
         return self._u[key] + self._r[key] * (self.integ.t - self._t_set)
 
     # -- outputs -----------------------------------------------------------------------------
-    def _own_kinematics(self) -> tuple[np.ndarray, np.ndarray]:
-        x, v, s = self.integ.x, self.integ.v, self.s
+    def _own_x(self) -> np.ndarray:
+        """Displacement of the own tips (m)."""
+        x, s = self.integ.x, self.s
         if self.group != "contact":
-            return self.V.T @ x, self.V.T @ v
-        xs, vs = [], []
+            return self.V.T @ x
+        if self.own == "a":
+            return np.array([x[s.contacts[i].wheel] for i in self.cut_contacts])
+        xs = []
         for i in self.cut_contacts:
-            cc = s.contacts[i]
-            if self.own == "a":
-                xs.append(x[cc.wheel])
-                vs.append(v[cc.wheel])
-            else:
-                N, dofs, _ = contact_vector(s, i, self.integ.t)
-                xs.append(N @ x[dofs])
-                vs.append(N @ v[dofs])
-        return np.array(xs), np.array(vs)
+            N, dofs, _ = contact_vector(s, i, self.integ.t)
+            xs.append(N @ x[dofs])
+        return np.array(xs)
+
+    def _own_v(self) -> np.ndarray:
+        """Velocity of the own tips of cut spring–dampers (m/s; contacts have no damping)."""
+        return self.V.T @ self.integ.v
 
     def element_force(self) -> np.ndarray:
         """Force of the held cut elements from the own state and the current inputs (N)."""
-        own_x, own_v = self._own_kinematics()
         ux = self._input_now(f"{self.group}.{self._partner}.x")
         sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
-        delta = sign * (own_x - ux)
+        delta = sign * (self._own_x() - ux)
         if self.group == "contact":
-            K = np.array([self.s.contacts[i].contact.hertz_constant for i in self.cut_contacts])
-            return K * np.maximum(delta, 0.0) ** 1.5
-        uv = (self._input_now(f"{self.group}.{self._partner}.v") if self.damped
-              else np.zeros(self.n_el))
-        return self.k * delta + self.d * sign * (own_v - uv)
+            return self._hertz * np.maximum(delta, 0.0) ** 1.5
+        if not self.damped:
+            return self.k * delta
+        uv = self._input_now(f"{self.group}.{self._partner}.v")
+        return self.k * delta + self.d * sign * (self._own_v() - uv)
 
     def get_outputs(self) -> dict[str, np.ndarray]:
         if self.partner_role == "T":
             return {f"{self.group}.force": self.element_force()}
-        own_x, own_v = self._own_kinematics()
-        out = {f"{self.group}.{self.own}.x": own_x}
+        out = {f"{self.group}.{self.own}.x": self._own_x()}
         if self.damped:
-            out[f"{self.group}.{self.own}.v"] = own_v
+            out[f"{self.group}.{self.own}.v"] = self._own_v()
         return out
 
     # -- integration -------------------------------------------------------------------------
