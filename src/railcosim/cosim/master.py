@@ -74,19 +74,15 @@ class Master:
         self.t = 0.0
 
     # -- helpers -----------------------------------------------------------------------------
-    def _pass(self, src: int, names=None) -> dict[str, np.ndarray]:
-        """Read outputs of ``src`` (all, or ``names``) and hand them to the other subsystem."""
+    def _pass(self, src: int, t: float) -> None:
+        """Hand the outputs of ``src`` at time ``t`` to the other subsystem (checked finite)."""
         out = self.subs[src].get_outputs()
-        dst = self.subs[1 - src]
-        self._inputs[1 - src].update({k: v for k, v in out.items()
-                                      if k in dst.inputs and (names is None or k in names)})
-        return out
-
-    def _check(self, values: dict[str, np.ndarray], who: str, t: float) -> None:
-        for k, v in values.items():
+        for k, v in out.items():
             if not np.isfinite(v.sum()):
-                raise CoSimulationDiverged(SubsystemDiverged(who, t, f"coupling variable {k}"),
-                                           self.config)
+                raise CoSimulationDiverged(
+                    SubsystemDiverged(self.subs[src].name, t, f"coupling variable {k}"), self.config)
+        dst = self.subs[1 - src]
+        self._inputs[1 - src].update({k: v for k, v in out.items() if k in dst.inputs})
 
     # -- public ------------------------------------------------------------------------------
     def initialize(self, t0: float, guess: list[dict[str, np.ndarray]] | None = None,
@@ -112,7 +108,7 @@ class Master:
         prev_r, omega = None, 1.0
         for it in range(1, maxit + 1):
             self.subs[0].initialize(t0, inputs[0])
-            self._pass(0)
+            self._pass(0, t0)
             self.subs[1].initialize(t0, inputs[1])
             y = self.subs[1].get_outputs()
             new = np.concatenate([y[k] for k in names0])
@@ -134,9 +130,9 @@ class Master:
         else:
             raise RuntimeError(f"co-simulation static start did not converge in {maxit} iterations")
         self.subs[0].initialize(t0, inputs[0])
-        self._pass(0)
+        self._pass(0, t0)
         self.subs[1].initialize(t0, inputs[1])
-        self._pass(1)
+        self._pass(1, t0)
         for i, s in enumerate(self.subs):
             s.set_inputs(inputs[i])
         return it
@@ -148,21 +144,21 @@ class Master:
         try:
             if self.scheme == "gauss_seidel":
                 rep.reports.append(subs[0].do_step(t, H))
-                self._check(self._pass(0), subs[0].name, t + H)
+                self._pass(0, t + H)
                 subs[1].set_inputs(self._inputs[1])
                 rep.reports.append(subs[1].do_step(t, H))
-                self._check(self._pass(1), subs[1].name, t + H)
+                self._pass(1, t + H)
                 subs[0].set_inputs(self._inputs[0])
             else:
                 rep.reports = [s.do_step(t, H) for s in subs]
                 if self.feedthrough == "held":
                     for i in (0, 1):
-                        self._check(self._pass(i), subs[i].name, t + H)
+                        self._pass(i, t + H)
                     for i in (0, 1):
                         subs[i].set_inputs(self._inputs[i])
                 else:  # kinematics first, then the forces that depend on them
                     for i in sorted((0, 1), key=lambda i: bool(subs[i].feedthrough)):
-                        self._check(self._pass(i), subs[i].name, t + H)
+                        self._pass(i, t + H)
                         subs[1 - i].set_inputs(self._inputs[1 - i])
         except CoSimulationDiverged:
             raise
@@ -193,7 +189,7 @@ class OneWay(Master):
         old = {k: v.copy() for k, v in self._inputs[1].items()}
         try:
             rep.reports.append(first.do_step(t, H))
-            self._check(self._pass(0), first.name, t + H)
+            self._pass(0, t + H)
             new = self._inputs[1]
             second.set_inputs(old, {k: (new[k] - old[k]) / H for k in new})
             rep.reports.append(second.do_step(t, H))
@@ -209,6 +205,6 @@ class OneWay(Master):
         self.t = float(t0)
         self._inputs = [dict(g) for g in guess]
         self.subs[0].initialize(t0, self._inputs[0])
-        self._pass(0)
+        self._pass(0, t0)
         self.subs[1].initialize(t0, self._inputs[1])
         return 1
