@@ -130,3 +130,18 @@ def test_lumped_mass_positive_and_total(model, order):
     assert np.all(m > 0)  # HRZ: positive also for P2, where row sums are not
     assert m.sum() == pytest.approx(3 * PARAMS.density * volume, rel=1e-10)
     assert volume == pytest.approx(np.pi * PARAMS.radius ** 3 / 3, rel=0.05)  # quarter ball
+
+
+def test_meshing_keeps_the_openmp_thread_count():
+    """gmsh sets the process-wide OpenMP thread count to 1 when meshing; MKL (PARDISO, sparse
+    products) must keep its threads afterwards."""
+    from railcosim.model.soil.mesh import _openmp_runtimes
+
+    pytest.importorskip("pypardiso")
+    from pypardiso.pardiso_wrapper import PyPardisoSolver
+
+    mkl = PyPardisoSolver().libmkl
+    before = mkl.MKL_Get_Max_Threads(), [lib.omp_get_max_threads() for lib in _openmp_runtimes()]
+    soil_model(PARAMS, SLEEPERS)
+    after = mkl.MKL_Get_Max_Threads(), [lib.omp_get_max_threads() for lib in _openmp_runtimes()]
+    assert after == before

@@ -8,7 +8,10 @@ h(d) = min(h_far, h_near + g d).
 """
 from __future__ import annotations
 
+import ctypes
 import math
+import os
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import gmsh
@@ -79,12 +82,34 @@ def _size_field(size_far: float, size_near: float, growth: float,
         gmsh.option.setNumber(option, 0)
 
 
-def hemisphere_mesh(radius: float, size_far: float, size_near: float, growth: float,
-                    box: tuple[float, float, float], footprints: list[Footprint] = (),
-                    symmetry: bool = True, points: list[tuple[float, float]] = ()) -> MeshTet1:
-    """Linear tetrahedral mesh of the hemisphere z <= 0, |x| <= R (quarter sphere y >= 0 with
-    ``symmetry``), refined around the track box ``(x0, x1, half_width)`` on the surface, with
-    the surface ``points`` (x, y) as mesh nodes (point loads)."""
+def _openmp_runtimes() -> list[ctypes.CDLL]:
+    """The OpenMP runtimes loaded in this process (GNU libgomp, Intel libiomp5, LLVM libomp;
+    libgomp is loaded with gmsh itself)."""
+    try:
+        with open("/proc/self/maps") as fh:
+            paths = {line.split()[-1] for line in fh if ".so" in line}
+    except OSError:
+        return []
+    names = ("libgomp", "libiomp5", "libomp")
+    return [ctypes.CDLL(p) for p in sorted(paths)
+            if os.path.basename(p).startswith(names) and os.path.isfile(p)]
+
+
+@contextmanager
+def _openmp_threads_kept():
+    """Restore the OpenMP thread counts after gmsh: meshing sets the process-wide count to
+    gmsh's General.NumThreads (1, for reproducible HXT meshes), which would otherwise leave MKL
+    (PARDISO, sparse products) single-threaded for the rest of the run (2.5x slower K x)."""
+    before = [(lib, lib.omp_get_max_threads()) for lib in _openmp_runtimes()]
+    try:
+        yield
+    finally:
+        for lib, n in before:
+            lib.omp_set_num_threads(n)
+
+
+def _gmsh_hemisphere(radius, size_far, size_near, growth, box, footprints, symmetry, points):
+    """gmsh session of :func:`hemisphere_mesh`: node tags, coordinates and tetrahedra."""
     gmsh.initialize(["", "-nt", "1"], readConfigFiles=False, interruptible=False)
     try:
         gmsh.option.setNumber("General.Terminal", 0)
@@ -101,8 +126,20 @@ def hemisphere_mesh(radius: float, size_far: float, size_near: float, growth: fl
         gmsh.model.mesh.generate(3)
         tags, xyz, _ = gmsh.model.mesh.getNodes()
         _, _, conn = gmsh.model.mesh.getElements(3)
+        return tags, xyz, conn
     finally:
         gmsh.finalize()
+
+
+def hemisphere_mesh(radius: float, size_far: float, size_near: float, growth: float,
+                    box: tuple[float, float, float], footprints: list[Footprint] = (),
+                    symmetry: bool = True, points: list[tuple[float, float]] = ()) -> MeshTet1:
+    """Linear tetrahedral mesh of the hemisphere z <= 0, |x| <= R (quarter sphere y >= 0 with
+    ``symmetry``), refined around the track box ``(x0, x1, half_width)`` on the surface, with
+    the surface ``points`` (x, y) as mesh nodes (point loads)."""
+    with _openmp_threads_kept():
+        tags, xyz, conn = _gmsh_hemisphere(radius, size_far, size_near, growth, box, footprints,
+                                           symmetry, points)
     index = np.zeros(int(tags.max()) + 1, dtype=np.int64)
     index[tags.astype(np.int64)] = np.arange(len(tags))
     t = np.ascontiguousarray(index[np.asarray(conn[0], dtype=np.int64)].reshape(-1, 4).T)
