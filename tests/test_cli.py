@@ -31,6 +31,8 @@ def check(tmp_path, text: str, *sets: str):
     ("[vehicle]\ntype = 'bus'\n", (), "vehicle: Input tag 'bus' found using 'type' does not match"),
     ("[solver\n", (), "not valid TOML"),
     ("", ("solverdt",), "expected KEY=VALUE"),
+    ("", ("=3",), "--set =3: empty key name"),
+    ("", ("solver..dt=3",), "empty key name in 'solver..dt'"),
 ])
 def test_bad_case_exit_code_2_and_message(tmp_path, text, sets, expected):
     res = check(tmp_path, text, *sets)

@@ -31,8 +31,9 @@ class _PardisoCholesky:
         from pypardiso.pardiso_wrapper import PyPardisoSolver
 
         self._solver = PyPardisoSolver(mtype=2)
-        # own settings (iparm[0] = 1): METIS ordering, parallel forward/backward substitution
-        self._solver.iparm[[0, 1, 24]] = (1, 2, 1)
+        # own settings (iparm[0] = 1): METIS ordering; iparm[24] = 0 (forward/backward
+        # substitution): threaded, 104 ms at 189k DOFs on 2 cores, where 1 takes 205 ms and 2 112 ms
+        self._solver.iparm[[0, 1, 24]] = (1, 2, 0)
         U = sp.triu(A, format="csr")
         U.sort_indices()
         self._data = np.ascontiguousarray(U.data, dtype=np.float64)

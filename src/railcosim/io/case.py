@@ -282,6 +282,8 @@ def load_case(path: str | Path | None = None, overrides: list[str] | None = None
         if "=" not in item:
             raise CaseError([f"--set {item}: expected KEY=VALUE"])
         key, value = item.split("=", 1)
+        if not all(k.strip() for k in key.split(".")):
+            raise CaseError([f"--set {item}: empty key name in {key.strip()!r}"])
         _set_path(data, key.strip(), parse_value(value.strip()))
     return case_from_dict(data)
 
