@@ -53,6 +53,21 @@ def test_static_start_stays_at_rest(model):
     assert np.abs(out["footing_velocity"]).max() < 1e-9 * w0.max() / 1e-3
 
 
+def test_static_start_factorises_once(model, monkeypatch):
+    """The co-simulation start calls initialize once per fixed-point iteration: one factor."""
+    import railcosim.model.soil.subsystem as module
+
+    calls = []
+    real = module.factorize
+    monkeypatch.setattr(module, "factorize", lambda A: calls.append(A.shape) or real(A))
+    soil = make(model)
+    w = [soil.get_outputs()["footing_displacement"].copy()]
+    soil.initialize(0.0, {"ballast_force": np.full(5, 40e3)})
+    w.append(soil.get_outputs()["footing_displacement"])
+    assert len(calls) == 1
+    np.testing.assert_allclose(w[1], 2 * w[0], rtol=1e-9)  # linear: twice the load
+
+
 def test_probes(model):
     soil = make(model)
     probes = soil.probes()

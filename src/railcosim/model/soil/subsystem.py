@@ -148,6 +148,7 @@ class SoilSubsystem(Subsystem):
         self.probe_names = [p[0] for p in probes]
         self._P = self.model.probe_matrix(np.array([p[1:] for p in probes], float))
         self._integrators: dict[float, object] = {}
+        self._static_solve = None  # factor of K_r + K_b,r, kept while the start iterates
         self._state = np.zeros(1 + 4 * self.model.n_dofs)  # [t, q, q', q'', f]
         self._values, self._rates = np.zeros(n), np.zeros(n)
         self.snapshot_times = sorted(snapshot_times)
@@ -181,11 +182,14 @@ class SoilSubsystem(Subsystem):
 
     # -- Subsystem interface ---------------------------------------------------------------
     def initialize(self, t0: float, inputs: dict[str, np.ndarray]) -> None:
-        """Static equilibrium (K + K_b) q = f under the given ballast forces, zero velocity."""
+        """Static equilibrium (K + K_b) q = f under the given ballast forces, zero velocity
+        (K + K_b factorised once for the iterations of the co-simulation start)."""
         self._values = np.asarray(inputs["ballast_force"], float).copy()
         self._rates = np.zeros_like(self._values)
         f = self._load(self._values)
-        q = factorize(self.model.K)(f)
+        if self._static_solve is None:
+            self._static_solve = factorize(self.model.K)
+        q = self._static_solve(f)
         zero = np.zeros_like(q)
         self._state = np.concatenate([[t0], q, zero, zero, f])
 
@@ -195,6 +199,7 @@ class SoilSubsystem(Subsystem):
                        else np.asarray(rates["ballast_force"], float).copy())
 
     def do_step(self, t: float, H: float) -> StepReport:
+        self._static_solve = None  # the start is over: free the static factor
         own = self.dt if self.dt is not None else (H if self.method == "hht"
                                                    else self._integrator(None).dt)
         n = max(1, int(np.ceil(H / own - 1e-9)))
