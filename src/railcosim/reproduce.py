@@ -349,9 +349,9 @@ SOILS = ("soft", "medium", "stiff")
 
 
 def _soil_jobs(vehicle: str, methods: tuple[str, ...], quick: bool, fine: bool) -> list[Job]:
-    """Runs of the shipped soil cases; resolution: far-field element size 1 m (default),
-    0.6 m (``fine``), 2.5 m and 0.2 s simulated (``quick``)."""
-    h = 2.5 if quick else (0.6 if fine else 1.0)
+    """Runs of the shipped soil cases; resolution: far-field element size 0.95 m (default,
+    about 107k DOFs), 0.6 m (``fine``), 2.5 m and 0.2 s simulated (``quick``)."""
+    h = 2.5 if quick else (0.6 if fine else 0.95)
     from .model.soil import SOIL_PRESETS
     jobs = []
     for soil in SOILS:
