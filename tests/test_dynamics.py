@@ -1,9 +1,12 @@
 """Dynamics: moving load vs Frýba, Newmark order, energy conservation, divergence detection."""
+import re
+
 import numpy as np
 import scipy.sparse.linalg as spla
 import pytest
 from helpers import case, energy, rail_w, track_with_force
 
+from railcosim.cosim.run import run_cosim
 from railcosim.cosim.subsystem import SubsystemDiverged
 from railcosim.integrate.newmark import Newmark, static_equilibrium
 from railcosim.model.assembly import assemble
@@ -127,6 +130,25 @@ def test_adaptive_step_error_follows_tolerance():
     assert clock_loose[2] < clock_tight[2] < 20_000
     assert clock_tight[1] > 0  # some steps were rejected and halved
     assert abs(loose - ref) < abs(fixed - ref)
+
+
+@pytest.mark.parametrize("method", ["monolithic", "cosim"])
+@pytest.mark.parametrize("atol, warned", [(1e-15, True), (1e-3, False)])
+def test_steps_above_tolerance_at_the_finest_level_are_reported(tmp_path, atol, warned, method):
+    """With one level the adaptive mode cannot halve: the steps it must accept above the
+    tolerance are counted and named in the result's status."""
+    c = case("solver.t_end=0.005", "output.snapshot_times=[]", "solver.dt=1e-5",
+             "solver.adaptive=true", "solver.levels=1", f"solver.atol={atol}", "solver.rtol=0.0",
+             f"solver.method='{method}'", "cosim.macro_step=1e-4")
+    out = tmp_path / "tol.nc"
+    (run_monolithic if method == "monolithic" else run_cosim)(c, out)
+    with open_result(out) as ds:
+        msg = ds.attrs["status_message"]
+    found = re.search(r"(\d+) steps accepted above the tolerance", msg)
+    assert bool(found) == warned and ("solver.levels" in msg) == warned, msg
+    if warned:  # all 500 steps (of the track, for the co-simulation; the lone wheel under a
+        # force constant over the macro step has no error and is not counted)
+        assert 500 <= int(found.group(1)) <= (500 if method == "monolithic" else 1000)
 
 
 @pytest.mark.parametrize("n", [20, 33, 34, 101, 404])

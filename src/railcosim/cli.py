@@ -97,7 +97,9 @@ def run(
         f = ds["contact_force"].values
         msg = ds.attrs.get("status_message", "")
     console.print(f"wrote {out} in {wall:.2f} s wall; contact force {f.min() / 1e3:.2f} .. "
-                  f"{f.max() / 1e3:.2f} kN; {msg}", highlight=False)
+                  f"{f.max() / 1e3:.2f} kN; {escape(msg)}", highlight=False)
+    if "above the tolerance" in msg:
+        err_console.print("warning: " + escape(msg.split("; ")[-1]), highlight=False)
     if plot:
         from .io.plots import plot_result
         png = plot_result(out, out.with_suffix(".png"))

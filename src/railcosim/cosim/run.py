@@ -6,6 +6,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..integrate.newmark import tolerance_warning
 from ..io.recorder import SystemRecorder
 from ..io.results import ResultWriter
 from ..model.build import build_system
@@ -143,9 +144,11 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
         sample(0.0)
         if 0 in snap_steps:
             snapshot(0.0)
+        above_tolerance = 0
         try:
             for k, h in enumerate(steps, start=1):
                 step = master.step(h)
+                above_tolerance += sum(r.above_tolerance_steps for r in step.reports)
                 if k % every == 0 or k == n_macro:
                     sample(master.t, step.reports)
                 if k in snap_steps:
@@ -158,5 +161,7 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
             raise
         finally:  # whatever stops the run, what was computed reaches the file
             flush()
-        w.set_status("completed", f"{label}; {n_macro} macro steps")
+        warning = tolerance_warning(above_tolerance, case.solver.dt, case.solver.levels)
+        w.set_status("completed", f"{label}; {n_macro} macro steps" + (f"; {warning}" if warning
+                                                                        else ""))
     return Path(out)

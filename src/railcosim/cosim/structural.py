@@ -193,7 +193,7 @@ class StructuralSubsystem(Subsystem):
                 raise SubsystemDiverged(self.name, integ.t, "kinetic energy [J]", ke)
         d = integ.clock - before
         return StepReport(micro_steps=int(d[2]), newton_iterations=int(d[0]),
-                          rejected_steps=int(d[1]))
+                          rejected_steps=int(d[1]), above_tolerance_steps=int(d[3]))
 
     def save_state(self) -> np.ndarray:
         return np.concatenate([self.integ.state(), [self._t_set],

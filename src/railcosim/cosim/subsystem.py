@@ -24,6 +24,7 @@ class StepReport:
     micro_steps: int = 0
     newton_iterations: int = 0
     rejected_steps: int = 0
+    above_tolerance_steps: int = 0  # adaptive: accepted above the tolerance at the finest step
 
 
 class SubsystemDiverged(RuntimeError):

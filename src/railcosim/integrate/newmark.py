@@ -136,7 +136,7 @@ class Newmark:
         self.col_key = np.full((m, 2), -1, np.int64)
         self.err_mask = np.array([not lab.split("_")[-1].startswith(("theta", "pitch"))
                                   for lab in s.labels], np.bool_)
-        self.clock = np.zeros(3, np.int64)
+        self.clock = np.zeros(4, np.int64)  # Newton its, rejected, accepted, above tolerance
         self._no_record = Record.empty(m)
         self.ctl = np.zeros(8, np.int64)
         self.work = np.zeros((5, n + 2 * self.b))
@@ -220,6 +220,16 @@ class Newmark:
             raise IntegrationError(status, self.t)
         self.t = t_start + duration
         return int(self.clock[2]) - accepted0
+
+
+def tolerance_warning(count: int, dt_max: float, levels: int) -> str:
+    """'' or a warning that ``count`` adaptive steps were accepted above the tolerance at the
+    smallest step, at most ``dt_max / 2**(levels - 1)`` [s]."""
+    if not count:
+        return ""
+    return (f"{int(count)} steps accepted above the tolerance at the smallest step "
+            f"(<= {dt_max / 2 ** (levels - 1):.3g} s): raise solver.levels, or solver.atol and "
+            "solver.rtol")
 
 
 def static_equilibrium(s: Structure, load: np.ndarray, prescribed: np.ndarray, t: float,

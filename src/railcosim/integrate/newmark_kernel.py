@@ -312,7 +312,8 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
       ``p0 + p1 tau``; otherwise ``p0 + p1 tau`` is the prescribed outside end; ``delta`` is
       the Hertz compression, meaningless for a prescribed force);
     * ``rail_dofs[e]``: the 4 DOFs of rail element e; ``cols, col_key``: cached columns;
-    * ``clock = [newton_iterations, rejected_steps, accepted_steps]`` (accumulated);
+    * ``clock = [newton_iterations, rejected_steps, accepted_steps, above_tolerance]``
+      (accumulated; the last counts steps accepted at the finest level above the tolerance);
       ``ctl = [ticks, ticks_stop, level, n_levels, adaptive, good_steps, rec_every_ticks,
       steps_since_finite_check]``;
     * ``sc = [beta, rail_x0, rail_L, t_start, tick, atol, rtol, force_limit]``;
@@ -460,6 +461,7 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
                 continue
             if not newton_ok:
                 return NEWTON_FAILED
+            clock[3] += 1  # adaptive at the finest level: accepted above the tolerance
         newmark_update(x, v, a, xn, a0, a1, a2, a3, a4, a5, dt, gamma, p, q, b)
         for c in range(m):
             if hertz[c]:

@@ -7,7 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from ..cosim.subsystem import SubsystemDiverged
-from ..integrate.newmark import IntegrationError, Newmark, Record, static_equilibrium
+from ..integrate.newmark import (IntegrationError, Newmark, Record, static_equilibrium,
+                                 tolerance_warning)
 from ..io.recorder import SystemRecorder
 from ..io.results import ResultWriter
 from ..model.assembly import Structure, assemble
@@ -75,6 +76,8 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
             raise
         finally:  # whatever stops the run, what was computed reaches the file
             flush()
+        warning = tolerance_warning(integ.clock[3], integ.dt_max, integ.n_levels)
         w.set_status("completed", f"t_end = {t_end} s; accepted steps {int(integ.clock[2])}, "
-                     f"rejected {int(integ.clock[1])}, Newton iterations {int(integ.clock[0])}")
+                     f"rejected {int(integ.clock[1])}, Newton iterations {int(integ.clock[0])}"
+                     + (f"; {warning}" if warning else ""))
     return Path(out)
