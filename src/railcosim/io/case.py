@@ -278,6 +278,7 @@ def load_case(path: str | Path | None = None, overrides: list[str] | None = None
             data = tomllib.loads(p.read_text())
         except tomllib.TOMLDecodeError as exc:
             raise CaseError([f"{p}: not valid TOML ({exc})"]) from None
+    changed = []
     for item in overrides or []:
         if "=" not in item:
             raise CaseError([f"--set {item}: expected KEY=VALUE"])
@@ -285,6 +286,10 @@ def load_case(path: str | Path | None = None, overrides: list[str] | None = None
         if not all(k.strip() for k in key.split(".")):
             raise CaseError([f"--set {item}: empty key name in {key.strip()!r}"])
         _set_path(data, key.strip(), parse_value(value.strip()))
+        if key.strip() != "title":
+            changed.append(f"{key.strip()}={value.strip()}")
+    if changed and isinstance(data.get("title", ""), str):  # the title says what was changed
+        data["title"] = (data.get("title", "") + " [set: " + ", ".join(changed) + "]").lstrip()
     return case_from_dict(data)
 
 
