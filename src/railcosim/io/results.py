@@ -202,21 +202,13 @@ class ResultWriter:
         unknown = values.keys() - self._buffers.keys()
         if unknown:
             raise KeyError(f"undeclared series: {sorted(unknown)}")
+        n = len(times)
+        for name, value in values.items():
+            if value is not None and np.shape(value) != (n, *self._buffers[name].shape[1:]):
+                raise ValueError(f"{name!r}: shape {np.shape(value)}, expected "
+                                 f"{(n, *self._buffers[name].shape[1:])}")
         self.flush()
-        k, n = self._n_written, len(times)
-        for name, buf in self._buffers.items():
-            value = values.get(name)
-            if value is None:
-                continue
-            if np.shape(value) != (n, *buf.shape[1:]):
-                raise ValueError(f"{name!r}: shape {np.shape(value)}, expected {(n, *buf.shape[1:])}")
-            self._nc.variables[name][k:k + n] = value
-        self._nc.variables["time"][k:k + n] = times
-        self._n_written = k + n
-        self._last_t = float(times[-1])
-        self._nc.setncattr("completed_until", self._last_t)
-        self._nc.sync()
-        self._last_flush = _time.monotonic()
+        self._write(times, {k: v for k, v in values.items() if v is not None})
 
     def write_snapshot(self, t: float, values: dict) -> None:
         """Write one snapshot row now (snapshots absent from ``values`` are NaN)."""
@@ -234,13 +226,20 @@ class ResultWriter:
 
     def flush(self) -> None:
         """Write the buffered rows, update ``completed_until`` and sync to disk."""
-        n, k = self._n_buffered, self._n_written
+        n = self._n_buffered
+        self._write(self._time_buf[:n], {name: buf[:n] for name, buf in self._buffers.items()})
+        self._n_buffered = 0
+
+    def _write(self, times: np.ndarray, values: dict) -> None:
+        """Rows ``times`` of the series in ``values`` (the others keep the fill value) to disk."""
+        k, n = self._n_written, len(times)
         if n:
-            for name, buf in self._buffers.items():
-                self._nc.variables[name][k:k + n] = buf[:n]
-            self._nc.variables["time"][k:k + n] = self._time_buf[:n]
-            self._nc.setncattr("completed_until", float(self._time_buf[n - 1]))
-            self._n_written, self._n_buffered = k + n, 0
+            for name, value in values.items():
+                self._nc.variables[name][k:k + n] = value
+            self._nc.variables["time"][k:k + n] = times
+            self._nc.setncattr("completed_until", float(times[-1]))
+            self._n_written = k + n
+            self._last_t = max(self._last_t, float(times[-1]))
         self._nc.sync()
         self._last_flush = _time.monotonic()
 
