@@ -101,3 +101,21 @@ def test_run_soil_case_writes_probes_and_paraview_snapshots(tmp_path, method):
     assert pvd.exists() and pvd.read_text().count("<DataSet") == 2
     mesh = meshio.read(tmp_path / "soil_soil" / "surface_0001.vtu")
     assert mesh.point_data["displacement"].shape[1] == 3
+
+
+def test_case_file_probes(tmp_path):
+    """Probes named in the case (x along the rail): the one at sleeper 10's position records
+    the footing's displacement that the soil returns to the track."""
+    from railcosim.cosim.soil_run import run_soil_cosim
+    from railcosim.io.results import open_result
+
+    spacing = case(*BASE).track.sleeper_spacing
+    c = case(*BASE, "cosim.scheme='gauss_seidel'", "cosim.macro_step=1e-3", "solver.t_end=0.01",
+             f"foundation.probes=[{{name='at10', x={10 * spacing}}}, {{name='side', x=6.0, y=3}}]")
+    out = run_soil_cosim(c, tmp_path / "p.nc")
+    with open_result(out) as ds:
+        assert list(ds["probe"].values) == ["at10", "side"]
+        w = ds["soil_displacement"].values
+        footing = ds["coupling_ballast_b_x"].values[:, 10]
+    np.testing.assert_allclose(w[1:, 0], footing[1:], rtol=1e-9)
+    assert np.all(w[1:, 0] > w[1:, 1]) and np.all(w[1:, 1] > 0)  # 3 m away: less, same sign

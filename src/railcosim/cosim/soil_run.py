@@ -33,13 +33,16 @@ def sleeper_positions(case) -> np.ndarray:
 def soil_subsystem(case, out: str | Path, model=None) -> tuple[Renamed, list[str]]:
     """The soil subsystem of ``case`` (names of its probes); snapshots next to ``out``.
 
-    Probes: the surface under sleeper 20 and 5, 10, 20 m from the track opposite it, those
-    inside the kernel (a smaller ``foundation.radius`` drops the far ones).
+    Probes: ``foundation.probes`` (x along the rail, shifted to the soil's frame), by default
+    the surface under sleeper 20 and 5, 10, 20 m from the track opposite it, those inside the
+    kernel (a smaller ``foundation.radius`` drops the far ones).
     """
     f = case.foundation
     x = sleeper_positions(case)
-    R = f.radius
-    probes = [p for p in default_probes(x) if np.hypot(p[1], p[2]) < 0.95 * R]  # inside the kernel
+    if f.probes is None:
+        probes = [p for p in default_probes(x) if np.hypot(p[1], p[2]) < 0.95 * f.radius]
+    else:
+        probes = [(p.name, p.x - case.track.length / 2, p.y) for p in f.probes]
     snap_dir = str(Path(out).with_suffix("")) + "_soil" if f.snapshot_times else None
     soil = SoilSubsystem(f.soil_params(), x, probes, method=f.method, dt=f.dt,
                          snapshot_times=f.snapshot_times, snapshot_dir=snap_dir, model=model,

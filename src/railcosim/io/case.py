@@ -47,6 +47,14 @@ class Motion(Params):
         "middle", description="front-wheel position at reference_time [m] or 'middle' of the rail")
 
 
+class SoilProbe(Params):
+    """A named point of the soil surface whose vertical displacement is recorded."""
+
+    name: str = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$", description="probe name")
+    x: float = Field(description="along the track, from the start of the rail [m]")
+    y: float = Field(0.0, description="lateral distance from the track axis [m]")
+
+
 class Foundation(Params):
     """Rigid foundation (ballast to a fixed ground) or a 3D finite-element soil (paper §2.1).
 
@@ -72,6 +80,8 @@ class Foundation(Params):
     hht_alpha: float = Field(-0.05, ge=-1 / 3, le=0, description="HHT alpha (0: Newmark) [-]")
     dt: float | None = Field(None, gt=0, description="soil step [s]; none: the macro step")
     snapshot_times: list[float] = Field([], description="surface VTU snapshots (ParaView) [s]")
+    probes: list[SoilProbe] | None = Field(
+        None, description="recorded surface points; none: under sleeper 20 and 5, 10, 20 m beside it")
 
     def soil_params(self):
         """The :class:`~railcosim.model.soil.SoilParams` of this foundation."""
@@ -168,6 +178,21 @@ class Case(Params):
     def wheelbase(self) -> float:
         return self.vehicle.axle_spacing if isinstance(self.vehicle, HalfCarParams) else 0.0
 
+    def _probe_errors(self) -> list[str]:
+        """Probe names unique, points inside 0.95 of the soil kernel's radius."""
+        probes, errors = self.foundation.probes or [], []
+        names = [p.name for p in probes]
+        if len(set(names)) < len(names):
+            errors.append(f"foundation.probes: names must be unique, got {names}")
+        R, half = self.foundation.radius, self.track.length / 2
+        for k, p in enumerate(probes):
+            r = math.hypot(p.x - half, p.y)
+            if not r < 0.95 * R:
+                errors.append(f"foundation.probes.{k}: '{p.name}' at (x, y) = ({p.x:g}, {p.y:g}) m "
+                              f"is {r:.3g} m from the kernel's centre (x = {half:g} m); allowed: "
+                              f"< 0.95 foundation.radius = {0.95 * R:.3g} m")
+        return errors
+
     @model_validator(mode="after")
     def _consistent(self) -> "Case":
         errors = []
@@ -216,6 +241,7 @@ class Case(Params):
                     self.foundation.soil_params()
                 except ValueError as exc:
                     errors.append(f"foundation: {exc}")
+            errors += self._probe_errors()
         elif s.method == "two_step":
             errors.append("solver.method: 'two_step' needs foundation.type = 'soil'")
         if errors:
