@@ -14,6 +14,7 @@ depends on its current inputs (direct feed-through, see :mod:`railcosim.cosim.ma
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -23,6 +24,35 @@ from ..model.system import System
 from .subsystem import StepReport, Subsystem, SubsystemDiverged
 
 ENERGY_CHECK_EVERY = 64  # macro steps between kinetic-energy checks
+
+
+@numba.njit(cache=True)
+def _csr_matvec(indptr, indices, data, x):
+    """y = A x for A in CSR arrays (compiled: no per-call overhead of a scipy product)."""
+    y = np.zeros(indptr.size - 1)
+    for i in range(y.size):
+        acc = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            acc += data[k] * x[indices[k]]
+        y[i] = acc
+    return y
+
+
+class TipMatrix:
+    """The tip vectors of the cut spring-dampers as the columns of V (n_dofs, n_elements):
+    ``spread(f) = V f`` loads the DOFs with element forces, ``read(x) = V^T x`` reads the tips."""
+
+    def __init__(self, V):
+        V = sp.csr_matrix(V)
+        self._v = (V.indptr, V.indices, V.data)
+        Vt = V.T.tocsr()
+        self._vt = (Vt.indptr, Vt.indices, Vt.data)
+
+    def spread(self, f: np.ndarray) -> np.ndarray:
+        return _csr_matvec(*self._v, np.ascontiguousarray(f, dtype=float))
+
+    def read(self, x: np.ndarray) -> np.ndarray:
+        return _csr_matvec(*self._vt, np.ascontiguousarray(x, dtype=float))
 
 
 class StructuralSubsystem(Subsystem):
@@ -59,7 +89,7 @@ class StructuralSubsystem(Subsystem):
                 raise ValueError(f"{name}: no '{group}' element is cut by these parts")
             self.own = self.springs[0].own
             n_el = len(self.springs)
-            self.V = sp.csr_matrix(np.array([c.vector for c in self.springs]).T)
+            self.V = TipMatrix(np.array([c.vector for c in self.springs]).T)
             self.k = np.array([c.element.stiffness for c in self.springs])
             self.d = np.array([c.element.damping for c in self.springs])
             damped = bool(np.any(self.d > 0))
@@ -101,12 +131,12 @@ class StructuralSubsystem(Subsystem):
             u, r = now[f"{g}.{self._partner}.x"], self._r[f"{g}.{self._partner}.x"]
             ud = now.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
             rd = self._r.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
-            integ.f0[:] = s.load + self.V @ (self.k * u + self.d * ud)
-            integ.f1[:] = self.V @ (self.k * r + self.d * rd)
+            integ.f0[:] = s.load + self.V.spread(self.k * u + self.d * ud)
+            integ.f1[:] = self.V.spread(self.k * r + self.d * rd)
         else:
             sign = -1.0 if self.own == "a" else 1.0
-            integ.f0[:] = s.load + self.V @ (sign * now[f"{g}.force"])
-            integ.f1[:] = self.V @ (sign * self._r[f"{g}.force"])
+            integ.f0[:] = s.load + self.V.spread(sign * now[f"{g}.force"])
+            integ.f1[:] = self.V.spread(sign * self._r[f"{g}.force"])
 
     def _input_now(self, key: str) -> np.ndarray:
         return self._u[key] + self._r[key] * (self.integ.t - self._t_set)
@@ -116,7 +146,7 @@ class StructuralSubsystem(Subsystem):
         """Displacement of the own tips (m)."""
         x, s = self.integ.x, self.s
         if self.group != "contact":
-            return self.V.T @ x
+            return self.V.read(x)
         if self.own == "a":
             return np.array([x[s.contacts[i].wheel] for i in self.cut_contacts])
         xs = []
@@ -127,7 +157,7 @@ class StructuralSubsystem(Subsystem):
 
     def _own_v(self) -> np.ndarray:
         """Velocity of the own tips of cut spring–dampers (m/s; contacts have no damping)."""
-        return self.V.T @ self.integ.v
+        return self.V.read(self.integ.v)
 
     def element_force(self) -> np.ndarray:
         """Force of the held cut elements from the own state and the current inputs (N)."""
