@@ -38,7 +38,8 @@ def check(tmp_path, text: str, *sets: str):
     ("", ("foundation.type='soil'", "solver.method='two_step'",
           "foundation.probes=[{name='a', x=24.0}, {name='a', x=25.0}]"),
      "foundation.probes: names must be unique"),
-    ("", ("foundation.probes=[{name='no space', x=24.0}]",), "foundation.probes.0.name: String should match"),
+    ("", ("foundation.probes=[{name='no space', x=24.0}]",),
+     "foundation.probes.0.name: String should match"),
     ("", ("solver..dt=3",), "empty key name in 'solver..dt'"),
 ])
 def test_bad_case_exit_code_2_and_message(tmp_path, text, sets, expected):

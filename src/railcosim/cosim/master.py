@@ -17,6 +17,7 @@ the exchange time, then evaluates the force.  The two coincide for Gauss–Seide
 """
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -78,7 +79,7 @@ class Master:
         """Hand the outputs of ``src`` at time ``t`` to the other subsystem (checked finite)."""
         out = self.subs[src].get_outputs()
         for k, v in out.items():
-            if not np.isfinite(v.sum()):
+            if not math.isfinite(v.sum()):
                 raise CoSimulationDiverged(
                     SubsystemDiverged(self.subs[src].name, t, f"coupling variable {k}"), self.config)
         dst = self.subs[1 - src]

@@ -104,6 +104,7 @@ class StructuralSubsystem(Subsystem):
         self._partner = partner
         self._u: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
         self._r: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
+        self._zero = {k: np.zeros(n) for k, n in self.inputs.items()}  # shared, never written
         self._t_set = self._t_applied = 0.0
         self._calls = 0
 
@@ -111,7 +112,7 @@ class StructuralSubsystem(Subsystem):
     def set_inputs(self, values, rates=None) -> None:
         for k in self.inputs:
             self._u[k] = np.asarray(values[k], float).copy()
-            self._r[k] = (np.zeros(self.inputs[k]) if rates is None
+            self._r[k] = (self._zero[k] if rates is None
                           else np.asarray(rates[k], float).copy())
         self._t_set = self.integ.t
         self._apply_inputs()
@@ -211,7 +212,7 @@ class StructuralSubsystem(Subsystem):
             raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {integ.t} s")
         if integ.t != self._t_applied:  # a second step on the same inputs: ramp on from here
             self._apply_inputs()
-        before = integ.clock.copy()
+        newton0, rejected0, accepted0, above0 = integ.clock.tolist()
         try:
             integ.advance(H)
         except IntegrationError as exc:
@@ -221,9 +222,10 @@ class StructuralSubsystem(Subsystem):
             ke = self.s.kinetic_energy(integ.v)
             if not ke <= self.s.energy_limit:
                 raise SubsystemDiverged(self.name, integ.t, "kinetic energy [J]", ke)
-        d = integ.clock - before
-        return StepReport(micro_steps=int(d[2]), newton_iterations=int(d[0]),
-                          rejected_steps=int(d[1]), above_tolerance_steps=int(d[3]))
+        newton, rejected, accepted, above = integ.clock.tolist()
+        return StepReport(micro_steps=accepted - accepted0, newton_iterations=newton - newton0,
+                          rejected_steps=rejected - rejected0,
+                          above_tolerance_steps=above - above0)
 
     def save_state(self) -> np.ndarray:
         return np.concatenate([self.integ.state(), [self._t_set],

@@ -193,26 +193,28 @@ class Newmark:
         (rounded to a multiple of the base step); the call returns early when the buffer is
         full (call again to continue).  Returns the number of accepted steps.
         """
-        if self._last is not None and self._last[0] == duration:  # macro steps repeat
-            _, n_base, base, (lrow, lcol, coef) = self._last
-        else:
+        key = (duration, record is None, record_every)
+        if self._last is None or self._last[0] != key:  # macro steps repeat: keep the set-up
             n_base = max(int(np.ceil(duration / self.dt_max - 1e-9)), 1)
-            lrow, lcol, coef = factors = self._factor(duration / n_base)
+            lrow, lcol, coef = self._factor(duration / n_base)
             base = coef[0, 6]
-            self._last = (duration, n_base, base, factors)
-        per = 1 << (self.n_levels - 1)
-        tick = base / per
+            per = 1 << (self.n_levels - 1)
+            rec = record if record is not None else self._no_record
+            every = per * max(int(round(record_every / base)), 1) if record is not None else 0
+            args = (*self.mc, lrow, lcol, coef, self.err_mask, self.vec, self.cf, self.ci,
+                    self.s.rail_dofs, self.cols, self.col_key, self.clock, self.ctl, self.sc,
+                    rec.idx, rec.x, rec.tfy, rec.count, self.work)
+            self._last = (key, n_base * per, every, base / per, args)
+        _, ticks, every, tick, args = self._last
+        if record is not None and args[-5] is not record.idx:  # another record of the same shape
+            args = args[:-5] + (record.idx, record.x, record.tfy, record.count, self.work)
+            self._last = self._last[:4] + (args,)
         ctl = self.ctl
-        ctl[0], ctl[1], ctl[3], ctl[4] = 0, n_base * per, self.n_levels, int(self.adaptive)
-        rec = record if record is not None else self._no_record
-        ctl[6] = per * max(int(round(record_every / base)), 1) if record is not None else 0
+        ctl[0], ctl[1], ctl[3], ctl[4], ctl[6] = 0, ticks, self.n_levels, self.adaptive, every
         t_start = self.t
         self.sc[3], self.sc[4] = t_start, tick
         accepted0 = int(self.clock[2])
-        status = nk.advance(
-            *self.mc, lrow, lcol, coef, self.err_mask, self.vec, self.cf, self.ci,
-            self.s.rail_dofs, self.cols, self.col_key, self.clock, ctl, self.sc,
-            rec.idx, rec.x, rec.tfy, rec.count, self.work)
+        status = nk.advance(*args)
         self.t = t_start + ctl[0] * tick
         if status == nk.BUFFER_FULL:
             return int(self.clock[2]) - accepted0  # caller flushes and calls again

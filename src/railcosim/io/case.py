@@ -81,7 +81,8 @@ class Foundation(Params):
     dt: float | None = Field(None, gt=0, description="soil step [s]; none: the macro step")
     snapshot_times: list[float] = Field([], description="surface VTU snapshots (ParaView) [s]")
     probes: list[SoilProbe] | None = Field(
-        None, description="recorded surface points; none: under sleeper 20 and 5, 10, 20 m beside it")
+        None, description="recorded surface points; none: under sleeper 20 and 5, 10, 20 m "
+        "beside it")
 
     def soil_params(self):
         """The :class:`~railcosim.model.soil.SoilParams` of this foundation."""
