@@ -40,6 +40,8 @@ def check(tmp_path, text: str, *sets: str):
      "foundation.probes: names must be unique"),
     ("", ("foundation.probes=[{name='no space', x=24.0}]",),
      "foundation.probes.0.name: String should match"),
+    ("", ("foundation.type='soil'", "solver.method='two_step'", "foundation.target_frequency=200"),
+     "more than foundation.max_dofs = 800,000; lower foundation.target_frequency (200 Hz)"),
     ("", ("solver..dt=3",), "empty key name in 'solver..dt'"),
 ])
 def test_bad_case_exit_code_2_and_message(tmp_path, text, sets, expected):
@@ -153,3 +155,10 @@ def test_set_overrides_are_named_in_the_title():
     c = load_case(path, ["cosim.scheme='gauss_seidel'", "solver.dt=1e-5"])
     assert c.title == plain.title + " [set: cosim.scheme='gauss_seidel', solver.dt=1e-5]"
     assert load_case(path, ["title='mine'"]).title == "mine"
+
+
+def test_check_reports_the_soil_size():
+    res = runner.invoke(app, ["check", "paper/wheel_medium_GS.toml"])
+    assert res.exit_code == 0, res.output
+    n = int(res.output.split("soil about ")[1].split(" DOFs")[0].replace(",", ""))
+    assert 90_000 < n < 130_000  # the mesh has 110 073 reduced DOFs

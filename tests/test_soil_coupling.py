@@ -11,7 +11,7 @@ from helpers import case
 
 from railcosim.cosim.master import Master, OneWay
 from railcosim.cosim.rename import Renamed
-from railcosim.cosim.soil_run import SOIL_NAMES, _start, sleeper_positions, track_subsystem
+from railcosim.cosim.soil_run import SOIL_NAMES, _start, track_subsystem
 from railcosim.model.build import build_system
 from railcosim.model.soil import SoilSubsystem, soil_model
 from railcosim.reference.monolithic_soil import run_track_soil
@@ -27,7 +27,7 @@ BASE = ("track.n_sleepers=21", "motion.reference_time=0", "motion.reference_posi
 @pytest.fixture(scope="module")
 def setup():
     c = case(*BASE)
-    x = sleeper_positions(c)
+    x = c.track.centred_sleeper_x
     model = soil_model(c.foundation.soil_params(), x)
     probes = [("under", float(x[10]), 0.0)]
     return c, x, model, probes, run_track_soil(c, model, probes, DT, T)

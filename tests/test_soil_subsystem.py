@@ -160,3 +160,13 @@ def test_meshing_keeps_the_openmp_thread_count():
     soil_model(PARAMS, SLEEPERS)
     after = mkl.MKL_Get_Max_Threads(), [lib.omp_get_max_threads() for lib in _openmp_runtimes()]
     assert after == before
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_estimated_dofs_match_the_mesh(model, order):
+    """The estimate made before meshing (case validation, ``railcosim check``) within 25 %."""
+    from railcosim.model.soil import estimated_dofs
+
+    params = PARAMS.with_(element_order=order)
+    actual = model.n_dofs if order == 1 else soil_model(params, SLEEPERS).n_dofs
+    assert estimated_dofs(params, SLEEPERS) == pytest.approx(actual, rel=0.25)

@@ -111,7 +111,11 @@ def check(case: str = typer.Argument(..., help="case file"),
           set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE")):
     """Validate a case file without running it."""
     c = _load(case, set_)
-    console.print(f"ok: {escape(describe(c))}", highlight=False)
+    soil = ""
+    if c.foundation.type == "soil":
+        n, gb = c.soil_size()
+        soil = f"; soil about {n:,} DOFs, {gb:.1f} GB (estimates)"
+    console.print(f"ok: {escape(describe(c))}{soil}", highlight=False)
 
 
 @app.command()

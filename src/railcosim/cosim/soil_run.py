@@ -24,12 +24,6 @@ SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast
               "footing_velocity": "ballast.b.v"}
 
 
-def sleeper_positions(case) -> np.ndarray:
-    """Sleeper x in the soil's frame (hemisphere centred at the middle of the track) [m]."""
-    t = case.track
-    return np.arange(t.n_sleepers) * t.sleeper_spacing - t.length / 2
-
-
 def soil_subsystem(case, out: str | Path, model=None) -> tuple[Renamed, list[str]]:
     """The soil subsystem of ``case`` (names of its probes); snapshots next to ``out``.
 
@@ -38,7 +32,7 @@ def soil_subsystem(case, out: str | Path, model=None) -> tuple[Renamed, list[str
     kernel (a smaller ``foundation.radius`` drops the far ones).
     """
     f = case.foundation
-    x = sleeper_positions(case)
+    x = case.track.centred_sleeper_x
     if f.probes is None:
         probes = [p for p in default_probes(x) if np.hypot(p[1], p[2]) < 0.95 * f.radius]
     else:

@@ -27,6 +27,8 @@ from ..model.parameters import (
     WheelParams,
 )
 
+GB_PER_DOF = 25e-6  # peak memory of a soil run per DOF (benchmarks/soil_results.md: 22-29 kB)
+
 Vehicle = Annotated[WheelParams | HalfCarParams, Field(discriminator="type")]
 
 
@@ -80,6 +82,8 @@ class Foundation(Params):
     hht_alpha: float = Field(-0.05, ge=-1 / 3, le=0, description="HHT alpha (0: Newmark) [-]")
     dt: float | None = Field(None, gt=0, description="soil step [s]; none: the macro step")
     snapshot_times: list[float] = Field([], description="surface VTU snapshots (ParaView) [s]")
+    max_dofs: int = Field(800_000, ge=1, description="largest soil mesh accepted (estimated "
+                          "before meshing; about 25 kB of memory per DOF) [-]")
     probes: list[SoilProbe] | None = Field(
         None, description="recorded surface points; none: under sleeper 20 and 5, 10, 20 m "
         "beside it")
@@ -179,6 +183,26 @@ class Case(Params):
     def wheelbase(self) -> float:
         return self.vehicle.axle_spacing if isinstance(self.vehicle, HalfCarParams) else 0.0
 
+    def soil_size(self) -> tuple[int, float]:
+        """Estimated soil DOFs and memory [GB] (:func:`~railcosim.model.soil.estimated_dofs`)."""
+        from ..model.soil import estimated_dofs
+        n = estimated_dofs(self.foundation.soil_params(), self.track.centred_sleeper_x)
+        return n, n * GB_PER_DOF
+
+    def _size_errors(self) -> list[str]:
+        f = self.foundation
+        try:
+            n, gb = self.soil_size()
+        except ValueError:  # invalid soil parameters: reported by soil_params()
+            return []
+        if n <= f.max_dofs:
+            return []
+        return [f"foundation: the soil mesh would have about {n:,} DOFs (estimate) and need about "
+                f"{gb:.0f} GB, more than foundation.max_dofs = {f.max_dofs:,}; lower "
+                f"foundation.target_frequency ({f.target_frequency:g} Hz) or "
+                f"foundation.elements_per_wavelength ({f.elements_per_wavelength:g}), or raise "
+                "foundation.max_dofs"]
+
     def _probe_errors(self) -> list[str]:
         """Probe names unique, points inside 0.95 of the soil kernel's radius."""
         probes, errors = self.foundation.probes or [], []
@@ -243,6 +267,7 @@ class Case(Params):
                 except ValueError as exc:
                     errors.append(f"foundation: {exc}")
             errors += self._probe_errors()
+            errors += self._size_errors()
         elif s.method == "two_step":
             errors.append("solver.method: 'two_step' needs foundation.type = 'soil'")
         if errors:

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from typing import Literal
 
+import numpy as np
 from pydantic import BaseModel, ConfigDict, Field
 
 GRAVITY = 9.81  # m/s^2
@@ -64,6 +65,11 @@ class TrackParams(Params):
     @property
     def element_length(self) -> float:
         return self.sleeper_spacing / self.elements_per_bay
+
+    @property
+    def centred_sleeper_x(self) -> np.ndarray:
+        """Sleeper positions from the middle of the track (the soil kernel's centre) [m]."""
+        return np.arange(self.n_sleepers) * self.sleeper_spacing - self.length / 2
 
 
 class ContactParams(Params):

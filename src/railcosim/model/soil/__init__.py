@@ -1,6 +1,6 @@
 """3D finite element soil: homogeneous elastic hemisphere with absorbing boundary and rigid
 sleeper footings (paper §2.1, §4.2)."""
-from .mesh import Footprint, hemisphere_mesh, sleeper_footprints, soil_mesh
+from .mesh import Footprint, estimated_dofs, hemisphere_mesh, sleeper_footprints, soil_mesh
 from .params import SOIL_PRESETS, SoilParams
 from .subsystem import (
     SoilModel,
@@ -19,6 +19,7 @@ __all__ = [
     "SoilParams",
     "SoilSubsystem",
     "build_model",
+    "estimated_dofs",
     "default_probes",
     "hemisphere_mesh",
     "sleeper_footprints",

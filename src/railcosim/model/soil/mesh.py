@@ -16,6 +16,8 @@ from dataclasses import dataclass
 
 import gmsh
 import numpy as np
+from scipy.integrate import quad
+from scipy.optimize import brentq
 from skfem import MeshTet1
 
 from .params import SoilParams
@@ -157,3 +159,45 @@ def soil_mesh(params: SoilParams, sleeper_x: np.ndarray) -> tuple[MeshTet1, list
     mesh = hemisphere_mesh(params.radius, params.far_element_size, params.near_element_size,
                            params.size_growth, box, footprints, params.symmetry)
     return mesh, footprints
+
+
+# reduced DOFs ~ a V3 + b S2 (V3, S2: integrals of 1/h^3 over the kernel and 1/h^2 over its
+# free surface and outer boundary), fitted on ten P1 meshes of 3k-410k DOFs (the benchmark,
+# figure and test meshes: within -17 % .. +8 %); P2 about 7.4 times (two meshes: 6.7, 8.2)
+VOLUME_DOFS, SURFACE_DOFS = 1.54, 7.35
+P2_FACTOR = 7.4
+
+
+def estimated_dofs(params: SoilParams, sleeper_x: np.ndarray) -> int:
+    """Number of reduced DOFs of :func:`soil_mesh`, estimated without meshing (to about 20 %).
+
+    The element size h(d) depends on the distance d to the track box, a rectangle of area A and
+    perimeter P on the surface; within d lie the volume V(d) = A d + (pi/4) P d^2 + (2/3) pi d^3
+    (the lower half of the box's Steiner parallel body) and the surface A + P d + pi d^2 (both
+    halved by the symmetry plane), cut off where they reach the kernel's volume and surface.
+    """
+    x = np.asarray(sleeper_x, float)
+    length, width = float(np.ptp(x)), params.footing_length
+    area, perimeter = length * width, 2.0 * (length + width)
+    frac = 0.5 if params.symmetry else 1.0
+    h_far, h_near, g, R = (params.far_element_size, params.near_element_size,
+                           params.size_growth, params.radius)
+
+    def h(d):
+        return min(h_far, h_near + g * d)
+
+    def integral(density, measure, total, power):
+        d_max = brentq(lambda d: measure(d) - total, 0.0, 2.0 * R)
+        knee = (h_far - h_near) / g
+        return quad(lambda d: density(d) / h(d) ** power, 0.0, d_max,
+                    points=[knee] if 0 < knee < d_max else None, limit=200)[0]
+
+    v3 = integral(lambda d: frac * (area + math.pi / 2 * perimeter * d + 2 * math.pi * d * d),
+                  lambda d: frac * (area * d + math.pi / 4 * perimeter * d * d
+                                    + 2 / 3 * math.pi * d ** 3),
+                  frac * 2 / 3 * math.pi * R ** 3, 3)
+    s2 = integral(lambda d: frac * (perimeter + 2 * math.pi * d),
+                  lambda d: frac * (area + perimeter * d + math.pi * d * d),
+                  frac * math.pi * R * R, 2) + frac * 2 * math.pi * R * R / h_far ** 2
+    n = VOLUME_DOFS * v3 + SURFACE_DOFS * s2
+    return int(round(n * (P2_FACTOR if params.element_order == 2 else 1.0)))
