@@ -258,8 +258,10 @@ class HHTAlpha(LinearIntegrator):
         al, dt = self.alpha, self.dt
         x_pred = self.x + dt * self.v + (0.5 - self.beta) * dt ** 2 * self.a
         v_pred = self.v + (1.0 - self.gamma) * dt * self.a
-        rhs = ((1.0 + al) * (f_next - self.internal_force(x_pred, v_pred))
-               - al * (self.f - self.internal_force(self.x, self.v)))
+        # C v + K x is linear: one product for both of its evaluations
+        rhs = ((1.0 + al) * f_next - al * self.f
+               - self.internal_force((1.0 + al) * x_pred - al * self.x,
+                                     (1.0 + al) * v_pred - al * self.v))
         a_next = self.solve(rhs)
         self.x = x_pred + self.beta * dt ** 2 * a_next
         self.v = v_pred + self.gamma * dt * a_next
