@@ -8,12 +8,13 @@ footings held at rest — the rigid foundation — and forces the soil with its 
 """
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
 
 from ..model.build import build_system
-from ..model.soil import SoilSubsystem, default_probes
+from ..model.soil import SoilSubsystem, default_probes, soil_model
 from ..reference.monolithic import Progress, monolithic_static
 from .master import Master, OneWay
 from .rename import Renamed
@@ -24,7 +25,14 @@ SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast
               "footing_velocity": "ballast.b.v"}
 
 
-def soil_subsystem(case, out: str | Path, model=None) -> tuple[Renamed, list[str]]:
+@functools.lru_cache(maxsize=1)
+def _soil_model(params, sleeper_x: tuple[float, ...]):
+    """The meshed and assembled soil of the last run, reused by a next run on the same soil in
+    this process (the runs of a ``reproduce`` soil figure share three meshes; 8-10 s each)."""
+    return soil_model(params, np.array(sleeper_x))
+
+
+def soil_subsystem(case, out: str | Path) -> tuple[Renamed, list[str]]:
     """The soil subsystem of ``case`` (names of its probes); snapshots next to ``out``.
 
     Probes: ``foundation.probes`` (x along the rail, shifted to the soil's frame), by default
@@ -38,9 +46,10 @@ def soil_subsystem(case, out: str | Path, model=None) -> tuple[Renamed, list[str
     else:
         probes = [(p.name, p.x - case.track.length / 2, p.y) for p in f.probes]
     snap_dir = str(Path(out).with_suffix("")) + "_soil" if f.snapshot_times else None
-    soil = SoilSubsystem(f.soil_params(), x, probes, method=f.method, dt=f.dt,
-                         snapshot_times=f.snapshot_times, snapshot_dir=snap_dir, model=model,
-                         alpha=f.hht_alpha)
+    params = f.soil_params()
+    soil = SoilSubsystem(params, x, probes, method=f.method, dt=f.dt,
+                         snapshot_times=f.snapshot_times, snapshot_dir=snap_dir,
+                         model=_soil_model(params, tuple(x)), alpha=f.hht_alpha)
     return Renamed(soil, SOIL_NAMES), [p[0] for p in probes]
 
 
@@ -57,12 +66,12 @@ def _start(case) -> list[dict[str, np.ndarray]]:
     return [{"ballast.b.x": np.zeros(n), "ballast.b.v": np.zeros(n)}, {"ballast.force": forces}]
 
 
-def run_soil_cosim(case, out: str | Path, progress: Progress | None = None, model=None) -> Path:
+def run_soil_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
     c = case.cosim
     system = build_system(case, foundation="soil")
     upper = track_subsystem(case, system)
-    lower, probes = soil_subsystem(case, out, model)
+    lower, probes = soil_subsystem(case, out)
     order = integration_order(case, upper, lower)
     guess = _start(case)  # [upper's inputs, lower's inputs]
     master = Master(order, c.scheme, c.feedthrough, config_label(case))
@@ -71,11 +80,11 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None, mode
                  static_start_iterations=n_iter, soil_dofs=lower.sub.model.n_dofs)
 
 
-def run_two_step(case, out: str | Path, progress: Progress | None = None, model=None) -> Path:
+def run_two_step(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Step 1: vehicle/track on the rigid foundation; step 2: the soil under its ballast forces."""
     system = build_system(case, foundation="soil")
     upper = track_subsystem(case, system)
-    lower, probes = soil_subsystem(case, out, model)
+    lower, probes = soil_subsystem(case, out)
     master = OneWay([upper, lower], f"two-step, H = {case.cosim.macro_step:g} s")
     master.initialize(0.0, _start(case))
     return drive(case, out, system, master, upper, lower, progress, probes,
