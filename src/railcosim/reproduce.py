@@ -409,6 +409,7 @@ def fig12(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
 def _vehicle_jobs(quick: bool, log: Log, out: Path, fine: bool) -> dict:
     jobs = (_soil_jobs("wheel", ("GS", "two_step"), quick, fine)
             + _soil_jobs("halfcar", ("GS", "two_step"), quick, fine))
+    jobs.sort(key=lambda j: SOILS.index(j.name.split("_")[1]))  # consecutive runs share a mesh
     return run_jobs(jobs, out, log, workers=1)
 
 
