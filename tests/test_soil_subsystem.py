@@ -99,8 +99,8 @@ def test_save_restore_and_micro_steps(model):
     soil.restore_state(state)
     soil.do_step(0.0, 1e-3)
     again = soil.get_outputs()
-    for key in first:
-        np.testing.assert_array_equal(first[key], again[key])
+    for key in first:  # to roundoff: MKL's threaded substitution is not bitwise reproducible
+        np.testing.assert_allclose(first[key], again[key], rtol=1e-12, atol=0)
     assert np.all(first["footing_velocity"] > 0)
 
 

@@ -32,7 +32,9 @@ class _PardisoCholesky:
 
         self._solver = PyPardisoSolver(mtype=2)
         # own settings (iparm[0] = 1): METIS ordering; iparm[24] = 0 (forward/backward
-        # substitution): threaded, 104 ms at 189k DOFs on 2 cores, where 1 takes 205 ms and 2 112 ms
+        # substitution): threaded, 104 ms at 189k DOFs on 2 cores, where 1 takes 205 ms and 2 112 ms.
+        # Threaded solves are not bitwise reproducible (last-bit differences in ~1 of 40 solves);
+        # the CNR mode iparm[33] = n_threads is, at twice the substitution time (213 ms).
         self._solver.iparm[[0, 1, 24]] = (1, 2, 0)
         U = sp.triu(A, format="csr")
         U.sort_indices()
@@ -67,7 +69,7 @@ class _PardisoCholesky:
     def __del__(self):
         try:
             self._call(-1, np.zeros(self.n))
-        except (AttributeError, TypeError, RuntimeError, OSError):  # at interpreter shutdown
+        except (AttributeError, TypeError, RuntimeError, OSError, ImportError):  # at shutdown
             pass
 
 
