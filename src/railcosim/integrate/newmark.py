@@ -193,22 +193,20 @@ class Newmark:
         (rounded to a multiple of the base step); the call returns early when the buffer is
         full (call again to continue).  Returns the number of accepted steps.
         """
-        key = (duration, record is None, record_every)
-        if self._last is None or self._last[0] != key:  # macro steps repeat: keep the set-up
+        rec = record if record is not None else self._no_record
+        if self._last is None or self._last[:3] != (duration, record_every, id(rec)):
             n_base = max(int(np.ceil(duration / self.dt_max - 1e-9)), 1)
             lrow, lcol, coef = self._factor(duration / n_base)
             base = coef[0, 6]
             per = 1 << (self.n_levels - 1)
-            rec = record if record is not None else self._no_record
             every = per * max(int(round(record_every / base)), 1) if record is not None else 0
             args = (*self.mc, lrow, lcol, coef, self.err_mask, self.vec, self.cf, self.ci,
                     self.s.rail_dofs, self.cols, self.col_key, self.clock, self.ctl, self.sc,
                     rec.idx, rec.x, rec.tfy, rec.count, self.work)
-            self._last = (key, n_base * per, every, base / per, args)
-        _, ticks, every, tick, args = self._last
-        if record is not None and args[-5] is not record.idx:  # another record of the same shape
-            args = args[:-5] + (record.idx, record.x, record.tfy, record.count, self.work)
-            self._last = self._last[:4] + (args,)
+            # macro steps repeat: keep the set-up (``rec`` is held, so its id stays its own)
+            self._last = (duration, record_every, id(rec), rec, n_base * per, every, base / per,
+                          args)
+        *_, ticks, every, tick, args = self._last
         ctl = self.ctl
         ctl[0], ctl[1], ctl[3], ctl[4], ctl[6] = 0, ticks, self.n_levels, self.adaptive, every
         t_start = self.t
