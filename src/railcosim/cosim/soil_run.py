@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from ..model.build import build_system
-from ..model.soil import SoilSubsystem, default_probes, soil_model
+from ..model.soil import SoilSubsystem, soil_model
 from ..reference.monolithic import Progress, monolithic_static
 from .master import Master, OneWay
 from .rename import Renamed
@@ -33,18 +33,11 @@ def _soil_model(params, sleeper_x: tuple[float, ...]):
 
 
 def soil_subsystem(case, out: str | Path) -> tuple[Renamed, list[str]]:
-    """The soil subsystem of ``case`` (names of its probes); snapshots next to ``out``.
-
-    Probes: ``foundation.probes`` (x along the rail, shifted to the soil's frame), by default
-    the surface under sleeper 20 and 5, 10, 20 m from the track opposite it, those inside the
-    kernel (a smaller ``foundation.radius`` drops the far ones).
-    """
+    """The soil subsystem of ``case`` (names of its probes, :meth:`Case.soil_probes`);
+    snapshots next to ``out``."""
     f = case.foundation
     x = case.track.centred_sleeper_x
-    if f.probes is None:
-        probes = [p for p in default_probes(x) if np.hypot(p[1], p[2]) < 0.95 * f.radius]
-    else:
-        probes = [(p.name, p.x - case.track.length / 2, p.y) for p in f.probes]
+    probes = case.soil_probes()
     snap_dir = str(Path(out).with_suffix("")) + "_soil" if f.snapshot_times else None
     params = f.soil_params()
     soil = SoilSubsystem(params, x, probes, method=f.method, dt=f.dt,

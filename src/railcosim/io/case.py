@@ -27,6 +27,7 @@ from ..model.parameters import (
     WheelParams,
 )
 
+PROBE_REACH = 0.95  # soil probes lie within this fraction of the kernel's radius
 GB_PER_DOF = 25e-6  # peak memory of a soil run per DOF (benchmarks/soil_results.md: 22-29 kB)
 
 Vehicle = Annotated[WheelParams | HalfCarParams, Field(discriminator="type")]
@@ -203,19 +204,30 @@ class Case(Params):
                 f"foundation.elements_per_wavelength ({f.elements_per_wavelength:g}), or raise "
                 "foundation.max_dofs"]
 
+    def soil_probes(self) -> list[tuple[str, float, float]]:
+        """Recorded soil points ``(name, x, y)`` [m] in the soil's frame (centred on the track):
+        ``foundation.probes`` (x along the rail), by default those of
+        :func:`~railcosim.model.soil.default_probes` within ``PROBE_REACH`` of the radius."""
+        f, half = self.foundation, self.track.length / 2
+        if f.probes is not None:
+            return [(p.name, p.x - half, p.y) for p in f.probes]
+        from ..model.soil import default_probes
+        return [p for p in default_probes(self.track.centred_sleeper_x)
+                if math.hypot(p[1], p[2]) < PROBE_REACH * f.radius]
+
     def _probe_errors(self) -> list[str]:
-        """Probe names unique, points inside 0.95 of the soil kernel's radius."""
+        """Probe names unique, points within ``PROBE_REACH`` of the soil kernel's radius."""
         probes, errors = self.foundation.probes or [], []
         names = [p.name for p in probes]
         if len(set(names)) < len(names):
             errors.append(f"foundation.probes: names must be unique, got {names}")
-        R, half = self.foundation.radius, self.track.length / 2
-        for k, p in enumerate(probes):
-            r = math.hypot(p.x - half, p.y)
-            if not r < 0.95 * R:
+        reach = PROBE_REACH * self.foundation.radius
+        for k, (p, (_, x, y)) in enumerate(zip(probes, self.soil_probes())):
+            r = math.hypot(x, y)
+            if not r < reach:
                 errors.append(f"foundation.probes.{k}: '{p.name}' at (x, y) = ({p.x:g}, {p.y:g}) m "
-                              f"is {r:.3g} m from the kernel's centre (x = {half:g} m); allowed: "
-                              f"< 0.95 foundation.radius = {0.95 * R:.3g} m")
+                              f"is {r:.3g} m from the kernel's centre (x = {p.x - x:g} m); "
+                              f"allowed: < {PROBE_REACH} foundation.radius = {reach:.3g} m")
         return errors
 
     @model_validator(mode="after")
