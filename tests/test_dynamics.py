@@ -144,6 +144,7 @@ def test_steps_above_tolerance_at_the_finest_level_are_reported(tmp_path, atol, 
     (run_monolithic if method == "monolithic" else run_cosim)(c, out)
     with open_result(out) as ds:
         msg = ds.attrs["status_message"]
+        assert ds.attrs.get("warning", "") == (msg.split("; ")[-1] if warned else "")
     found = re.search(r"(\d+) steps accepted above the tolerance", msg)
     assert bool(found) == warned and ("solver.levels" in msg) == warned, msg
     if warned:  # all 500 steps (of the track, for the co-simulation; the lone wheel under a

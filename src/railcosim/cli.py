@@ -96,10 +96,11 @@ def run(
     with open_result(out) as ds:
         f = ds["contact_force"].values
         msg = ds.attrs.get("status_message", "")
+        warning = ds.attrs.get("warning")
     console.print(f"wrote {out} in {wall:.2f} s wall; contact force {f.min() / 1e3:.2f} .. "
                   f"{f.max() / 1e3:.2f} kN; {escape(msg)}", highlight=False)
-    if "above the tolerance" in msg:
-        err_console.print("warning: " + escape(msg.split("; ")[-1]), highlight=False)
+    if warning:
+        err_console.print("warning: " + escape(warning), highlight=False)
     if plot:
         from .io.plots import plot_result
         png = plot_result(out, out.with_suffix(".png"))

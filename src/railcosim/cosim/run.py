@@ -161,7 +161,6 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
             raise
         finally:  # whatever stops the run, what was computed reaches the file
             flush()
-        warning = tolerance_warning(above_tolerance, case.solver.dt, case.solver.levels)
-        w.set_status("completed", f"{label}; {n_macro} macro steps" + (f"; {warning}" if warning
-                                                                        else ""))
+        w.set_status("completed", f"{label}; {n_macro} macro steps",
+                     tolerance_warning(above_tolerance, case.solver.dt, case.solver.levels))
     return Path(out)

@@ -252,12 +252,17 @@ class ResultWriter:
     def closed(self) -> bool:
         return not self._nc.isopen()
 
-    def set_status(self, status: str, message: str = "") -> None:
-        """Set the ``status`` / ``status_message`` attributes (synced to disk)."""
+    def set_status(self, status: str, message: str = "", warning: str = "") -> None:
+        """Set the ``status`` / ``status_message`` attributes (synced to disk); a ``warning`` is
+        also its own ``warning`` attribute and ends the message."""
         if status not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {status!r}")
-        self._status, self._message = status, str(message)
-        self._nc.setncatts({"status": status, "status_message": str(message)})
+        message = "; ".join(m for m in (str(message), warning) if m)
+        self._status, self._message = status, message
+        attrs = {"status": status, "status_message": message}
+        if warning:
+            attrs["warning"] = warning
+        self._nc.setncatts(attrs)
         self._nc.sync()
 
     def close(self, status="completed", message="") -> None:

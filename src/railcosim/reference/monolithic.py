@@ -76,8 +76,7 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
             raise
         finally:  # whatever stops the run, what was computed reaches the file
             flush()
-        warning = tolerance_warning(integ.clock[3], integ.dt_max, integ.n_levels)
         w.set_status("completed", f"t_end = {t_end} s; accepted steps {int(integ.clock[2])}, "
-                     f"rejected {int(integ.clock[1])}, Newton iterations {int(integ.clock[0])}"
-                     + (f"; {warning}" if warning else ""))
+                     f"rejected {int(integ.clock[1])}, Newton iterations {int(integ.clock[0])}",
+                     tolerance_warning(integ.clock[3], integ.dt_max, integ.n_levels))
     return Path(out)
