@@ -346,12 +346,12 @@ def load_case(path: str | Path | None = None, overrides: list[str] | None = None
     for item in overrides or []:
         if "=" not in item:
             raise CaseError([f"--set {item}: expected KEY=VALUE"])
-        key, value = item.split("=", 1)
+        key, value = (part.strip() for part in item.split("=", 1))
         if not all(k.strip() for k in key.split(".")):
-            raise CaseError([f"--set {item}: empty key name in {key.strip()!r}"])
-        _set_path(data, key.strip(), parse_value(value.strip()))
-        if key.strip() != "title":
-            changed.append(f"{key.strip()}={value.strip()}")
+            raise CaseError([f"--set {item}: empty key name in {key!r}"])
+        _set_path(data, key, parse_value(value))
+        if key != "title":
+            changed.append(f"{key}={value}")
     if changed and isinstance(data.get("title", ""), str):  # the title says what was changed
         data["title"] = (data.get("title", "") + " [set: " + ", ".join(changed) + "]").lstrip()
     return case_from_dict(data)
