@@ -22,7 +22,7 @@ def main(quick: bool = False) -> None:
     import numpy as np
 
     from railcosim.cosim.master import Master
-    from railcosim.cosim.run import monolithic_start, structural_subsystems
+    from railcosim.runs.cosim import monolithic_start, structural_subsystems
     from railcosim.integrate.newmark import Newmark, static_equilibrium
     from railcosim.io.case import load_case
     from railcosim.model.assembly import assemble

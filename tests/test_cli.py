@@ -147,10 +147,10 @@ def test_interrupted_run_keeps_rows(tmp_path):
 
 
 def test_set_overrides_are_named_in_the_title():
-    from railcosim.cli import builtin_case
+    from railcosim.io.case import shipped_case
     from railcosim.io.case import load_case
 
-    path = builtin_case("paper/wheel_rigid_cosim_WR_XT_J.toml")
+    path = shipped_case("paper/wheel_rigid_cosim_WR_XT_J.toml")
     plain = load_case(path)
     c = load_case(path, ["cosim.scheme='gauss_seidel'", "solver.dt=1e-5"])
     assert c.title == plain.title + " [set: cosim.scheme='gauss_seidel', solver.dt=1e-5]"

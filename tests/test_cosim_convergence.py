@@ -4,10 +4,10 @@ import pytest
 from helpers import case
 
 from railcosim.cosim.master import Master
-from railcosim.cosim.run import integration_order, monolithic_start, structural_subsystems
+from railcosim.runs.cosim import integration_order, monolithic_start, structural_subsystems
 from railcosim.integrate.newmark import Newmark
 from railcosim.model.build import build_system
-from railcosim.reference.monolithic import monolithic_static
+from railcosim.runs.monolithic import monolithic_static
 
 T, DT = 0.01, 1e-6
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import scipy.linalg
 
-from railcosim.cosim.subsystem import SubsystemDiverged
+from railcosim.errors import SubsystemDiverged
 from railcosim.integrate.explicit import CentralDifference, stable_time_step
 from railcosim.model.soil import SOIL_PRESETS, soil_model
 

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 import scipy.sparse as sp
 
-from railcosim.cosim.subsystem import SubsystemDiverged
+from railcosim.errors import SubsystemDiverged
 from railcosim.integrate.hht import HHTAlpha
 
 OMEGA = 2 * np.pi  # 1 Hz

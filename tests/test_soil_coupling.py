@@ -11,9 +11,10 @@ from helpers import case
 
 from railcosim.cosim.master import Master, OneWay
 from railcosim.cosim.rename import Renamed
-from railcosim.cosim.soil_run import SOIL_NAMES, _start, track_subsystem
+from railcosim.runs.soil import SOIL_NAMES, _start, track_subsystem
 from railcosim.model.build import build_system
-from railcosim.model.soil import SoilSubsystem, soil_model
+from railcosim.model.soil import soil_model
+from railcosim.cosim.soil import SoilSubsystem
 from railcosim.reference.monolithic_soil import run_track_soil
 
 DT, T = 2e-4, 0.04
@@ -106,7 +107,7 @@ def test_run_soil_case_writes_probes_and_paraview_snapshots(tmp_path, method):
 def test_case_file_probes(tmp_path):
     """Probes named in the case (x along the rail): the one at sleeper 10's position records
     the footing's displacement that the soil returns to the track."""
-    from railcosim.cosim.soil_run import run_soil_cosim
+    from railcosim.runs.soil import run_soil_cosim
     from railcosim.io.results import open_result
 
     spacing = case(*BASE).track.sleeper_spacing

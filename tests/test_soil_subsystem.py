@@ -5,8 +5,9 @@ import meshio
 import numpy as np
 import pytest
 
-from railcosim.cosim.subsystem import SubsystemDiverged
-from railcosim.model.soil import SOIL_PRESETS, SoilParams, SoilSubsystem, default_probes, soil_model
+from railcosim.errors import SubsystemDiverged
+from railcosim.model.soil import SOIL_PRESETS, SoilParams, default_probes, soil_model
+from railcosim.cosim.soil import SoilSubsystem
 
 SLEEPERS = (np.arange(5) - 2) * 0.6
 PARAMS = SOIL_PRESETS["stiff"].with_(radius=6.0, target_frequency=60.0, size_growth=0.3)
@@ -55,7 +56,7 @@ def test_static_start_stays_at_rest(model):
 
 def test_static_start_factorises_once(model, monkeypatch):
     """The co-simulation start calls initialize once per fixed-point iteration: one factor."""
-    import railcosim.model.soil.subsystem as module
+    import railcosim.cosim.soil as module
 
     calls = []
     real = module.factorize

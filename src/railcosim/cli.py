@@ -6,7 +6,6 @@ Exit codes: 0 success, 2 invalid case or arguments (one message per problem, no 
 from __future__ import annotations
 
 import time
-from importlib import resources
 from pathlib import Path
 from typing import Optional
 
@@ -15,35 +14,18 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from .cosim.subsystem import SubsystemDiverged
-from .io.case import Case, CaseError, load_case
-from .runner import simulate
+from .errors import CaseError, SubsystemDiverged
+from .io.case import Case, load_case, resolve_case
+from .runs import simulate
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Co-simulation of railway vehicle / track / soil dynamics.")
 console = Console(soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
 
-DEFAULT_CASE = "paper/wheel_rigid_monolithic.toml"
-
-
-def builtin_case(name: str) -> Path:
-    """Path of a case shipped with railcosim (``cases/<name>``)."""
-    return Path(str(resources.files("railcosim") / "cases" / name))
-
-
-def _resolve(case: Optional[str]) -> Path:
-    if case is None:
-        return builtin_case(DEFAULT_CASE)
-    p = Path(case)
-    if not p.exists() and builtin_case(case).exists():
-        return builtin_case(case)
-    return p
-
-
 def _load(case: Optional[str], overrides: list[str]) -> Case:
     try:
-        return load_case(_resolve(case), overrides)
+        return load_case(resolve_case(case), overrides)
     except CaseError as exc:
         for line in exc.errors:
             err_console.print(f"[red]error[/red] {escape(line)}", highlight=False)

@@ -63,13 +63,12 @@ def _done(path: Path, case) -> str | None:
 
 def _run(job: Job, out_dir: str) -> tuple[str, str, str]:
     """Run one case in a worker (or reuse a finished run of the same case)."""
-    from .cli import builtin_case
-    from .cosim.subsystem import SubsystemDiverged
-    from .io.case import load_case
-    from .runner import simulate
+    from .errors import SubsystemDiverged
+    from .io.case import load_case, shipped_case
+    from .runs import simulate
 
     path = Path(out_dir) / f"{job.name}.nc"
-    case = load_case(builtin_case(job.case), list(job.overrides))
+    case = load_case(shipped_case(job.case), list(job.overrides))
     earlier = _done(path, case)
     if earlier:
         return job.name, str(path), earlier

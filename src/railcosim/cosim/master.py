@@ -22,20 +22,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .subsystem import StepReport, Subsystem, SubsystemDiverged
+from ..errors import CoSimulationDiverged, SubsystemDiverged
+from .subsystem import StepReport, Subsystem
 
 SCHEMES = ("jacobi", "gauss_seidel")
 FEEDTHROUGH = ("held", "exchange")
-
-
-class CoSimulationDiverged(SubsystemDiverged):
-    """A divergence with the co-simulation configuration in its message."""
-
-    def __init__(self, cause: SubsystemDiverged, config: str):
-        self.cause, self.config = cause, config
-        RuntimeError.__init__(self, f"{cause} [{config}]")
-        self.subsystem, self.time, self.quantity, self.value = (
-            cause.subsystem, cause.time, cause.quantity, cause.value)
 
 
 @dataclass

@@ -21,7 +21,8 @@ import scipy.sparse as sp
 from ..integrate.newmark import IntegrationError, Newmark, contact_vector, static_equilibrium
 from ..model.assembly import assemble
 from ..model.system import System
-from .subsystem import StepReport, Subsystem, SubsystemDiverged
+from ..errors import SubsystemDiverged
+from .subsystem import StepReport, Subsystem
 
 ENERGY_CHECK_EVERY = 64  # macro steps between kinetic-energy checks
 

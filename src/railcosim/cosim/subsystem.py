@@ -1,10 +1,31 @@
-"""The subsystem interface every co-simulated part implements.
+"""The subsystem contract every co-simulated part implements, in-process or behind a transport.
 
-A subsystem is a black box for the master: it exchanges plain ``numpy`` float arrays, named in
+A subsystem is a black box for the master: it exchanges plain ``numpy`` float64 arrays, named in
 :attr:`Subsystem.inputs` and :attr:`Subsystem.outputs`, and integrates itself over a macro step
 ``[t, t + H]`` with its inputs held (zero-order hold) or varied linearly (``rates``, for
-extrapolation).  Nothing in this interface relies on shared Python objects, so a subsystem can
-live in another process or on another machine behind the same calls (see ``railcosim.transport``).
+extrapolation).  Nothing in this contract relies on shared Python objects, so a subsystem can
+live in another process or on another machine behind the same calls (``railcosim.transport``).
+
+States and call order (cf. FMI 2.0 co-simulation, libcosim's ``slave.hpp``)::
+
+    constructed --initialize | start_from--> ready
+    ready: set_inputs, get_outputs, record, snapshot, save_state, restore_state (any order);
+           do_step(t, H)  (== start_step(t, H); wait_step())
+    any state --terminate--> terminated   (no call after it; calling it twice is harmless)
+
+* ``do_step(t, H)`` requires ``t`` to be the subsystem's current time; afterwards the time is
+  ``t + H``.  Between ``start_step`` and ``wait_step`` no other call is allowed (a remote
+  subsystem is busy stepping): the master uses the pair to step several subsystems concurrently.
+* ``restore_state`` returns to a state obtained from ``save_state`` of the same subsystem,
+  time and held inputs included; the saved array is independent of the live state (a copy).
+* :meth:`recording` declares, once, what the subsystem records (coordinates, time series,
+  snapshots); :meth:`record` and :meth:`snapshot` return those values at the current time.
+  The run's one recorder writes them: nothing reaches into a concrete subsystem.
+
+Errors: :class:`~railcosim.errors.SubsystemDiverged` when the state became non-finite or absurd
+(the state is then undefined: restore a saved one or terminate); ``ValueError`` for inputs or
+states of the wrong name or shape (the state is unchanged); any other exception leaves only
+:meth:`terminate` allowed.
 
 Sign convention (the whole of railcosim): vertical displacements, velocities and forces are
 positive **downward**; displacements are measured from the unloaded geometry.
@@ -12,7 +33,7 @@ positive **downward**; displacements are measured from the unloaded geometry.
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -27,13 +48,34 @@ class StepReport:
     above_tolerance_steps: int = 0  # adaptive: accepted above the tolerance at the finest step
 
 
-class SubsystemDiverged(RuntimeError):
-    """Raised by a subsystem whose state became non-finite or absurd."""
+@dataclass(frozen=True)
+class Coordinate:
+    """A fixed dimension of the result file and its coordinate values (numbers or labels)."""
 
-    def __init__(self, subsystem: str, time: float, quantity: str, value: float | None = None):
-        self.subsystem, self.time, self.quantity, self.value = subsystem, time, quantity, value
-        what = quantity if value is None else f"{quantity} = {value:.4g}"
-        super().__init__(f"subsystem '{subsystem}' diverged at t = {time:.7g} s: {what}")
+    name: str
+    values: np.ndarray
+    units: str
+    long_name: str
+
+
+@dataclass(frozen=True)
+class Variable:
+    """A recorded variable over ``time`` (series) or ``snapshot_time`` (snapshot) and ``dims``."""
+
+    name: str
+    dims: tuple[str, ...]
+    units: str
+    long_name: str
+    attrs: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class Recording:
+    """What a subsystem records: coordinates, series (every output row), snapshots."""
+
+    coordinates: tuple[Coordinate, ...] = ()
+    series: tuple[Variable, ...] = ()
+    snapshots: tuple[Variable, ...] = ()
 
 
 class Subsystem(ABC):
@@ -88,6 +130,32 @@ class Subsystem(ABC):
     @abstractmethod
     def restore_state(self, state: np.ndarray) -> None:
         """Return to a state obtained from :meth:`save_state`."""
+
+    def start_step(self, t: float, H: float) -> None:
+        """Begin :meth:`do_step` (a remote subsystem returns at once); finish with
+        :meth:`wait_step`."""
+        self._pending = (t, H)
+
+    def wait_step(self) -> StepReport:
+        """Finish the step begun by :meth:`start_step` and return its report."""
+        t, H = self._pending
+        del self._pending
+        return self.do_step(t, H)
+
+    def recording(self) -> Recording:
+        """What this subsystem records (declared once; nothing by default)."""
+        return Recording()
+
+    def record(self) -> dict[str, np.ndarray]:
+        """Values of the declared series at the current time (copies)."""
+        return {}
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        """Values of the declared snapshots at the current time (copies)."""
+        return {}
+
+    def terminate(self) -> None:
+        """Release resources (processes, files, factorisations); nothing by default."""
 
     def probes(self) -> dict[str, np.ndarray]:
         """Extra quantities to record (not coupling variables); none by default."""

@@ -21,7 +21,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
-from railcosim.cosim.subsystem import SubsystemDiverged
+from ..errors import SubsystemDiverged
 
 
 class _PardisoCholesky:

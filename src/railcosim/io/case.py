@@ -13,11 +13,13 @@ from __future__ import annotations
 
 import math
 import tomllib
+from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
 from pydantic import Field, ValidationError, model_validator
 
+from ..errors import CaseError
 from ..model.parameters import (
     GRAVITY,
     ContactParams,
@@ -31,14 +33,6 @@ PROBE_REACH = 0.95  # soil probes lie within this fraction of the kernel's radiu
 GB_PER_DOF = 25e-6  # peak memory of a soil run per DOF (benchmarks/soil_results.md: 22-29 kB)
 
 Vehicle = Annotated[WheelParams | HalfCarParams, Field(discriminator="type")]
-
-
-class CaseError(ValueError):
-    """A case file that cannot be run; ``errors`` lists ``field: message`` lines."""
-
-    def __init__(self, errors: list[str]):
-        self.errors = errors
-        super().__init__("\n".join(errors))
 
 
 class Motion(Params):
@@ -331,11 +325,34 @@ def case_from_dict(data: dict) -> Case:
         raise CaseError(lines) from None
 
 
+DEFAULT_CASE = "paper/wheel_rigid_monolithic.toml"
+
+
+def shipped_case(name: str) -> Path:
+    """Path of a case shipped with railcosim (``cases/<name>``, e.g. ``paper/wheel_soft_GS``)."""
+    return Path(str(resources.files("railcosim") / "cases" / name))
+
+
+def resolve_case(name_or_path: str | Path | None) -> Path:
+    """A case file path: ``None`` is the default case; a path that does not exist but names a
+    shipped case (with or without ``.toml``) is that shipped case."""
+    if name_or_path is None:
+        return shipped_case(DEFAULT_CASE)
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    for name in (str(name_or_path), f"{name_or_path}.toml"):
+        if shipped_case(name).is_file():
+            return shipped_case(name)
+    return p
+
+
 def load_case(path: str | Path | None = None, overrides: list[str] | None = None) -> Case:
-    """Read, override and validate a case (``path=None``: the built-in default case)."""
+    """Read, override and validate a case: a file or a shipped case name (``paper/...``);
+    ``None``: every field at its default (the paper's single wheel)."""
     data: dict = {}
     if path is not None:
-        p = Path(path)
+        p = resolve_case(path)
         if not p.is_file():
             raise CaseError([f"{p}: no such case file"])
         try:

@@ -2,22 +2,13 @@
 sleeper footings (paper §2.1, §4.2)."""
 from .mesh import Footprint, estimated_dofs, hemisphere_mesh, sleeper_footprints, soil_mesh
 from .params import SOIL_PRESETS, SoilParams
-from .subsystem import (
-    SoilModel,
-    SoilSubsystem,
-    build_model,
-    default_probes,
-    soil_model,
-    write_pvd,
-    write_surface_vtu,
-)
+from .model import SoilModel, build_model, default_probes, soil_model
 
 __all__ = [
     "SOIL_PRESETS",
     "Footprint",
     "SoilModel",
     "SoilParams",
-    "SoilSubsystem",
     "build_model",
     "estimated_dofs",
     "default_probes",
@@ -25,6 +16,4 @@ __all__ = [
     "sleeper_footprints",
     "soil_mesh",
     "soil_model",
-    "write_pvd",
-    "write_surface_vtu",
 ]

@@ -14,12 +14,13 @@ from pathlib import Path
 import numpy as np
 
 from ..model.build import build_system
-from ..model.soil import SoilSubsystem, soil_model
-from ..reference.monolithic import Progress, monolithic_static
-from .master import Master, OneWay
-from .rename import Renamed
-from .run import config_label, drive, integration_order
-from .structural import StructuralSubsystem
+from ..cosim.master import Master, OneWay
+from ..cosim.rename import Renamed
+from ..cosim.soil import SoilSubsystem
+from ..cosim.structural import StructuralSubsystem
+from ..model.soil import soil_model
+from .cosim import config_label, drive, integration_order
+from .monolithic import Progress, monolithic_static
 
 SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast.b.x",
               "footing_velocity": "ballast.b.v"}

@@ -11,7 +11,7 @@ from __future__ import annotations
 import numpy as np
 
 from ..model.system import System
-from .results import ResultWriter
+from ..io.results import ResultWriter
 
 
 class SystemRecorder:

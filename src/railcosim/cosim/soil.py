@@ -1,113 +1,20 @@
-"""The 3D finite element soil as a co-simulation subsystem (paper §2.1-2.2, §4.2).
+"""The 3D finite element soil as a co-simulation subsystem (paper §2.2, §4.2).
 
-Reduced equations (u = T q, see :mod:`.boundary`):
-
-    M_r q'' + (beta K_r + C_b,r) q' + (K_r + K_b,r) q = f(t),
-
-where f is zero except at the footing reference DOFs, f_k = -load_factor * F_k (F_k: ballast
-force of sleeper k, downward positive; the soil DOF u_z is upward).  Outputs are -q_k and -q_k'.
+Receives the ballast forces at the footings and returns the footings' motion (outputs -q_k and
+-q_k', downward positive; see :mod:`railcosim.model.soil.model` for the reduced equations).
 """
 from __future__ import annotations
 
 import os
-from dataclasses import dataclass
 
-import meshio
 import numpy as np
-import scipy.sparse as sp
 
-from railcosim.cosim.subsystem import StepReport, Subsystem
-from railcosim.integrate.explicit import CentralDifference
-from railcosim.integrate.hht import HHTAlpha, factorize
-
-from .assembly import elastic_basis, lumped_mass, mass_matrix, stiffness_matrix
-from .boundary import boundary_matrices, footing_dofs, reduce_matrix, reduction, symmetry_dofs
-from .mesh import Footprint, soil_mesh
-from .params import SoilParams
-
-
-@dataclass
-class SoilModel:
-    """Assembled, reduced soil: matrices act on q (free DOFs, then one DOF per footing)."""
-
-    params: SoilParams
-    basis: object
-    footprints: list[Footprint]
-    T: sp.csr_matrix
-    M: sp.csr_matrix
-    K: sp.csr_matrix
-    C: sp.csr_matrix
-    footing: np.ndarray
-
-    @property
-    def n_dofs(self) -> int:
-        return self.T.shape[1]
-
-    @property
-    def m_lumped(self) -> np.ndarray:
-        return lumped_mass(self.M)
-
-    def full(self, q: np.ndarray) -> np.ndarray:
-        """Full displacement vector u = T q of the scikit-fem basis."""
-        return self.T @ q
-
-    def probe_matrix(self, xy: np.ndarray) -> sp.csr_matrix:
-        """P (n_points, n_dofs): -P q is the downward displacement at surface points (x, y) [m]
-        (y mirrored to |y| with symmetry)."""
-        xy = np.atleast_2d(np.asarray(xy, float))
-        y = np.abs(xy[:, 1]) if self.params.symmetry else xy[:, 1]
-        if np.any(np.hypot(xy[:, 0], y) >= self.params.radius):
-            raise ValueError(f"probe points must lie within the radius {self.params.radius} m")
-        pts = np.vstack([xy[:, 0], y, np.zeros(len(y))])
-        n = pts.shape[1]
-        P = self.basis.probes(pts).tocsr()[2 * n:3 * n]
-        return (P @ self.T).tocsr()
-
-
-def build_model(params: SoilParams, footprints: list[Footprint], mesh) -> SoilModel:
-    """Assemble and reduce the soil matrices on ``mesh`` with rigid ``footprints``."""
-    basis = elastic_basis(mesh, params.element_order)
-    K = stiffness_matrix(basis, params)
-    M = mass_matrix(basis, params)
-    C_b, K_b = boundary_matrices(basis, params)
-    fixed = symmetry_dofs(basis) if params.symmetry else np.zeros(0, dtype=np.int64)
-    T = reduction(basis.N, fixed, footing_dofs(basis, footprints))
-    n_foot = len(footprints)
-    footing = np.arange(T.shape[1] - n_foot, T.shape[1])
-    return SoilModel(params, basis, footprints, T, reduce_matrix(T, M),
-                     reduce_matrix(T, K + K_b), reduce_matrix(T, C_b), footing)
-
-
-def soil_model(params: SoilParams, sleeper_x: np.ndarray) -> SoilModel:
-    """Mesh (gmsh), assemble and reduce the soil under sleepers at ``sleeper_x`` [m]."""
-    mesh, footprints = soil_mesh(params, sleeper_x)
-    return build_model(params, footprints, mesh)
-
-
-def default_probes(sleeper_x: np.ndarray, sleeper: int = 19) -> list[tuple[str, float, float]]:
-    """Under the 20th sleeper (index 19) and at 5, 10, 20 m lateral distance opposite it."""
-    x = float(np.asarray(sleeper_x)[min(sleeper, len(sleeper_x) - 1)])
-    return [("sleeper20", x, 0.0)] + [(f"lateral{d}m", x, float(d)) for d in (5, 10, 20)]
-
-
-def write_surface_vtu(path: str, model: SoilModel, q: np.ndarray) -> None:
-    """Surface z = 0 (triangles of the mesh vertices) with the displacement u [m] as point data."""
-    mesh = model.basis.mesh
-    tol = 1e-6 * model.params.radius
-    facets = mesh.boundary_facets()
-    tri = mesh.facets[:, facets[np.all(np.abs(mesh.p[2, mesh.facets[:, facets]]) <= tol, axis=0)]]
-    nodes, tri = np.unique(tri, return_inverse=True)
-    u = model.full(q)[model.basis.nodal_dofs[:, nodes]].T
-    meshio.write(path, meshio.Mesh(mesh.p[:, nodes].T, [("triangle", tri.reshape(3, -1).T)],
-                                   point_data={"displacement": u}))
-
-
-def write_pvd(path: str, files: list[tuple[float, str]]) -> None:
-    """ParaView collection of VTU files (time [s], file name relative to ``path``)."""
-    rows = "\n".join(f'    <DataSet timestep="{t:.9g}" file="{f}"/>' for t, f in files)
-    with open(path, "w") as fh:
-        fh.write('<?xml version="1.0"?>\n<VTKFile type="Collection" version="0.1">\n'
-                 f"  <Collection>\n{rows}\n  </Collection>\n</VTKFile>\n")
+from ..integrate.explicit import CentralDifference
+from ..integrate.hht import HHTAlpha, factorize
+from ..io.vtu import write_pvd, write_surface_vtu
+from ..model.soil.model import SoilModel, default_probes, soil_model
+from ..model.soil.params import SoilParams
+from .subsystem import StepReport, Subsystem
 
 
 class SoilSubsystem(Subsystem):

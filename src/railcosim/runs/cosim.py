@@ -7,13 +7,14 @@ from pathlib import Path
 import numpy as np
 
 from ..integrate.newmark import tolerance_warning
-from ..io.recorder import SystemRecorder
 from ..io.results import ResultWriter
 from ..model.build import build_system
-from ..reference.monolithic import Progress, monolithic_static, run_attrs
-from .master import CoSimulationDiverged, Master
-from .split import make_split
-from .structural import StructuralSubsystem
+from ..cosim.master import Master
+from ..cosim.split import make_split
+from ..cosim.structural import StructuralSubsystem
+from ..errors import CoSimulationDiverged
+from .monolithic import Progress, monolithic_static, run_attrs
+from .recorder import SystemRecorder
 
 FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
 GROUP_DIM = {"contact": "contact", "railpad": "sleeper", "ballast": "sleeper"}

@@ -6,10 +6,10 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cosim.subsystem import SubsystemDiverged
+from ..errors import SubsystemDiverged
 from ..integrate.newmark import (IntegrationError, Newmark, Record, static_equilibrium,
                                  tolerance_warning)
-from ..io.recorder import SystemRecorder
+from .recorder import SystemRecorder
 from ..io.results import ResultWriter
 from ..model.assembly import Structure, assemble
 from ..model.build import build_system
