@@ -5,8 +5,9 @@ import meshio
 import numpy as np
 
 
-def write_surface_vtu(path: str, model: SoilModel, q: np.ndarray) -> None:
-    """Surface z = 0 (triangles of the mesh vertices) with the displacement u [m] as point data."""
+def write_surface_vtu(path: str, model, q: np.ndarray) -> None:
+    """Surface z = 0 of a :class:`~railcosim.model.soil.model.SoilModel` (triangles of the mesh
+    vertices) with the displacement u = T q [m] as point data."""
     mesh = model.basis.mesh
     tol = 1e-6 * model.params.radius
     facets = mesh.boundary_facets()
