@@ -22,7 +22,7 @@ def main(quick: bool = False) -> None:
     import numpy as np
 
     from railcosim.cosim.master import Master
-    from railcosim.runs.cosim import monolithic_start, structural_subsystems
+    from railcosim.runs.sides import build_sides
     from railcosim.integrate.newmark import Newmark, static_equilibrium
     from railcosim.io.case import load_case
     from railcosim.model.assembly import assemble
@@ -62,10 +62,9 @@ def main(quick: bool = False) -> None:
                              "cosim.macro_step=1e-4"])
         runs = []
         for _ in range(REPEATS):
-            subs, system = structural_subsystems(c)
+            subs = build_sides(c)
             master = Master(subs, scheme, c.cosim.feedthrough)
-            guess, states = monolithic_start(system, subs)
-            master.initialize(0.0, guess, states)
+            master.initialize(0.0)
             master.step(1e-4)
             t4 = time.perf_counter()
             for _ in range(n_macro):

@@ -4,7 +4,7 @@ import pytest
 from helpers import case
 
 from railcosim.cosim.master import Master
-from railcosim.runs.cosim import integration_order, monolithic_start, structural_subsystems
+from railcosim.runs.sides import build_sides, integration_order
 from railcosim.integrate.newmark import Newmark
 from railcosim.model.build import build_system
 from railcosim.runs.monolithic import monolithic_static
@@ -29,11 +29,9 @@ def reference():
 
 def rail_error(ref, H, *sets):
     c = case(f"solver.dt={DT}", "solver.method='cosim'", f"cosim.macro_step={H}", *sets)
-    subs, system = structural_subsystems(c)
-    subs = integration_order(c, *subs)
+    subs = integration_order(c, *build_sides(c))
     master = Master(subs, c.cosim.scheme, c.cosim.feedthrough)
-    guess, states = monolithic_start(system, subs)
-    master.initialize(0.0, guess, states)
+    master.initialize(0.0)
     for _ in range(int(round(T / H))):
         master.step(H)
     rail = {**subs[1].probes(), **subs[0].probes()}["rail_w"]

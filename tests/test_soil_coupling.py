@@ -11,7 +11,7 @@ from helpers import case
 
 from railcosim.cosim.master import Master, OneWay
 from railcosim.cosim.rename import Renamed
-from railcosim.runs.soil import SOIL_NAMES, _start, track_subsystem
+from railcosim.runs.sides import SOIL_NAMES, start_guess as _start, track_subsystem
 from railcosim.model.build import build_system
 from railcosim.model.soil import soil_model
 from railcosim.cosim.soil import SoilSubsystem

@@ -63,12 +63,16 @@ class StructuralSubsystem(Subsystem):
     ----------
     role, partner_role : "X" or "T"
         What this side and the other side receive.
+    start : array or None
+        Static displacement field (own DOF order, :meth:`labels`) that :meth:`initialize`
+        starts from whatever the inputs (a part of the monolithic static state); None: the
+        static equilibrium under the inputs.
     integrator : dict
         Keyword arguments of :class:`~railcosim.integrate.newmark.Newmark` (``dt_max``, ...).
     """
 
     def __init__(self, name: str, system: System, parts: tuple[str, ...], group: str,
-                 role: str, partner_role: str, **integrator):
+                 role: str, partner_role: str, start: np.ndarray | None = None, **integrator):
         if role == "T" and partner_role == "T":
             raise ValueError("coupling: both sides cannot receive forces (T-T)")
         self.name = name
@@ -108,6 +112,7 @@ class StructuralSubsystem(Subsystem):
         self._zero = {k: np.zeros(n) for k, n in self.inputs.items()}  # shared, never written
         self._t_set = self._t_applied = 0.0
         self._calls = 0
+        self.start = None if start is None else np.array(start, float)
 
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None) -> None:
@@ -185,7 +190,9 @@ class StructuralSubsystem(Subsystem):
     def initialize(self, t0: float, inputs) -> None:
         self.integ.t = float(t0)
         self.set_inputs(inputs)
-        x, _ = static_equilibrium(self.s, self.integ.f0, self.integ.c_p0, t0)
+        x = self.start
+        if x is None:
+            x, _ = static_equilibrium(self.s, self.integ.f0, self.integ.c_p0, t0)
         self.start_from(t0, inputs, x)
 
     def start_from(self, t0: float, inputs, x0: np.ndarray) -> None:

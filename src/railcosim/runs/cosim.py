@@ -11,10 +11,10 @@ from ..io.results import ResultWriter
 from ..model.build import build_system
 from ..cosim.master import Master
 from ..cosim.split import make_split
-from ..cosim.structural import StructuralSubsystem
 from ..errors import CoSimulationDiverged
-from .monolithic import Progress, monolithic_static, run_attrs
+from .monolithic import Progress, run_attrs
 from .recorder import SystemRecorder
+from .sides import SIDES, integration_order, structural_side
 
 FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
 GROUP_DIM = {"contact": "contact", "railpad": "sleeper", "ballast": "sleeper"}
@@ -27,55 +27,15 @@ def config_label(case) -> str:
             f"split {c.split}, type {c.coupling}{ft}, H = {c.macro_step:g} s")
 
 
-def integration_order(case, upper, lower) -> list:
-    """The two subsystems in the master's order: Gauss–Seidel may integrate the lower first."""
-    c = case.cosim
-    return [lower, upper] if c.scheme == "gauss_seidel" and c.first == "lower" else [upper, lower]
-
-
-def structural_subsystems(case, system=None) -> tuple[list[StructuralSubsystem], object]:
-    """Upper and lower subsystems of a rigid-foundation co-simulation case."""
-    c = case.cosim
-    system = system or build_system(case)
-    split = make_split(c.split, c.coupling)
-    subs = []
-    for name, parts, role, prole, opts in (
-            ("upper", split.upper_parts, split.upper_role, split.lower_role, c.upper),
-            ("lower", split.lower_parts, split.lower_role, split.upper_role, c.lower)):
-        subs.append(StructuralSubsystem(name, system, parts, split.group, role, prole,
-                                        **case.integrator_options(opts)))
-    return subs, system
-
-
-def monolithic_start(system, subs) -> tuple[list[dict[str, np.ndarray]], list[np.ndarray]]:
-    """Coupling inputs and subsystem states from the monolithic static equilibrium.
-
-    Each subsystem starts from its part of the static state; the inputs are the partners'
-    outputs there, exchanged twice: kinematics first (they do not depend on the inputs), then
-    the forces the X sides evaluate from them.
-    """
-    s, x, _ = monolithic_static(system)
-    index = {lab: i for i, lab in enumerate(s.labels)}
-    states = [x[[index[lab] for lab in sub.labels()]] for sub in subs]
-    inputs = [{k: np.zeros(n) for k, n in sub.inputs.items()} for sub in subs]
-    for _ in range(2):
-        for sub, inp, x0 in zip(subs, inputs, states):
-            sub.start_from(0.0, inp, x0)
-        for i, sub in enumerate(subs):
-            other = subs[1 - i]
-            inputs[1 - i].update({k: v for k, v in sub.get_outputs().items() if k in other.inputs})
-    return inputs, states
-
-
 def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
     c = case.cosim
-    subs, system = structural_subsystems(case)
-    order = integration_order(case, *subs)
-    master = Master(order, c.scheme, c.feedthrough, config_label(case))
-    guess, states = monolithic_start(system, order)
-    n_iter = master.initialize(0.0, guess, states)
-    return drive(case, out, system, master, *subs, progress, static_start_iterations=n_iter)
+    system = build_system(case)
+    upper, lower = (structural_side(case, side, system) for side in SIDES)
+    master = Master(integration_order(case, upper, lower), c.scheme, c.feedthrough,
+                    config_label(case))
+    n_iter = master.initialize(0.0)
+    return drive(case, out, system, master, upper, lower, progress, static_start_iterations=n_iter)
 
 
 def drive(case, out: str | Path, system, master: Master, upper, lower,

@@ -8,66 +8,23 @@ footings held at rest — the rigid foundation — and forces the soil with its 
 """
 from __future__ import annotations
 
-import functools
 from pathlib import Path
 
-import numpy as np
-
-from ..model.build import build_system
 from ..cosim.master import Master, OneWay
-from ..cosim.rename import Renamed
-from ..cosim.soil import SoilSubsystem
-from ..cosim.structural import StructuralSubsystem
-from ..model.soil import soil_model
-from .cosim import config_label, drive, integration_order
-from .monolithic import Progress, monolithic_static
-
-SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast.b.x",
-              "footing_velocity": "ballast.b.v"}
-
-
-@functools.lru_cache(maxsize=1)
-def _soil_model(params, sleeper_x: tuple[float, ...]):
-    """The meshed and assembled soil of the last run, reused by a next run on the same soil in
-    this process (the runs of a ``reproduce`` soil figure share three meshes; 8-10 s each)."""
-    return soil_model(params, np.array(sleeper_x))
-
-
-def soil_subsystem(case, out: str | Path) -> tuple[Renamed, list[str]]:
-    """The soil subsystem of ``case`` (names of its probes, :meth:`Case.soil_probes`);
-    snapshots next to ``out``."""
-    f = case.foundation
-    x = case.track.centred_sleeper_x
-    probes = case.soil_probes()
-    snap_dir = str(Path(out).with_suffix("")) + "_soil" if f.snapshot_times else None
-    params = f.soil_params()
-    soil = SoilSubsystem(params, x, probes, method=f.method, dt=f.dt,
-                         snapshot_times=f.snapshot_times, snapshot_dir=snap_dir,
-                         model=_soil_model(params, tuple(x)), alpha=f.hht_alpha)
-    return Renamed(soil, SOIL_NAMES), [p[0] for p in probes]
-
-
-def track_subsystem(case, system) -> StructuralSubsystem:
-    return StructuralSubsystem("upper", system, ("vehicle", "rail", "sleepers"), "ballast", "X",
-                               "T", **case.integrator_options(case.cosim.upper))
-
-
-def _start(case) -> list[dict[str, np.ndarray]]:
-    """Inputs of the rigid-foundation static state: footings at rest, its ballast forces."""
-    s, x, _ = monolithic_static(build_system(case))
-    n = case.track.n_sleepers
-    forces = case.track.ballast_stiffness * x[s.dofs("sleepers")]
-    return [{"ballast.b.x": np.zeros(n), "ballast.b.v": np.zeros(n)}, {"ballast.force": forces}]
+from ..model.build import build_system
+from .cosim import config_label, drive
+from .monolithic import Progress
+from .sides import integration_order, soil_subsystem, start_guess, track_subsystem
 
 
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
     c = case.cosim
     system = build_system(case, foundation="soil")
-    upper = track_subsystem(case, system)
-    lower, probes = soil_subsystem(case, out)
+    upper, lower = track_subsystem(case, system), soil_subsystem(case, out)
+    probes = [p[0] for p in case.soil_probes()]
     order = integration_order(case, upper, lower)
-    guess = _start(case)  # [upper's inputs, lower's inputs]
+    guess = start_guess(case)  # [upper's inputs, lower's inputs]
     master = Master(order, c.scheme, c.feedthrough, config_label(case))
     n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
     return drive(case, out, system, master, upper, lower, progress, probes,
@@ -77,9 +34,9 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None) -> P
 def run_two_step(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Step 1: vehicle/track on the rigid foundation; step 2: the soil under its ballast forces."""
     system = build_system(case, foundation="soil")
-    upper = track_subsystem(case, system)
-    lower, probes = soil_subsystem(case, out)
+    upper, lower = track_subsystem(case, system), soil_subsystem(case, out)
+    probes = [p[0] for p in case.soil_probes()]
     master = OneWay([upper, lower], f"two-step, H = {case.cosim.macro_step:g} s")
-    master.initialize(0.0, _start(case))
+    master.initialize(0.0, start_guess(case))
     return drive(case, out, system, master, upper, lower, progress, probes,
                  soil_dofs=lower.sub.model.n_dofs)
