@@ -34,7 +34,7 @@ def rail_error(ref, H, *sets):
     master.initialize(0.0)
     for _ in range(int(round(T / H))):
         master.step(H)
-    rail = {**subs[1].probes(), **subs[0].probes()}["rail_w"]
+    rail = {**subs[1].snapshot(), **subs[0].snapshot()}["rail_deflection"]
     return np.max(np.abs(rail - ref)) / np.max(np.abs(ref))
 
 

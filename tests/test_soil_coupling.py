@@ -42,10 +42,10 @@ def cosim(setup, H, scheme, one_way=False):
                                  alpha=0.0), SOIL_NAMES)
     master = OneWay([up, soil]) if one_way else Master([up, soil], scheme, "exchange")
     master.initialize(0.0, _start(c))
-    w = [soil.probes()["under"][0]]
+    w = [soil.record()["soil_displacement"][0]]
     for _ in range(int(round(T / H))):
         master.step(H)
-        w.append(soil.probes()["under"][0])
+        w.append(soil.record()["soil_displacement"][0])
     return np.array(w)
 
 

@@ -71,10 +71,11 @@ def test_static_start_factorises_once(model, monkeypatch):
 
 def test_probes(model):
     soil = make(model)
-    probes = soil.probes()
-    assert list(probes) == ["centre", "side"]
-    assert probes["centre"][0] == pytest.approx(soil.get_outputs()["footing_displacement"][2])
-    assert 0 < probes["side"][0] < probes["centre"][0]
+    names = soil.recording().coordinates[0].values.tolist()
+    assert names == ["centre", "side"]
+    w = soil.record()["soil_displacement"]
+    assert w[0] == pytest.approx(soil.get_outputs()["footing_displacement"][2])
+    assert 0 < w[1] < w[0]
     names = [p[0] for p in default_probes((np.arange(81) - 40) * 0.6)]
     assert names == ["sleeper20", "lateral5m", "lateral10m", "lateral20m"]
 
@@ -86,7 +87,7 @@ def test_symmetry_matches_full_model():
         params = PARAMS.with_(symmetry=symmetry)
         soil = SoilSubsystem(params, [0.0], probes=[("side", 0.0, -2.0)])
         soil.initialize(0.0, {"ballast_force": np.array([50e3])})
-        out[symmetry] = (soil.get_outputs()["footing_displacement"][0], soil.probes()["side"][0])
+        out[symmetry] = (soil.get_outputs()["footing_displacement"][0], soil.record()["soil_displacement"][0])
     np.testing.assert_allclose(out[True], out[False], rtol=0.03)
 
 

@@ -5,8 +5,9 @@ input of the same name of the other), every macro step ``H``; each integrates ov
 ``[t, t + H]`` with its inputs held (zero-order hold; no iteration, no extrapolation — the
 paper's schemes).
 
-* **Jacobi**: both subsystems step from the values at ``t`` (concurrently when they run in
-  separate processes), then exchange.
+* **Jacobi**: both subsystems step from the values at ``t`` — every ``start_step`` is issued
+  before the first ``wait_step``, so subsystems in separate processes step concurrently — then
+  exchange.
 * **Gauss–Seidel**: the first subsystem steps with the values at ``t``; the second with the
   first's outputs at ``t + H``.
 
@@ -142,7 +143,9 @@ class Master:
                 self._pass(1, t + H)
                 subs[0].set_inputs(self._inputs[0])
             else:
-                rep.reports = [s.do_step(t, H) for s in subs]
+                for s in subs:  # all steps under way (concurrent when remote) before any wait
+                    s.start_step(t, H)
+                rep.reports = [s.wait_step() for s in subs]
                 if self.feedthrough == "held":
                     for i in (0, 1):
                         self._pass(i, t + H)

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .subsystem import StepReport, Subsystem
+from .subsystem import Recording, StepReport, Subsystem
 
 
 class Renamed(Subsystem):
@@ -41,5 +41,20 @@ class Renamed(Subsystem):
     def restore_state(self, state: np.ndarray) -> None:
         self.sub.restore_state(state)
 
-    def probes(self) -> dict[str, np.ndarray]:
-        return self.sub.probes()
+    def start_step(self, t: float, H: float) -> None:
+        self.sub.start_step(t, H)
+
+    def wait_step(self) -> StepReport:
+        return self.sub.wait_step()
+
+    def recording(self) -> Recording:
+        return self.sub.recording()
+
+    def record(self) -> dict[str, np.ndarray]:
+        return self.sub.record()
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        return self.sub.snapshot()
+
+    def terminate(self) -> None:
+        self.sub.terminate()

@@ -14,7 +14,7 @@ from ..integrate.hht import HHTAlpha, factorize
 from ..io.vtu import write_pvd, write_surface_vtu
 from ..model.soil.model import SoilModel, default_probes, soil_model
 from ..model.soil.params import SoilParams
-from .subsystem import StepReport, Subsystem
+from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
 
 
 class SoilSubsystem(Subsystem):
@@ -26,7 +26,7 @@ class SoilSubsystem(Subsystem):
     sleeper_x : array (n,)
         Sleeper positions along the track [m] (the hemisphere is centred at x = 0).
     probes : list of (name, x, y) or None
-        Surface points [m] whose downward displacement :meth:`probes` returns;
+        Surface points [m] whose downward displacement :meth:`record` returns;
         None: :func:`default_probes`.
     method : "hht" or "explicit"
         HHT-alpha (alpha = -0.05, consistent mass) or central differences (lumped mass).
@@ -125,9 +125,16 @@ class SoilSubsystem(Subsystem):
         i = self.model.footing
         return {"footing_displacement": -self._part(0)[i], "footing_velocity": -self._part(1)[i]}
 
-    def probes(self) -> dict[str, np.ndarray]:
-        w = -(self._P @ self._part(0))
-        return {name: np.array([w[k]]) for k, name in enumerate(self.probe_names)}
+    def recording(self) -> Recording:
+        """``soil_displacement(probe)`` (m, down) at the surface probes; the DOF count."""
+        return Recording(
+            (Coordinate("probe", np.array(self.probe_names), "1", "soil surface point"),),
+            (Variable("soil_displacement", ("probe",), "m",
+                      "vertical soil displacement at the probe points", {"positive": "down"}),),
+            attrs={"soil_dofs": self.model.n_dofs})
+
+    def record(self) -> dict[str, np.ndarray]:
+        return {"soil_displacement": -(self._P @ self._part(0))}
 
     def save_state(self) -> np.ndarray:
         return self._state.copy()

@@ -22,7 +22,7 @@ from ..integrate.newmark import IntegrationError, Newmark, contact_vector, stati
 from ..model.assembly import assemble
 from ..model.system import System
 from ..errors import SubsystemDiverged
-from .subsystem import StepReport, Subsystem
+from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
 
 ENERGY_CHECK_EVERY = 64  # macro steps between kinetic-energy checks
 
@@ -54,6 +54,80 @@ class TipMatrix:
 
     def read(self, x: np.ndarray) -> np.ndarray:
         return _csr_matvec(*self._vt, np.ascontiguousarray(x, dtype=float))
+
+
+class StructureRecording:
+    """The standard variables of a vehicle/track structure ``s`` (parts of ``system``).
+
+    Series: ``contact_force`` (N, compression positive) and ``contact_compression`` (m) where
+    the structure evaluates the Hertz contacts (``contacts``), ``wheel_displacement`` and
+    ``vehicle_displacement`` (m, rad for the pitch), ``sleeper_displacement`` (m); snapshots:
+    ``rail_deflection`` at the rail nodes and ``sleeper_deflection`` (m).  Displacements are
+    positive downward from the unloaded geometry.  The series need the DOFs :attr:`dofs` only,
+    so the monolithic run's compiled loop records just those.
+    """
+
+    def __init__(self, system: System, s, contacts: bool):
+        coords, series, snaps = [], [], []
+        self.contacts = contacts and len(s.contacts) > 0
+        parts = [p for p in ("vehicle", "sleepers") if s.has(p)]
+        self.dofs = np.concatenate([s.dofs(p) for p in parts]) if parts else np.zeros(0, int)
+        pos = np.cumsum([0] + [len(s.dofs(p)) for p in parts])
+        self._slices = {p: slice(pos[i], pos[i + 1]) for i, p in enumerate(parts)}
+        self._rail = s.dofs("rail")[0::2] if s.has("rail") else None
+        self._sleepers = s.dofs("sleepers") if s.has("sleepers") else None
+        if self.contacts or s.has("vehicle"):
+            coords.append(Coordinate("contact", np.arange(len(system.contacts)), "1",
+                                     "wheel/contact index"))
+        if self.contacts:
+            series += [Variable("contact_force", ("contact",), "N", "wheel/rail contact force",
+                                {"positive": "compression"}),
+                       Variable("contact_compression", ("contact",), "m", "Hertz compression",
+                                {"positive": "compression"})]
+        if s.has("vehicle"):
+            veh = system.parts["vehicle"]
+            self._wheels = np.array([c.wheel.dofs[0] for c in system.contacts], int)
+            coords.append(Coordinate("vehicle_dof", np.array(veh.labels), "1",
+                                     "vehicle degree of freedom"))
+            series += [Variable("wheel_displacement", ("contact",), "m",
+                                "wheel vertical displacement", {"positive": "down"}),
+                        Variable("vehicle_displacement", ("vehicle_dof",), "m (rad for pitch)",
+                                 "vehicle DOFs", {"positive": "down (pitch: nose down)"})]
+        if s.has("sleepers"):
+            coords.append(Coordinate("sleeper", np.arange(system.parts["sleepers"].n), "1",
+                                     "sleeper index"))
+            series.append(Variable("sleeper_displacement", ("sleeper",), "m",
+                                   "sleeper displacement", {"positive": "down"}))
+            snaps.append(Variable("sleeper_deflection", ("sleeper",), "m",
+                                  "sleeper deflections", {"positive": "down"}))
+        if s.has("rail"):
+            coords.append(Coordinate("x", system.rails["rail"].x_nodes, "m",
+                                     "position of the rail nodes along the track"))
+            snaps.append(Variable("rail_deflection", ("x",), "m",
+                                  "rail deflection along the track", {"positive": "down"}))
+        self.declaration = Recording(tuple(coords), tuple(series), tuple(snaps))
+
+    def series(self, xd: np.ndarray, force: np.ndarray, compression: np.ndarray) -> dict:
+        """Series values from the recorded DOFs ``xd = x[..., dofs]`` (one row or a block of
+        rows) and the contact forces and compressions."""
+        out = {}
+        if self.contacts:
+            out["contact_force"], out["contact_compression"] = force, compression
+        if "vehicle" in self._slices:
+            veh = xd[..., self._slices["vehicle"]]
+            out["vehicle_displacement"], out["wheel_displacement"] = veh, veh[..., self._wheels]
+        if "sleepers" in self._slices:
+            out["sleeper_displacement"] = xd[..., self._slices["sleepers"]]
+        return out
+
+    def snapshot(self, x: np.ndarray) -> dict:
+        """Snapshot values from the full displacement vector ``x``."""
+        out = {}
+        if self._rail is not None:
+            out["rail_deflection"] = x[self._rail]
+        if self._sleepers is not None:
+            out["sleeper_deflection"] = x[self._sleepers]
+        return out
 
 
 class StructuralSubsystem(Subsystem):
@@ -113,6 +187,8 @@ class StructuralSubsystem(Subsystem):
         self._t_set = self._t_applied = 0.0
         self._calls = 0
         self.start = None if start is None else np.array(start, float)
+        # X-T: the contact force of the X side (the T side receives it), both sides in X-X
+        self._recording = StructureRecording(system, s, bool(np.all(self.integ.c_mode == 0)))
 
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None) -> None:
@@ -250,16 +326,13 @@ class StructuralSubsystem(Subsystem):
                 pos += n
         self._apply_inputs()
 
-    def probes(self) -> dict[str, np.ndarray]:
-        """Standard recorded quantities this subsystem owns (see ``io.recorder``)."""
-        s, x, out = self.s, self.integ.x, {}
-        if s.has("vehicle"):
-            out["vehicle"] = x[s.dofs("vehicle")].copy()
-        if s.has("sleepers"):
-            out["sleepers"] = x[s.dofs("sleepers")].copy()
-        if s.has("rail"):
-            out["rail_w"] = x[s.dofs("rail")[0::2]].copy()
-        if np.all(self.integ.c_mode == 0) and len(s.contacts):
-            out["contact_force"] = self.integ.c_force.copy()
-            out["contact_compression"] = self.integ.c_delta.copy()
-        return out
+    def recording(self) -> Recording:
+        return self._recording.declaration
+
+    def record(self) -> dict[str, np.ndarray]:
+        integ = self.integ
+        return {k: np.array(v) for k, v in self._recording.series(
+            integ.x[self._recording.dofs], integ.c_force, integ.c_delta).items()}
+
+    def snapshot(self) -> dict[str, np.ndarray]:
+        return {k: np.array(v) for k, v in self._recording.snapshot(self.integ.x).items()}

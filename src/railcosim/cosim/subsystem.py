@@ -71,11 +71,13 @@ class Variable:
 
 @dataclass(frozen=True)
 class Recording:
-    """What a subsystem records: coordinates, series (every output row), snapshots."""
+    """What a subsystem records: coordinates, series (every output row), snapshots, and global
+    attributes of the result file (numbers or strings, e.g. the soil's DOF count)."""
 
     coordinates: tuple[Coordinate, ...] = ()
     series: tuple[Variable, ...] = ()
     snapshots: tuple[Variable, ...] = ()
+    attrs: dict = field(default_factory=dict)
 
 
 class Subsystem(ABC):
@@ -156,7 +158,3 @@ class Subsystem(ABC):
 
     def terminate(self) -> None:
         """Release resources (processes, files, factorisations); nothing by default."""
-
-    def probes(self) -> dict[str, np.ndarray]:
-        """Extra quantities to record (not coupling variables); none by default."""
-        return {}

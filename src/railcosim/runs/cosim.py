@@ -10,10 +10,11 @@ from ..integrate.newmark import tolerance_warning
 from ..io.results import ResultWriter
 from ..model.build import build_system
 from ..cosim.master import Master
+from ..cosim.subsystem import Recording, Variable
 from ..cosim.split import make_split
 from ..errors import CoSimulationDiverged
 from .monolithic import Progress, run_attrs
-from .recorder import SystemRecorder
+from .recorder import Recorder
 from .sides import SIDES, integration_order, structural_side
 
 FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
@@ -35,16 +36,34 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
     master = Master(integration_order(case, upper, lower), c.scheme, c.feedthrough,
                     config_label(case))
     n_iter = master.initialize(0.0)
-    return drive(case, out, system, master, upper, lower, progress, static_start_iterations=n_iter)
+    return drive(case, out, master, [upper, lower], progress, static_start_iterations=n_iter)
 
 
-def drive(case, out: str | Path, system, master: Master, upper, lower,
-          progress: Progress | None = None, soil_probes: list[str] | None = None,
+def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]:
+    """The master's own series: the coupling variables it holds (``coupling_contact_force``,
+    ...) and each subsystem's micro-steps and Newton iterations per macro step; the lengths of
+    the coupling dimensions."""
+    c = case.cosim
+    dim = GROUP_DIM[make_split(c.split, c.coupling).group]
+    values = master.coupling_values()
+    series = [Variable(f"coupling_{k.replace('.', '_')}", (dim,),
+                       "N" if k.endswith("force") else ("m/s" if k.endswith(".v") else "m"),
+                       f"coupling variable {k} (held input)") for k in sorted(values)]
+    for who in [s.name for s in master.subs]:
+        series += [Variable(f"micro_steps_{who}", (), "1",
+                            f"micro-steps of the {who} subsystem in the macro step"),
+                   Variable(f"newton_iterations_{who}", (), "1",
+                            f"contact Newton iterations ({who})")]
+    return Recording(series=tuple(series)), {dim: len(next(iter(values.values())))}
+
+
+def drive(case, out: str | Path, master: Master, subs: list, progress: Progress | None = None,
           **attrs) -> Path:
     """Macro-step an initialised ``master`` to ``solver.t_end``, recording as it goes.
 
-    ``upper`` holds the vehicle (and the rail and sleepers unless ``lower`` does);
-    ``soil_probes`` names the ``lower.probes()`` recorded as ``soil_displacement``.
+    ``subs`` are the master's subsystems in recording priority (the first one's declaration of
+    a variable wins: the upper side's contact force in X–X); every recorded value comes through
+    :meth:`~railcosim.cosim.subsystem.Subsystem.record` and ``snapshot``.
     """
     c = case.cosim
     label = master.config
@@ -54,36 +73,27 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
     n_macro = len(steps)  # the last one shorter when H does not divide t_end
     every = max(int(round(case.output.dt / H)), 1)
     snap_steps = {min(int(round(ts / H)), n_macro): ts for ts in case.output.snapshot_times}
-    group = make_split(c.split, c.coupling).group
-    dim = GROUP_DIM[group]
-    coupling_names = sorted(master.coupling_values())
-    extra = {f"coupling_{k.replace('.', '_')}": ((dim,), "N" if k.endswith("force") else
-                                                   ("m/s" if k.endswith(".v") else "m"),
-                                                   f"coupling variable {k} (held input)")
-             for k in coupling_names}
-    for who in [s.name for s in master.subs]:
-        extra[f"micro_steps_{who}"] = ((), "1", f"micro-steps of the {who} subsystem in the macro step")
-        extra[f"newton_iterations_{who}"] = ((), "1", f"contact Newton iterations ({who})")
+    coupling, dims = coupling_recording(case, master)
+    recordings = [sub.recording() for sub in subs]
+    for r in recordings:
+        attrs.update(r.attrs)
+    names = [s.name for s in master.subs]
     flush_rows = case.output.flush_rows
     attrs = run_attrs(case, method=case.solver.method, cosim=label, **attrs)
     with ResultWriter(out, attrs, flush_rows) as w:
-        rec = SystemRecorder(w, system, extra, soil_probes)
+        rec = Recorder(w, [*recordings, coupling], dims)
         buf: dict[str, list] = {}
         clock = {"flush": time.monotonic(), "progress": 0.0}
 
         def sample(t: float, reports=None) -> None:
-            pr = {**lower.probes(), **upper.probes()}  # upper's contact force wins (X-X)
-            row = {"t": t, "contact_force": pr.get("contact_force"),
-                   "contact_compression": pr.get("contact_compression"),
-                   "vehicle": pr["vehicle"], "sleepers": pr["sleepers"]}
-            cv = master.coupling_values()
-            for k in coupling_names:
-                row[f"coupling_{k.replace('.', '_')}"] = cv[k]
-            for who, r in zip([s.name for s in master.subs], reports or [None, None]):
+            row = {"t": t}
+            for sub in reversed(subs):  # the first subsystem's value wins
+                row.update(sub.record())
+            for k, v in master.coupling_values().items():
+                row[f"coupling_{k.replace('.', '_')}"] = v
+            for who, r in zip(names, reports or [None] * len(names)):
                 row[f"micro_steps_{who}"] = r.micro_steps if r else 0
                 row[f"newton_iterations_{who}"] = r.newton_iterations if r else 0
-            if soil_probes:
-                row["soil_displacement"] = np.concatenate([pr[p] for p in soil_probes])
             for k, v in row.items():
                 buf.setdefault(k, []).append(v)
             if len(buf["t"]) >= flush_rows or time.monotonic() - clock["flush"] >= FLUSH_SECONDS:
@@ -93,14 +103,15 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
             if not buf.get("t"):
                 return
             arr = {k: np.asarray(v, float) for k, v in buf.items()}
-            rec.rows(arr.pop("t"), arr.pop("contact_force"), arr.pop("contact_compression"),
-                     arr.pop("vehicle"), arr.pop("sleepers"), **arr)
+            rec.rows(arr.pop("t"), arr)
             buf.clear()
             clock["flush"] = time.monotonic()
 
         def snapshot(t: float) -> None:
-            pr = {**lower.probes(), **upper.probes()}
-            rec.snapshot(t, pr["rail_w"], pr["sleepers"])
+            values = {}
+            for sub in reversed(subs):
+                values.update(sub.snapshot())
+            rec.snapshot(t, values)
 
         sample(0.0)
         if 0 in snap_steps:

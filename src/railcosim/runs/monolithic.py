@@ -9,7 +9,8 @@ import numpy as np
 from ..errors import SubsystemDiverged
 from ..integrate.newmark import (IntegrationError, Newmark, Record, static_equilibrium,
                                  tolerance_warning)
-from .recorder import SystemRecorder
+from ..cosim.structural import StructureRecording
+from .recorder import Recorder
 from ..io.results import ResultWriter
 from ..model.assembly import Structure, assemble
 from ..model.build import build_system
@@ -36,24 +37,23 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
     integ = Newmark(s, **case.integrator_options())
     integ.set_state(0.0, x0, np.zeros(s.n), np.zeros(s.n), f0)
     integ.c_delta[:] = (f0 / integ.c_K) ** (2 / 3)
-    veh, slp, rail = s.dofs("vehicle"), s.dofs("sleepers"), s.dofs("rail")
-    rec = Record.allocate(np.concatenate([veh, slp]), m, case.output.flush_rows)
-    nv = len(veh)
+    sr = StructureRecording(system, s, contacts=True)
+    rec = Record.allocate(sr.dofs, m, case.output.flush_rows)
     e_limit = s.energy_limit
     dt = case.solver.dt  # snapshots on the step grid (a segment per snapshot keeps dt)
     snapshots = sorted({round(t / dt) * dt for t in case.output.snapshot_times})
     t_end = case.solver.t_end
     with ResultWriter(out, run_attrs(case, method="monolithic"), case.output.flush_rows) as w:
-        recorder = SystemRecorder(w, system)
-        recorder.rows(np.zeros(1), f0[None], integ.c_delta[None].copy(), x0[veh][None],
-                      x0[slp][None])
+        recorder = Recorder(w, [sr.declaration])
+        recorder.rows(np.zeros(1), sr.series(x0[sr.dofs][None], f0[None],
+                                             integ.c_delta[None].copy()))
         if 0.0 in snapshots:
-            recorder.snapshot(0.0, x0[rail[0::2]], x0[slp])
+            recorder.snapshot(0.0, sr.snapshot(x0))
 
         def flush() -> None:
             k = int(rec.count[0])
             if k:
-                recorder.rows(rec.t[:k], rec.f[:k], rec.delta[:k], rec.x[:k, :nv], rec.x[:k, nv:])
+                recorder.rows(rec.t[:k], sr.series(rec.x[:k], rec.f[:k], rec.delta[:k]))
                 rec.count[0] = 0
             if progress:
                 progress(integ.t)
@@ -67,7 +67,7 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
                     if not ke <= e_limit:
                         raise SubsystemDiverged("monolithic", integ.t, "kinetic energy [J]", ke)
                 if te in snapshots:
-                    recorder.snapshot(te, integ.x[rail[0::2]], integ.x[slp])
+                    recorder.snapshot(te, sr.snapshot(integ.x))
         except IntegrationError as exc:
             w.set_status("diverged", f"monolithic: {exc}")
             raise SubsystemDiverged("monolithic", exc.time, exc.quantity) from exc

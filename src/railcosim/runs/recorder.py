@@ -1,57 +1,57 @@
-"""The variables every run writes (monolithic, co-simulated, two-step), in one place.
+"""The one recorder: what the subsystems (or the monolithic structure) declare, in one file.
 
-Series (``time``): ``contact_force`` (N, compression positive), ``contact_compression`` (m),
-``wheel_displacement`` (m), ``vehicle_displacement`` (m or rad), ``sleeper_displacement`` (m).
-With a soil: ``soil_displacement(time, probe)`` (m, down).
-Snapshots (``snapshot_time``): ``rail_deflection(x)`` at the rail nodes and
-``sleeper_deflection(sleeper)``.  Displacements are positive downward from the unloaded geometry.
+Each participant declares a :class:`~railcosim.cosim.subsystem.Recording`; the recorder takes
+their union in a :class:`~railcosim.io.results.ResultWriter`, in priority order: a coordinate
+or variable declared twice is written once, from the first declaration (for X–X both sides hold
+the contact; the upper's contact force is recorded).  A dimension used but not declared (e.g.
+the coupling variables of a foreign subsystem) gets an index coordinate.  The recorder never
+looks into a concrete subsystem: a remote side records exactly what a local one does.
 """
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
-from ..model.system import System
+from ..cosim.subsystem import Recording
 from ..io.results import ResultWriter
 
 
-class SystemRecorder:
-    """Declares the standard variables of ``system`` in ``writer`` and writes them."""
+class Recorder:
+    """Declares the union of ``recordings`` in ``writer``; writes rows and snapshots.
 
-    def __init__(self, writer: ResultWriter, system: System, extra: dict | None = None,
-                 soil_probes: list[str] | None = None):
+    ``dim_sizes`` gives the lengths of dimensions that no recording may declare (``dim -> n``);
+    those left undeclared get an index coordinate.
+    """
+
+    def __init__(self, writer: ResultWriter, recordings: Iterable[Recording],
+                 dim_sizes: dict[str, int] | None = None):
         self.w = writer
-        veh = system.parts["vehicle"]
-        self.wheel_dofs = np.array([c.wheel.dofs[0] for c in system.contacts])
-        rail = system.rails["rail"]
-        sleepers = system.parts["sleepers"]
-        writer.add_coordinate("contact", np.arange(len(system.contacts)), "1", "wheel/contact index")
-        writer.add_coordinate("vehicle_dof", np.array(veh.labels), "1", "vehicle degree of freedom")
-        writer.add_coordinate("sleeper", np.arange(sleepers.n), "1", "sleeper index")
-        writer.add_coordinate("x", rail.x_nodes, "m", "position of the rail nodes along the track")
-        writer.add_series("contact_force", ("contact",), "N", "wheel/rail contact force",
-                          positive="compression")
-        writer.add_series("contact_compression", ("contact",), "m", "Hertz compression")
-        writer.add_series("wheel_displacement", ("contact",), "m", "wheel vertical displacement",
-                          positive="down")
-        writer.add_series("vehicle_displacement", ("vehicle_dof",), "m (rad for pitch)",
-                          "vehicle DOFs", positive="down (pitch: nose down)")
-        writer.add_series("sleeper_displacement", ("sleeper",), "m", "sleeper displacement",
-                          positive="down")
-        if soil_probes:
-            writer.add_coordinate("probe", np.array(soil_probes), "1", "soil surface point")
-            writer.add_series("soil_displacement", ("probe",), "m",
-                              "vertical soil displacement at the probe points", positive="down")
-        for name, (dims, units, long_name) in (extra or {}).items():
-            writer.add_series(name, dims, units, long_name)
-        writer.add_snapshot("rail_deflection", ("x",), "m", "rail deflection along the track")
-        writer.add_snapshot("sleeper_deflection", ("sleeper",), "m", "sleeper deflections")
+        coords, series, snaps = {}, {}, {}
+        for rec in recordings:
+            for c in rec.coordinates:
+                if c.name in coords and not np.array_equal(coords[c.name].values, c.values):
+                    raise ValueError(f"coordinate {c.name!r} declared twice with other values")
+                coords.setdefault(c.name, c)
+            for v in rec.series:
+                series.setdefault(v.name, v)
+            for v in rec.snapshots:
+                snaps.setdefault(v.name, v)
+        for c in coords.values():
+            writer.add_coordinate(c.name, c.values, c.units, c.long_name)
+        for d, n in (dim_sizes or {}).items():
+            if d not in coords:
+                writer.add_coordinate(d, np.arange(n), "1", f"{d} index")
+        for v in series.values():
+            writer.add_series(v.name, v.dims, v.units, v.long_name, **v.attrs)
+        for v in snaps.values():
+            writer.add_snapshot(v.name, v.dims, v.units, v.long_name)
+        self.series, self.snapshots = list(series), list(snaps)
 
-    def rows(self, t, contact_force, contact_compression, vehicle, sleepers, **extra) -> None:
-        """Many time rows at once (arrays with a leading time axis)."""
-        self.w.append_block(t, {
-            "contact_force": contact_force, "contact_compression": contact_compression,
-            "wheel_displacement": vehicle[:, self.wheel_dofs], "vehicle_displacement": vehicle,
-            "sleeper_displacement": sleepers, **extra})
+    def rows(self, t: np.ndarray, values: dict) -> None:
+        """Many time rows at once (arrays with a leading time axis); names not declared are
+        ignored."""
+        self.w.append_block(t, {k: values[k] for k in self.series if k in values})
 
-    def snapshot(self, t: float, rail_w: np.ndarray, sleepers: np.ndarray) -> None:
-        self.w.write_snapshot(t, {"rail_deflection": rail_w, "sleeper_deflection": sleepers})
+    def snapshot(self, t: float, values: dict) -> None:
+        self.w.write_snapshot(t, {k: values[k] for k in self.snapshots if k in values})

@@ -11,7 +11,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..cosim.master import Master, OneWay
-from ..model.build import build_system
 from .cosim import config_label, drive
 from .monolithic import Progress
 from .sides import integration_order, soil_subsystem, start_guess, track_subsystem
@@ -20,23 +19,17 @@ from .sides import integration_order, soil_subsystem, start_guess, track_subsyst
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
     c = case.cosim
-    system = build_system(case, foundation="soil")
-    upper, lower = track_subsystem(case, system), soil_subsystem(case, out)
-    probes = [p[0] for p in case.soil_probes()]
+    upper, lower = track_subsystem(case), soil_subsystem(case, out)
     order = integration_order(case, upper, lower)
     guess = start_guess(case)  # [upper's inputs, lower's inputs]
     master = Master(order, c.scheme, c.feedthrough, config_label(case))
     n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
-    return drive(case, out, system, master, upper, lower, progress, probes,
-                 static_start_iterations=n_iter, soil_dofs=lower.sub.model.n_dofs)
+    return drive(case, out, master, [upper, lower], progress, static_start_iterations=n_iter)
 
 
 def run_two_step(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Step 1: vehicle/track on the rigid foundation; step 2: the soil under its ballast forces."""
-    system = build_system(case, foundation="soil")
-    upper, lower = track_subsystem(case, system), soil_subsystem(case, out)
-    probes = [p[0] for p in case.soil_probes()]
+    upper, lower = track_subsystem(case), soil_subsystem(case, out)
     master = OneWay([upper, lower], f"two-step, H = {case.cosim.macro_step:g} s")
     master.initialize(0.0, start_guess(case))
-    return drive(case, out, system, master, upper, lower, progress, probes,
-                 soil_dofs=lower.sub.model.n_dofs)
+    return drive(case, out, master, [upper, lower], progress)
