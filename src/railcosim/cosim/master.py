@@ -162,6 +162,23 @@ class Master:
         self.t = t + H
         return rep
 
+    def save_state(self) -> dict[str, np.ndarray]:
+        """The master's own state (time, the inputs each subsystem holds) and every subsystem's
+        :meth:`~railcosim.cosim.subsystem.Subsystem.save_state`, as named float arrays."""
+        out = {"t": np.array([self.t])}
+        for i, (sub, inputs) in enumerate(zip(self.subs, self._inputs)):
+            out[f"state/{i}"] = np.asarray(sub.save_state(), float).copy()
+            out.update({f"inputs/{i}/{k}": np.array(v, float) for k, v in inputs.items()})
+        return out
+
+    def restore_state(self, state: dict[str, np.ndarray]) -> None:
+        """Return the master and its subsystems to a :meth:`save_state` (e.g. a checkpoint)."""
+        for i, sub in enumerate(self.subs):
+            sub.restore_state(np.asarray(state[f"state/{i}"], float))
+            for k in self._inputs[i]:
+                self._inputs[i][k] = np.array(state[f"inputs/{i}/{k}"], float)
+        self.t = float(state["t"][0])
+
     def coupling_values(self) -> dict[str, np.ndarray]:
         """The inputs each subsystem holds for the next macro step (``name -> array``)."""
         return {k: v.copy() for inp in self._inputs for k, v in inp.items()}

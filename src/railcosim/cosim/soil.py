@@ -137,12 +137,15 @@ class SoilSubsystem(Subsystem):
         return {"soil_displacement": -(self._P @ self._part(0))}
 
     def save_state(self) -> np.ndarray:
-        return self._state.copy()
+        """``[t, q, q', q'', f]`` and the held ballast forces and their rates."""
+        return np.concatenate([self._state, self._values, self._rates])
 
     def restore_state(self, state: np.ndarray) -> None:
-        if np.shape(state) != self._state.shape:
-            raise ValueError(f"state of shape {np.shape(state)}, expected {self._state.shape}")
-        self._state = np.array(state, dtype=float)
+        n, k = len(self._values), len(self._state)
+        if np.shape(state) != (k + 2 * n,):
+            raise ValueError(f"state of shape {np.shape(state)}, expected {(k + 2 * n,)}")
+        state = np.array(state, dtype=float)
+        self._state, self._values, self._rates = state[:k], state[k:k + n], state[k + n:]
 
     def energy(self) -> float:
         """Kinetic + strain energy 1/2 v^T M v + 1/2 x^T (K + K_b) x [J]."""

@@ -116,6 +116,9 @@ class Output(Params):
     dt: float = Field(1e-5, gt=0, description="recording interval [s] (at least one step)")
     snapshot_times: list[float] = Field([0.2], description="times of the rail snapshots [s]")
     flush_rows: int = Field(2000, ge=1, description="rows buffered before writing to disk")
+    checkpoint_interval: float = Field(
+        60.0, ge=0, description="co-simulation: wall-clock seconds between checkpoints for "
+        "--resume (0: none)")
 
 
 class SubsystemSolver(Params):

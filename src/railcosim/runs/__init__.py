@@ -4,16 +4,21 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def simulate(case, out: str | Path, progress=None) -> Path:
-    """Monolithic, co-simulated or two-step run of ``case``; returns the result path."""
+def simulate(case, out: str | Path, progress=None, resume=None) -> Path:
+    """Monolithic, co-simulated or two-step run of ``case``; returns the result path.
+
+    ``resume``: a :class:`~railcosim.runs.resume.Resume` of ``case`` (co-simulations only).
+    """
     if case.solver.method == "monolithic":
+        if resume is not None:
+            raise ValueError("monolithic runs have no checkpoints to resume from")
         from .monolithic import run_monolithic
         return run_monolithic(case, out, progress)
     if case.solver.method == "cosim":
         if case.foundation.type == "soil":
             from .soil import run_soil_cosim
-            return run_soil_cosim(case, out, progress)
+            return run_soil_cosim(case, out, progress, resume)
         from .cosim import run_cosim
-        return run_cosim(case, out, progress)
+        return run_cosim(case, out, progress, resume)
     from .soil import run_two_step
-    return run_two_step(case, out, progress)
+    return run_two_step(case, out, progress, resume)

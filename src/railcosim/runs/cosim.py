@@ -14,10 +14,13 @@ from ..cosim.subsystem import Recording, Variable
 from ..cosim.split import make_split
 from ..errors import CoSimulationDiverged
 from .monolithic import Progress, run_attrs
+from .checkpoint import case_digest, checkpoint_path, write_checkpoint
 from .recorder import Recorder
+from .resume import Resume
 from .sides import SIDES, integration_order, structural_side
 
 FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
+PROGRESS_EVERY = 0.2  # s of wall time between progress reports
 GROUP_DIM = {"contact": "contact", "railpad": "sleeper", "ballast": "sleeper"}
 
 
@@ -28,7 +31,8 @@ def config_label(case) -> str:
             f"split {c.split}, type {c.coupling}{ft}, H = {c.macro_step:g} s")
 
 
-def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
+def run_cosim(case, out: str | Path, progress: Progress | None = None,
+              resume: Resume | None = None) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
     c = case.cosim
     system = build_system(case)
@@ -36,7 +40,8 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
     master = Master(integration_order(case, upper, lower), c.scheme, c.feedthrough,
                     config_label(case))
     n_iter = master.initialize(0.0)
-    return drive(case, out, master, [upper, lower], progress, static_start_iterations=n_iter)
+    return drive(case, out, master, [upper, lower], progress, resume,
+                 static_start_iterations=n_iter)
 
 
 def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]:
@@ -58,12 +63,14 @@ def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]
 
 
 def drive(case, out: str | Path, master: Master, subs: list, progress: Progress | None = None,
-          **attrs) -> Path:
+          resume: Resume | None = None, **attrs) -> Path:
     """Macro-step an initialised ``master`` to ``solver.t_end``, recording as it goes.
 
     ``subs`` are the master's subsystems in recording priority (the first one's declaration of
     a variable wins: the upper side's contact force in X–X); every recorded value comes through
-    :meth:`~railcosim.cosim.subsystem.Subsystem.record` and ``snapshot``.
+    :meth:`~railcosim.cosim.subsystem.Subsystem.record` and ``snapshot``.  Every
+    ``output.checkpoint_interval`` s of wall time, after the rows reach the disk, a checkpoint
+    (:mod:`.checkpoint`) is written beside ``out``; ``resume`` continues from one.
     """
     c = case.cosim
     label = master.config
@@ -79,7 +86,8 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
         attrs.update(r.attrs)
     names = [s.name for s in master.subs]
     flush_rows = case.output.flush_rows
-    attrs = run_attrs(case, method=case.solver.method, cosim=label, **attrs)
+    attrs = run_attrs(case, method=case.solver.method, cosim=label,
+                      checkpoint=checkpoint_path(out).name, **attrs)
     with ResultWriter(out, attrs, flush_rows) as w:
         rec = Recorder(w, [*recordings, coupling], dims)
         buf: dict[str, list] = {}
@@ -113,19 +121,29 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
                 values.update(sub.snapshot())
             rec.snapshot(t, values)
 
-        sample(0.0)
-        if 0 in snap_steps:
-            snapshot(0.0)
-        above_tolerance = 0
+        counters = {"above_tolerance": 0}
+        k0, ckpt = 0, checkpoint_path(out)
+        if resume is None:
+            sample(0.0)
+            if 0 in snap_steps:
+                snapshot(0.0)
+        else:
+            k0 = resume.restore(master, rec, counters)
+        interval, digest = case.output.checkpoint_interval, case_digest(case)
+        clock["checkpoint"] = time.monotonic()
         try:
-            for k, h in enumerate(steps, start=1):
+            for k, h in enumerate(steps[k0:], start=k0 + 1):
                 step = master.step(h)
-                above_tolerance += sum(r.above_tolerance_steps for r in step.reports)
+                counters["above_tolerance"] += sum(r.above_tolerance_steps for r in step.reports)
                 if k % every == 0 or k == n_macro:
                     sample(master.t, step.reports)
                 if k in snap_steps:
                     snapshot(master.t)
-                if progress and time.monotonic() - clock["progress"] > 0.2:
+                if interval and time.monotonic() - clock["checkpoint"] >= interval:
+                    flush()
+                    write_checkpoint(ckpt, master.save_state(), k, counters, digest)
+                    clock["checkpoint"] = time.monotonic()
+                if progress and time.monotonic() - clock["progress"] >= PROGRESS_EVERY:
                     clock["progress"] = time.monotonic()
                     progress(master.t)
         except CoSimulationDiverged as exc:
@@ -134,5 +152,7 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
         finally:  # whatever stops the run, what was computed reaches the file
             flush()
         w.set_status("completed", f"{label}; {n_macro} macro steps",
-                     tolerance_warning(above_tolerance, case.solver.dt, case.solver.levels))
+                     tolerance_warning(counters["above_tolerance"], case.solver.dt,
+                                       case.solver.levels))
+    ckpt.unlink(missing_ok=True)  # the run is complete: nothing left to resume
     return Path(out)

@@ -13,10 +13,12 @@ from pathlib import Path
 from ..cosim.master import Master, OneWay
 from .cosim import config_label, drive
 from .monolithic import Progress
+from .resume import Resume
 from .sides import integration_order, soil_subsystem, start_guess, track_subsystem
 
 
-def run_soil_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
+def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
+                   resume: Resume | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
     c = case.cosim
     upper, lower = track_subsystem(case), soil_subsystem(case, out)
@@ -24,12 +26,14 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None) -> P
     guess = start_guess(case)  # [upper's inputs, lower's inputs]
     master = Master(order, c.scheme, c.feedthrough, config_label(case))
     n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
-    return drive(case, out, master, [upper, lower], progress, static_start_iterations=n_iter)
+    return drive(case, out, master, [upper, lower], progress, resume,
+                 static_start_iterations=n_iter)
 
 
-def run_two_step(case, out: str | Path, progress: Progress | None = None) -> Path:
+def run_two_step(case, out: str | Path, progress: Progress | None = None,
+                 resume: Resume | None = None) -> Path:
     """Step 1: vehicle/track on the rigid foundation; step 2: the soil under its ballast forces."""
     upper, lower = track_subsystem(case), soil_subsystem(case, out)
     master = OneWay([upper, lower], f"two-step, H = {case.cosim.macro_step:g} s")
     master.initialize(0.0, start_guess(case))
-    return drive(case, out, master, [upper, lower], progress)
+    return drive(case, out, master, [upper, lower], progress, resume)
