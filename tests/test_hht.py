@@ -78,3 +78,23 @@ def test_divergence_is_reported():
     integ.set_state([0.0], [0.0], [0.0], [0.0], 0.0)
     with pytest.raises(SubsystemDiverged):
         integ.step(np.array([np.nan]))
+
+
+def test_factorize_without_pardiso(monkeypatch):
+    """Where pypardiso is missing (no MKL wheels, e.g. Apple silicon) SuperLU solves the same
+    system, and the back-end says so."""
+    import sys
+
+    from railcosim.integrate import hht
+    rng = np.random.default_rng(1)
+    B = sp.random(60, 60, density=0.1, random_state=rng)
+    A = (B @ B.T + 60 * sp.identity(60)).tocsr()
+    b = rng.standard_normal(60)
+    expected = hht.factorize(A)(b)
+    monkeypatch.setitem(sys.modules, "pypardiso", None)  # import fails
+    monkeypatch.setitem(sys.modules, "pypardiso.pardiso_wrapper", None)
+    monkeypatch.setitem(sys.modules, "sksparse", None)
+    monkeypatch.setitem(sys.modules, "sksparse.cholmod", None)
+    assert hht.sparse_backend() == "SuperLU (scipy)"
+    np.testing.assert_allclose(hht.factorize(A)(b), expected, rtol=1e-10)
+    np.testing.assert_allclose(A @ hht.factorize(A)(b), b, rtol=1e-10)

@@ -10,7 +10,7 @@ import os
 import numpy as np
 
 from ..integrate.explicit import CentralDifference
-from ..integrate.hht import HHTAlpha, factorize
+from ..integrate.hht import HHTAlpha, factorize, sparse_backend
 from ..io.vtu import write_pvd, write_surface_vtu
 from ..model.soil.model import SoilModel, default_probes, soil_model
 from ..model.soil.params import SoilParams
@@ -131,7 +131,7 @@ class SoilSubsystem(Subsystem):
             (Coordinate("probe", np.array(self.probe_names), "1", "soil surface point"),),
             (Variable("soil_displacement", ("probe",), "m",
                       "vertical soil displacement at the probe points", {"positive": "down"}),),
-            attrs={"soil_dofs": self.model.n_dofs})
+            attrs={"soil_dofs": self.model.n_dofs, "soil_linear_solver": sparse_backend()})
 
     def record(self) -> dict[str, np.ndarray]:
         return {"soil_displacement": -(self._P @ self._part(0))}

@@ -73,10 +73,23 @@ class _PardisoCholesky:
             pass
 
 
+def sparse_backend() -> str:
+    """The library :func:`factorize` uses here: MKL PARDISO (pypardiso, x86-64 only), else
+    CHOLMOD (scikit-sparse, optional), else SciPy's SuperLU (everywhere; slower, more memory)."""
+    for module, name in (("pypardiso", "MKL PARDISO"), ("sksparse.cholmod", "CHOLMOD")):
+        try:
+            __import__(module)
+            return name
+        except ImportError:
+            continue
+    return "SuperLU (scipy)"
+
+
 def factorize(A: sp.spmatrix):
     """Factorise a sparse symmetric positive definite ``A`` once; returns ``solve(b)``.
 
-    MKL PARDISO (pypardiso) when available, else CHOLMOD (scikit-sparse), else SuperLU.
+    MKL PARDISO (pypardiso) when available, else CHOLMOD (scikit-sparse), else SuperLU
+    (:func:`sparse_backend` names the one in use).
     """
     try:
         return _PardisoCholesky(A)
