@@ -172,3 +172,34 @@ def test_estimated_dofs_match_the_mesh(model, order):
     params = PARAMS.with_(element_order=order)
     actual = model.n_dofs if order == 1 else soil_model(params, SLEEPERS).n_dofs
     assert estimated_dofs(params, SLEEPERS) == pytest.approx(actual, rel=0.25)
+
+
+def test_closed_form_p1_matrices_equal_quadrature():
+    """The closed-form P1 stiffness and mass equal scikit-fem's quadrature on a distorted mesh."""
+    from skfem import BilinearForm, CellBasis, MeshTet1, asm
+    from skfem.helpers import ddot, dot, sym_grad, trace
+
+    from railcosim.model.soil.assembly import elastic_basis, mass_matrix, stiffness_matrix
+    mesh = MeshTet1().refined(2)
+    rng = np.random.default_rng(3)
+    interior = np.all((mesh.p > 1e-9) & (mesh.p < 1 - 1e-9), axis=0)
+    p = mesh.p * np.array([[3.0], [2.0], [1.5]])
+    p[:, interior] += 0.05 * rng.standard_normal((3, interior.sum()))
+    mesh = MeshTet1(p, mesh.t)
+    params = SOIL_PRESETS["soft"]
+    basis = elastic_basis(mesh, 1)
+    lam, mu, rho = params.lame_lambda, params.shear_modulus, params.density
+
+    @BilinearForm
+    def elasticity(u, v, w):
+        return lam * trace(sym_grad(u)) * trace(sym_grad(v)) + 2 * mu * ddot(sym_grad(u),
+                                                                              sym_grad(v))
+
+    @BilinearForm
+    def mass(u, v, w):
+        return rho * dot(u, v)
+
+    K0 = asm(elasticity, CellBasis(mesh, basis.elem, intorder=0))
+    M0 = asm(mass, CellBasis(mesh, basis.elem, intorder=2))
+    for A, A0 in ((stiffness_matrix(basis, params), K0), (mass_matrix(basis, params), M0)):
+        assert abs(A - A0).max() <= 1e-12 * abs(A0).max()

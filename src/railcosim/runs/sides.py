@@ -22,6 +22,7 @@ from ..cosim.soil import SoilSubsystem
 from ..cosim.split import make_split
 from ..cosim.structural import StructuralSubsystem
 from ..cosim.subsystem import Subsystem
+from ..io.soil_cache import cached_soil_model
 from ..model.build import build_system
 from ..model.soil import soil_model
 from .monolithic import monolithic_static
@@ -33,9 +34,10 @@ SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast
 
 @functools.lru_cache(maxsize=1)
 def _soil_model(params, sleeper_x: tuple[float, ...]):
-    """The meshed and assembled soil of the last run, reused by a next run on the same soil in
-    this process (the runs of a ``reproduce`` soil figure share three meshes; 8-10 s each)."""
-    return soil_model(params, np.array(sleeper_x))
+    """The meshed and assembled soil: the last one of this process when the soil is the same
+    (the runs of a ``reproduce`` soil figure share three meshes), else from the on-disk cache
+    (:mod:`railcosim.io.soil_cache`), else built (and cached)."""
+    return cached_soil_model(params, np.array(sleeper_x), soil_model)[0]
 
 
 def soil_subsystem(case, out: str | Path | None = None) -> Renamed:

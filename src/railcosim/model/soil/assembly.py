@@ -1,8 +1,16 @@
-"""Finite element matrices of the linear elastic soil (scikit-fem, vectorised over elements).
+"""Finite element matrices of the linear elastic soil, vectorised over elements.
 
 K u = f with sigma = lambda tr(eps) I + 2 G eps, consistent mass M = int rho u.v dV, and the
 HRZ lumped mass (diagonal of M scaled to keep the total mass; equal to row-sum lumping for P1
 and positive for P2, where row sums are not; Hinton, Rock & Zienkiewicz 1976).
+
+P1 (linear tetrahedra) is assembled in closed form — constant gradients ``g_a`` of the
+barycentric coordinates, volume ``V``:
+
+    K_(a i)(b j) = V (lambda g_a,i g_b,j + G (g_a,j g_b,i + delta_ij g_a . g_b)),
+    M_(a i)(b j) = rho V (1 + delta_ab) delta_ij / 20,
+
+about ten times faster than scikit-fem's generic quadrature, which P2 uses.
 """
 from __future__ import annotations
 
@@ -15,9 +23,52 @@ from .params import SoilParams
 
 
 def elastic_basis(mesh: MeshTet1, order: int) -> CellBasis:
-    """Vector P1 or P2 basis on ``mesh`` (quadrature exact for the mass matrix)."""
+    """Vector P1 or P2 basis on ``mesh`` (P2: quadrature exact for the mass matrix; P1's
+    matrices are assembled in closed form, so its basis carries one quadrature point)."""
     element = {1: ElementTetP1, 2: ElementTetP2}[order]()
-    return CellBasis(mesh, ElementVector(element), intorder=2 * order)
+    return CellBasis(mesh, ElementVector(element), intorder=2 * order if order == 2 else 1)
+
+
+def _is_p1(basis: CellBasis) -> bool:
+    return basis.elem.maxdeg == 1
+
+
+_CHUNK = 40_000  # elements per block of the closed-form P1 assembly (bounds the memory)
+
+
+def _p1_assemble(basis: CellBasis, element_matrices) -> sp.csr_matrix:
+    """Sum of ``element_matrices(g, V)`` (blocks of (n, 12, 12), local DOF 3 a + i) over the
+    tetrahedra, ``g`` (n, 4, 3) the gradients of the barycentric coordinates, ``V`` (n,)."""
+    mesh, dofs = basis.mesh, basis.element_dofs.T  # (n_el, 12)
+    rows, cols, vals = [], [], []
+    for start in range(0, mesh.t.shape[1], _CHUNK):
+        X = mesh.p[:, mesh.t[:, start:start + _CHUNK]].transpose(2, 1, 0)  # (n, 4 nodes, 3)
+        J = (X[:, 1:] - X[:, :1]).transpose(0, 2, 1)  # columns x_k - x_0
+        inv = np.linalg.inv(J)  # rows: gradients of the barycentric coordinates 1..3
+        g = np.concatenate([-inv.sum(axis=1, keepdims=True), inv], axis=1)
+        V = np.abs(np.linalg.det(J)) / 6.0
+        d = dofs[start:start + _CHUNK]
+        rows.append(np.repeat(d, 12, axis=1).ravel())
+        cols.append(np.tile(d, (1, 12)).ravel())
+        vals.append(element_matrices(g, V).ravel())
+    n = basis.N
+    return sp.coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))),
+                         shape=(n, n)).tocsr()
+
+
+def _p1_stiffness(g: np.ndarray, V: np.ndarray, lam: float, mu: float) -> np.ndarray:
+    gV = g * V[:, None, None]
+    Ke = (lam * gV)[:, :, :, None, None] * g[:, None, None, :, :]  # (e, a, i, b, j)
+    Ke += (mu * gV)[:, :, None, None, :] * g.transpose(0, 2, 1)[:, None, :, :, None]
+    dots = np.einsum("eak,ebk->eab", gV, g)  # V g_a . g_b
+    for i in range(3):
+        Ke[:, :, i, :, i] += mu * dots
+    return Ke.reshape(-1, 12, 12)
+
+
+def _p1_mass(V: np.ndarray, rho: float) -> np.ndarray:
+    local = np.kron(np.ones((4, 4)) + np.eye(4), np.eye(3)) / 20.0
+    return rho * V[:, None, None] * local
 
 
 def _stiffness_basis(basis: CellBasis) -> CellBasis:
@@ -38,12 +89,17 @@ def _mass(u, v, w):
 
 def stiffness_matrix(basis: CellBasis, params: SoilParams) -> sp.csr_matrix:
     """K [N/m] of the isotropic elastic solid."""
+    if _is_p1(basis):
+        lam, mu = params.lame_lambda, params.shear_modulus
+        return _p1_assemble(basis, lambda g, V: _p1_stiffness(g, V, lam, mu))
     return asm(_elasticity, _stiffness_basis(basis), lam=params.lame_lambda,
                mu=params.shear_modulus).tocsr()
 
 
 def mass_matrix(basis: CellBasis, params: SoilParams) -> sp.csr_matrix:
     """Consistent mass M [kg]."""
+    if _is_p1(basis):
+        return _p1_assemble(basis, lambda g, V: _p1_mass(V, params.density))
     return asm(_mass, basis, rho=params.density).tocsr()
 
 

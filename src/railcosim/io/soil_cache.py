@@ -1,0 +1,114 @@
+"""On-disk cache of assembled soils: a second run on the same soil skips meshing and assembly.
+
+An entry holds the mesh (vertices, tetrahedra), the footprints, the reduction ``T`` and the
+reduced matrices of a :class:`~railcosim.model.soil.model.SoilModel`, as float/int arrays in a
+``.npz`` (read without pickle), keyed by the SHA-256 of everything the model depends on: the
+soil parameters, the sleeper positions, the cache format, and the railcosim, gmsh and
+scikit-fem versions.  Entries are written to a temporary name and renamed into place; a
+damaged or unreadable entry is rebuilt; a cache that cannot be written is skipped (the run
+goes on).  The oldest entries are removed beyond ``RAILCOSIM_CACHE_MAX_GB`` (default 8 GB).
+
+Where: ``$RAILCOSIM_CACHE_DIR``, else ``$XDG_CACHE_HOME/railcosim``, else
+``~/.cache/railcosim``; ``RAILCOSIM_CACHE=off`` disables it.
+"""
+from __future__ import annotations
+
+import contextlib
+import dataclasses
+import hashlib
+import json
+import os
+import zipfile
+from pathlib import Path
+
+import numpy as np
+import scipy.sparse as sp
+
+FORMAT = 1
+_MATRICES = ("T", "M", "K", "C")
+
+
+def cache_dir() -> Path | None:
+    """The cache folder, or None when the cache is disabled."""
+    if os.environ.get("RAILCOSIM_CACHE", "").lower() in ("0", "off", "false", "no"):
+        return None
+    if os.environ.get("RAILCOSIM_CACHE_DIR"):
+        return Path(os.environ["RAILCOSIM_CACHE_DIR"])
+    base = os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache"
+    return Path(base) / "railcosim"
+
+
+def soil_key(params, sleeper_x: np.ndarray) -> str:
+    """SHA-256 of what the assembled soil depends on."""
+    import gmsh
+    import skfem
+
+    from railcosim import __version__
+    text = json.dumps({"format": FORMAT, "railcosim": __version__, "gmsh": gmsh.__version__,
+                       "skfem": skfem.__version__, "params": dataclasses.asdict(params)},
+                      sort_keys=True)
+    h = hashlib.sha256(text.encode())
+    h.update(np.ascontiguousarray(sleeper_x, dtype="<f8").tobytes())
+    return h.hexdigest()
+
+
+def _pack(model) -> dict[str, np.ndarray]:
+    mesh = model.basis.mesh
+    out = {"p": mesh.p, "t": mesh.t, "footing": model.footing,
+           "footprints": np.array([[f.x0, f.x1, f.y0, f.y1, f.disk] for f in model.footprints],
+                                  float).reshape(-1, 5)}
+    for name in _MATRICES:
+        A = sp.csr_matrix(getattr(model, name))
+        out.update({f"{name}.data": A.data, f"{name}.indices": A.indices,
+                    f"{name}.indptr": A.indptr, f"{name}.shape": np.array(A.shape)})
+    return out
+
+
+def _unpack(z, params):
+    from skfem import MeshTet1
+
+    from ..model.soil.assembly import elastic_basis
+    from ..model.soil.mesh import Footprint
+    from ..model.soil.model import SoilModel
+    mats = {name: sp.csr_matrix((z[f"{name}.data"], z[f"{name}.indices"], z[f"{name}.indptr"]),
+                                shape=tuple(z[f"{name}.shape"])) for name in _MATRICES}
+    basis = elastic_basis(MeshTet1(z["p"], z["t"]), params.element_order)
+    footprints = [Footprint(*row[:4], disk=bool(row[4])) for row in z["footprints"]]
+    return SoilModel(params, basis, footprints, footing=z["footing"], **mats)
+
+
+def _evict(folder: Path, max_bytes: float) -> None:
+    entries = sorted(folder.glob("soil-*.npz"), key=lambda p: p.stat().st_mtime, reverse=True)
+    total = 0
+    for p in entries:
+        total += p.stat().st_size
+        if total > max_bytes:
+            p.unlink(missing_ok=True)
+
+
+def cached_soil_model(params, sleeper_x, build):
+    """The soil model of ``params`` under sleepers at ``sleeper_x``: from the cache, or
+    ``build(params, sleeper_x)`` then stored.  Returns ``(model, hit)``."""
+    folder = cache_dir()
+    if folder is None:
+        return build(params, sleeper_x), False
+    path = folder / f"soil-{soil_key(params, sleeper_x)}.npz"
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            model = _unpack(z, params)
+        os.utime(path)  # most recently used
+        return model, True
+    except (OSError, ValueError, KeyError, IndexError, TypeError, EOFError, zipfile.BadZipFile):
+        pass  # absent or damaged: rebuild
+    model = build(params, sleeper_x)
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **_pack(model))
+        os.replace(tmp, path)
+        _evict(folder, float(os.environ.get("RAILCOSIM_CACHE_MAX_GB", "8")) * 1e9)
+    except OSError:  # read-only or full disk: the run goes on without the cache
+        with contextlib.suppress(OSError):
+            tmp.unlink()
+    return model, False
