@@ -26,6 +26,9 @@ STATUS_TEXT = {
 }
 
 
+RECORD_BYTES = 64 * 2**20  # a record buffer holds at most this many bytes of rows
+
+
 class IntegrationError(RuntimeError):
     """Raised when the time integration cannot proceed (``status`` from the kernel)."""
 
@@ -59,6 +62,10 @@ class Record:
 
     @classmethod
     def allocate(cls, idx: np.ndarray, n_contacts: int, capacity: int) -> "Record":
+        """Buffers of ``capacity`` rows, fewer (at least one) if they would exceed
+        ``RECORD_BYTES``: the kernel returns when the buffer is full, the rows are the same."""
+        row_bytes = 8 * (len(idx) + 1 + 2 * n_contacts)
+        capacity = min(capacity, max(RECORD_BYTES // row_bytes, 1))
         return cls(np.asarray(idx, np.int64), np.zeros((capacity, len(idx))),
                    np.zeros((capacity, 1 + 2 * n_contacts)), np.zeros(1, np.int64))
 

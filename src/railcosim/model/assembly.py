@@ -27,7 +27,16 @@ class CutSpring:
     element: SpringDamper
     own: str  # "a" or "b": which tip lies in this subsystem
     role: str  # "X" (holds the element) or "T" (receives its force)
-    vector: np.ndarray  # dense own-tip coefficient vector in the structure's DOF order
+    dofs: np.ndarray  # the own tip's DOFs in the structure's order
+    coef: np.ndarray  # and their coefficients
+    n: int  # number of DOFs of the structure
+
+    @property
+    def vector(self) -> np.ndarray:
+        """Dense own-tip coefficient vector (length ``n``)."""
+        v = np.zeros(self.n)
+        v[self.dofs] = self.coef
+        return v
 
     @property
     def sign(self) -> float:
@@ -81,16 +90,36 @@ class Structure:
         """A kinetic energy no physical run reaches: the structure's weight falling 1 m (J)."""
         return float(abs(self.load).sum()) * 1.0 + 1.0
 
-    def tip_vector(self, tip: Tip) -> np.ndarray:
-        v = np.zeros(self.n)
-        if tip.part is not None and tip.part in self.offsets:
-            v[self.dofs(tip.part)[list(tip.dofs)]] = tip.coef
-        return v
-
 
 def _tip_inside(tip: Tip, parts: set[str]) -> bool | None:
     """True/False for a part tip, None for the ground (belongs to every side)."""
     return None if tip.part is None else tip.part in parts
+
+
+def _outer_entries(terms: np.ndarray, inv: np.ndarray, k: np.ndarray,
+                   d: np.ndarray) -> tuple[np.ndarray, ...]:
+    """COO entries ``(rows, cols, K, C)`` of ``sum_e k_e v_e v_e^T`` and ``sum_e d_e v_e v_e^T``.
+
+    ``terms = [element, DOF in block order, coefficient]`` (3, n_terms): ``v_e`` is the sum of
+    the terms of element ``e`` (mapped to the kernel order by ``inv``).  Each element's entries
+    come in row-major order of its non-zero DOFs, ascending.  Cost linear in the terms.
+    """
+    el, dof, coef = terms[0].astype(np.int64), inv[terms[1].astype(np.int64)], terms[2]
+    order = np.lexsort((dof, el))
+    el, dof, coef = el[order], dof[order], coef[order]
+    first = np.flatnonzero(np.r_[True, (np.diff(el) != 0) | (np.diff(dof) != 0)])
+    el, dof, coef = el[first], dof[first], np.add.reduceat(coef, first)  # v_e, sparse
+    keep = coef != 0
+    el, dof, coef = el[keep], dof[keep], coef[keep]
+    count = np.bincount(el, minlength=len(k))
+    npair = count * count
+    pair_el = np.repeat(np.arange(len(k)), npair)
+    local = np.arange(int(npair.sum())) - np.repeat(np.cumsum(npair) - npair, npair)
+    start = (np.cumsum(count) - count)[pair_el]
+    p = start + local // count[pair_el]
+    q = start + local % count[pair_el]
+    outer = coef[p] * coef[q]
+    return dof[p], dof[q], k[pair_el] * outer, d[pair_el] * outer
 
 
 def assemble(system: System, parts: list[str], roles: dict[str, str] | None = None) -> Structure:
@@ -123,15 +152,14 @@ def assemble(system: System, parts: list[str], roles: dict[str, str] | None = No
     s = Structure([labels[i] for i in perm], P @ M @ P.T, P @ C @ P.T, P @ K @ P.T,
                   load[perm], offsets)
 
-    rows, cols, kv, dv = [], [], [], []
+    block_index = dict(zip(ordered, starts[:-1].tolist()))
+    terms: list[tuple[int, int, float]] = []  # (element, DOF in block order, coefficient)
+    k_el, d_el = [], []
 
-    def add_outer(vec: np.ndarray, k: float, d: float) -> None:
-        nz = np.nonzero(vec)[0]
-        rows.append(np.repeat(nz, len(nz)))
-        cols.append(np.tile(nz, len(nz)))
-        outer = np.outer(vec[nz], vec[nz]).ravel()
-        kv.append(k * outer)
-        dv.append(d * outer)
+    def add_tip(tip: Tip, sign: float) -> None:
+        if tip.part in block_index:
+            j, start = len(k_el), block_index[tip.part]
+            terms.extend((j, start + q, sign * c) for q, c in zip(tip.dofs, tip.coef))
 
     for el in system.springs:
         ina, inb = _tip_inside(el.a, pset), _tip_inside(el.b, pset)
@@ -142,16 +170,23 @@ def assemble(system: System, parts: list[str], roles: dict[str, str] | None = No
             if role not in ROLES:
                 raise ValueError(f"element group '{el.group}' is cut: give its role, one of {ROLES}")
             own = "a" if ina else "b"
-            vec = s.tip_vector(el.a if own == "a" else el.b)
-            s.cut_springs.append(CutSpring(el, own, role, vec))
+            tip = el.a if own == "a" else el.b
+            start = block_index[tip.part]
+            s.cut_springs.append(CutSpring(el, own, role, inv[[start + q for q in tip.dofs]],
+                                           np.array(tip.coef, float), n))
             if role == "X":
-                add_outer(vec, el.stiffness, el.damping)
+                add_tip(tip, 1.0)
+                k_el.append(el.stiffness)
+                d_el.append(el.damping)
             continue
-        add_outer(s.tip_vector(el.a) - s.tip_vector(el.b), el.stiffness, el.damping)
-    if rows:
-        r, c = np.concatenate(rows), np.concatenate(cols)
-        s.K = (s.K + sp.csr_matrix((np.concatenate(kv), (r, c)), shape=(n, n))).tocsr()
-        s.C = (s.C + sp.csr_matrix((np.concatenate(dv), (r, c)), shape=(n, n))).tocsr()
+        add_tip(el.a, 1.0)
+        add_tip(el.b, -1.0)
+        k_el.append(el.stiffness)
+        d_el.append(el.damping)
+    if terms:
+        r, c, kv, dv = _outer_entries(np.array(terms).T, inv, np.array(k_el), np.array(d_el))
+        s.K = (s.K + sp.csr_matrix((kv, (r, c)), shape=(n, n))).tocsr()
+        s.C = (s.C + sp.csr_matrix((dv, (r, c)), shape=(n, n))).tocsr()
 
     for ct in system.contacts:
         wheel_in, rail_in = ct.wheel.part in pset, ct.rail in pset

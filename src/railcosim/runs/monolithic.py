@@ -43,7 +43,7 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
     dt = case.solver.dt  # snapshots on the step grid (a segment per snapshot keeps dt)
     snapshots = sorted({round(t / dt) * dt for t in case.output.snapshot_times})
     t_end = case.solver.t_end
-    with ResultWriter(out, run_attrs(case, method="monolithic"), case.output.flush_rows) as w:
+    with ResultWriter(out, run_attrs(case, method="monolithic"), len(rec.t)) as w:  # bounded
         recorder = SystemRecorder(w, system)
         recorder.rows(np.zeros(1), f0[None], integ.c_delta[None].copy(), x0[veh][None],
                       x0[slp][None])
