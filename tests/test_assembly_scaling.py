@@ -103,16 +103,17 @@ def test_cut_subsystems_match_dense_assembly(vehicle, role):
 
 
 def setup_time(n_sleepers: int, repeats: int = 3) -> float:
-    """Best of ``repeats``: build + assemble + static equilibrium + Newmark factorisation (s)."""
+    """Best of ``repeats``: build + assemble + static equilibrium + Newmark factorisation, CPU
+    time of this process (s; a busy machine inflates wall times more)."""
     c = case(f"track.n_sleepers={n_sleepers}", *TINY)
     best = np.inf
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         system = build_system(c)
         s = assemble(system, list(system.parts))
         static_equilibrium(s, s.load, np.zeros(len(s.contacts)), 0.0)
         Newmark(s, **c.integrator_options())._factor(c.solver.dt)
-        best = min(best, time.perf_counter() - t0)
+        best = min(best, time.process_time() - t0)
     return best
 
 
