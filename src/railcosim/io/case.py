@@ -108,6 +108,9 @@ class Solver(Params):
     rtol: float = Field(1e-5, ge=0, description="adaptive: relative local error [-]")
     force_limit_factor: float = Field(
         50.0, gt=1, description="a contact force above factor x static load is divergence [-]")
+    two_step_foundation: Literal["rigid", "equivalent"] = Field(
+        "rigid", description="two-step model: step 1 on the rigid ground, or on footings with "
+        "spring-dashpots identified from the FE soil (its static settlement)")
 
 
 class Output(Params):

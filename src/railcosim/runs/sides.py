@@ -24,12 +24,14 @@ from ..cosim.structural import StructuralSubsystem
 from ..cosim.subsystem import Subsystem
 from ..io.soil_cache import cached_soil_model
 from ..model.build import build_system
+from ..model.foundation import add_equivalent_foundation
 from ..model.soil import soil_model
 from .monolithic import monolithic_static
 
 SIDES = ("upper", "lower")
 SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast.b.x",
               "footing_velocity": "ballast.b.v"}
+EQUIVALENT_NAMES = {k: v.replace("ballast", "foundation") for k, v in SOIL_NAMES.items()}
 
 
 @functools.lru_cache(maxsize=1)
@@ -40,9 +42,9 @@ def _soil_model(params, sleeper_x: tuple[float, ...]):
     return cached_soil_model(params, np.array(sleeper_x), soil_model)[0]
 
 
-def soil_subsystem(case, out: str | Path | None = None) -> Renamed:
+def soil_subsystem(case, out: str | Path | None = None, names=None) -> Renamed:
     """The soil side of ``case`` (probes :meth:`Case.soil_probes`; VTU snapshots next to
-    ``out``)."""
+    ``out``), its coupling variables named ``names`` (default :data:`SOIL_NAMES`)."""
     f = case.foundation
     x = case.track.centred_sleeper_x
     snap_dir = (str(Path(out).with_suffix("")) + "_soil"
@@ -51,7 +53,7 @@ def soil_subsystem(case, out: str | Path | None = None) -> Renamed:
     soil = SoilSubsystem(params, x, case.soil_probes(), method=f.method, dt=f.dt,
                          snapshot_times=f.snapshot_times, snapshot_dir=snap_dir,
                          model=_soil_model(params, tuple(x)), alpha=f.hht_alpha)
-    return Renamed(soil, SOIL_NAMES)
+    return Renamed(soil, names or SOIL_NAMES)
 
 
 def track_subsystem(case, system=None) -> StructuralSubsystem:
@@ -59,6 +61,54 @@ def track_subsystem(case, system=None) -> StructuralSubsystem:
     system = system or build_system(case, foundation="soil")
     return StructuralSubsystem("upper", system, ("vehicle", "rail", "sleepers"), "ballast", "X",
                                "T", **case.integrator_options(case.cosim.upper))
+
+
+def equivalent_foundation(case, tol: float = 1e-4, maxit: int = 20) -> tuple[np.ndarray, np.ndarray]:
+    """Stiffness k [N/m] and dashpot c [N s/m] of every footing of the two-step model's
+    ``"equivalent"`` foundation, identified from the FE soil of ``case``.
+
+    ``k`` makes the footing under the wheel settle as the FE soil does: with the static ballast
+    forces ``F(k)`` of the track on footings of stiffness ``k``, ``k = F_i / u_i(F)`` where
+    ``u(F)`` is the FE soil's static settlement under ``F`` and ``i`` the most loaded sleeper
+    (a fixed point, from the rigid-foundation forces; the same ``k`` for every sleeper: the wheel
+    meets each in turn).  ``c = 0.85 k r / c_s`` keeps the ratio of Lysmer's analog for a rigid
+    disc of the footing's area ``pi r^2`` (k = 4 G r / (1 - nu), c = 3.4 r^2 sqrt(G rho) /
+    (1 - nu); Lysmer & Richart 1966), ``c_s`` the shear-wave speed.
+    """
+    f = case.foundation
+    soil = soil_subsystem(case)
+    forces = start_guess(case)[1]["ballast.force"]
+    n = len(forces)
+    zero = {"foundation.b.x": np.zeros(n), "foundation.b.v": np.zeros(n)}
+    k = None
+    for _ in range(maxit):
+        soil.initialize(0.0, {"ballast.force": forces})
+        i = int(np.argmax(forces))
+        k_new = forces[i] / soil.get_outputs()["ballast.b.x"][i]
+        if k is not None and abs(k_new - k) <= tol * k:
+            break
+        k = k_new
+        track = _equivalent_track(case, np.full(n, k), np.zeros(n))
+        track.initialize(0.0, zero)
+        forces = track.get_outputs()["foundation.force"]
+    k = np.full(n, k_new)
+    r = np.sqrt(f.footing_length * f.footing_width / np.pi)
+    return k, 0.85 * k * r / f.soil_params().shear_wave_speed
+
+
+def _equivalent_track(case, k: np.ndarray, c: np.ndarray) -> StructuralSubsystem:
+    system = build_system(case, foundation="footings")
+    add_equivalent_foundation(system, k, c, np.zeros_like(k),
+                              np.arange(case.track.n_sleepers) * case.track.sleeper_spacing)
+    return StructuralSubsystem("upper", system, ("vehicle", "rail", "sleepers", "footings"),
+                               "foundation", "X", "T",
+                               **case.integrator_options(case.cosim.upper))
+
+
+def equivalent_track_subsystem(case) -> StructuralSubsystem:
+    """The vehicle/track of the two-step model on the :func:`equivalent_foundation`: massless
+    footings on spring–dashpots, the ``foundation`` group cut (role X) towards the soil."""
+    return _equivalent_track(case, *equivalent_foundation(case))
 
 
 def structural_side(case, side: str, system=None) -> StructuralSubsystem:

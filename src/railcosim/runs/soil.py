@@ -14,7 +14,8 @@ from ..cosim.master import Master, OneWay
 from .cosim import config_label, drive
 from .monolithic import Progress
 from .resume import Resume
-from .sides import integration_order, soil_subsystem, start_guess, track_subsystem
+from .sides import (EQUIVALENT_NAMES, equivalent_track_subsystem, integration_order,
+                    soil_subsystem, start_guess, track_subsystem)
 
 
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
@@ -32,8 +33,16 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
 
 def run_two_step(case, out: str | Path, progress: Progress | None = None,
                  resume: Resume | None = None) -> Path:
-    """Step 1: vehicle/track on the rigid foundation; step 2: the soil under its ballast forces."""
-    upper, lower = track_subsystem(case), soil_subsystem(case, out)
-    master = OneWay([upper, lower], f"two-step, H = {case.cosim.macro_step:g} s")
-    master.initialize(0.0, start_guess(case))
+    """Step 1: vehicle/track on the rigid (or ``"equivalent"`` spring–dashpot) foundation;
+    step 2: the soil under the forces step 1 gives it."""
+    guess = start_guess(case)
+    if case.solver.two_step_foundation == "equivalent":
+        upper, lower = (equivalent_track_subsystem(case),
+                        soil_subsystem(case, out, EQUIVALENT_NAMES))
+        guess = [{k.replace("ballast", "foundation"): v for k, v in g.items()} for g in guess]
+    else:
+        upper, lower = track_subsystem(case), soil_subsystem(case, out)
+    master = OneWay([upper, lower], f"two-step ({case.solver.two_step_foundation} foundation), "
+                    f"H = {case.cosim.macro_step:g} s")
+    master.initialize(0.0, guess)
     return drive(case, out, master, [upper, lower], progress, resume)
