@@ -134,9 +134,10 @@ def test_interrupted_run_keeps_rows(tmp_path):
          "-o", str(out), "--no-plot", "--set", "output.flush_rows=50", "--set", "output.dt=1e-4",
          "--set", "cosim.macro_step=1e-5"], stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     deadline = time.monotonic() + 60
-    while time.monotonic() < deadline:  # wait until rows have been written
-        time.sleep(1.0)
-        if out.exists() and out.stat().st_size > 50_000:
+    while time.monotonic() < deadline:  # wait until rows have been written (to the partial file)
+        time.sleep(0.2)
+        partial = list(tmp_path.glob("int.partial-*.nc"))
+        if partial and partial[0].stat().st_size > 50_000:
             break
     proc.send_signal(signal.SIGINT)
     proc.wait(timeout=60)

@@ -99,17 +99,19 @@ def test_flush_updates_file_and_completed_until(tmp_path):
     w.add_series("energy", (), "J", "energy")
     for k in range(6):
         w.append(0.1 * k, {"energy": float(k)})
-    with xr.open_dataset(path) as ds:  # read while the writer is open
+    assert not path.exists()  # the rows go to the partial file until close
+    with xr.open_dataset(w.partial) as ds:  # read while the writer is open
         assert ds.sizes["time"] == 4 and ds.attrs["completed_until"] == pytest.approx(0.3)
         assert ds.attrs["status"] == "running"
     w.close()
+    assert w.final_path == path and not w.partial.exists()
     with xr.open_dataset(path) as ds:
         assert ds.sizes["time"] == 6 and ds.attrs["completed_until"] == pytest.approx(0.5)
     # time-based flush
     w = ResultWriter(tmp_path / "g.nc", {}, flush_rows=1000, flush_seconds=0.0)
     w.add_series("energy", (), "J", "energy")
     w.append(0.0, {"energy": 1.0})
-    with xr.open_dataset(tmp_path / "g.nc") as ds:
+    with xr.open_dataset(w.partial) as ds:
         assert ds.sizes["time"] == 1
     w.close()
 
@@ -186,9 +188,10 @@ def test_sigkill_keeps_flushed_rows(tmp_path):
     env = os.environ | {"PYTHONPATH": os.pathsep.join([src, os.environ.get("PYTHONPATH", "")])}
     proc = subprocess.Popen([sys.executable, "-c", textwrap.dedent(_KILLED_WRITER), str(path)],
                             stdout=subprocess.PIPE, text=True, env=env)
+    partial = tmp_path / f"killed.partial-{proc.pid}.nc"
     try:
         assert proc.stdout.readline().strip() == "ready"
-        with open_result(path) as ds:  # readable while the run is alive
+        with open_result(partial) as ds:  # readable while the run is alive
             assert ds.sizes["time"] == 20
         proc.send_signal(signal.SIGKILL)
         proc.wait(timeout=10)
@@ -197,7 +200,8 @@ def test_sigkill_keeps_flushed_rows(tmp_path):
             proc.kill()
         proc.stdout.close()
     assert proc.returncode == -signal.SIGKILL
-    ds = xr.open_dataset(path)
+    assert not path.exists()  # never a half-written file under the target name
+    ds = xr.open_dataset(partial)
     assert ds.attrs["status"] == "running" and ds.attrs["title"] == "killed"
     assert ds.attrs["completed_until"] == pytest.approx(0.019)
     np.testing.assert_allclose(ds.time, 1e-3 * np.arange(20))

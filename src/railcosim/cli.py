@@ -1,10 +1,22 @@
 """Command line: ``railcosim run | check | plot | compare | reproduce``.
 
-Exit codes: 0 success, 2 invalid case or arguments (one message per problem, no traceback),
-3 numerical divergence (the partial result stays on disk), 130 interrupted.
+Exit codes: 0 success, 2 invalid case, arguments or output path (one message per problem, no
+traceback, nothing computed), 3 numerical divergence, 4 an I/O error while writing (e.g. disk
+full), 130 interrupted (Ctrl-C, SIGTERM, SIGHUP).  A run that stops early keeps the rows
+computed, with its status (``diverged``, ``failed``, ``interrupted``) in the file.
+
+Output files are never overwritten without ``--overwrite``; a result must end in ``.nc``, a
+plot in ``.png``, and no output may be an input.  Every output path is checked before any
+computation.  Files are written under a temporary name ``STEM.partial-PID.SUFFIX`` in the
+target folder and renamed into place at the end; a run that does not complete is renamed too
+if the target does not exist, otherwise the existing file is kept and the partial result stays
+under its temporary name (the message names it).
 """
 from __future__ import annotations
 
+import contextlib
+import shutil
+import signal
 import time
 from pathlib import Path
 from typing import Optional
@@ -16,12 +28,21 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from .errors import CaseError, SubsystemDiverged
 from .io.case import Case, load_case, resolve_case
+from .io.results import RESULT_SUFFIX, OutputError, check_folder, check_output
 from .runs import simulate
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Co-simulation of railway vehicle / track / soil dynamics.")
 console = Console(soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
+OVERWRITE = typer.Option(False, "--overwrite", help="replace existing output files")
+EXIT_IO = 4
+
+
+def _fail(message: str, code: int = 2):
+    err_console.print(f"[red]error[/red] {escape(message)}", highlight=False)
+    raise typer.Exit(code)
+
 
 def _load(case: Optional[str], overrides: list[str]) -> Case:
     try:
@@ -30,6 +51,57 @@ def _load(case: Optional[str], overrides: list[str]) -> Case:
         for line in exc.errors:
             err_console.print(f"[red]error[/red] {escape(line)}", highlight=False)
         raise typer.Exit(2) from None
+
+
+def _output(path: Path, suffix: str, overwrite: bool, protect=()) -> Path:
+    """``path`` checked by :func:`check_output`, else exit 2 with its message."""
+    try:
+        return check_output(path, suffix, overwrite, protect)
+    except OutputError as exc:
+        _fail(str(exc))
+
+
+def _snapshot_folder(folder: Optional[str], overwrite: bool) -> None:
+    """Exit 2 if the snapshot ``folder`` is a file, or holds files and not ``overwrite``."""
+    if folder is None:
+        return
+    folder = Path(folder)
+    if folder.exists() and not folder.is_dir():
+        _fail(f"{folder} (soil snapshots) is a file; choose another -o")
+    if folder.is_dir() and any(folder.iterdir()) and not overwrite:
+        _fail(f"{folder} (soil snapshots) holds files; use --overwrite to replace them, or "
+              "another -o name")
+    if folder.is_dir():
+        try:
+            check_folder(folder)
+        except OutputError as exc:
+            _fail(str(exc))
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP received (handled like Ctrl-C)."""
+
+
+@contextlib.contextmanager
+def _terminate_as_interrupt():
+    """SIGTERM and SIGHUP raise :class:`Terminated` in the main thread while the block runs."""
+    def handler(signum, _frame):
+        raise Terminated(signal.Signals(signum).name)
+
+    old = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        with contextlib.suppress(ValueError):  # not the main thread: leave them alone
+            old[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, previous in old.items():
+            signal.signal(sig, previous)
+
+
+def _where(exc: BaseException) -> str:
+    path = getattr(exc, "result_path", None)
+    return f"partial result in {path}" if path else "no result written"
 
 
 def describe(case: Case) -> str:
@@ -46,47 +118,69 @@ def describe(case: Case) -> str:
 @app.command()
 def run(
     case: Optional[str] = typer.Argument(None, help="case file (default: the built-in paper case)"),
-    out: Path = typer.Option(Path("railcosim_result.nc"), "-o", "--out", help="result file"),
+    out: Path = typer.Option(Path("railcosim_result.nc"), "-o", "--out", help="result file (.nc)"),
     set_: list[str] = typer.Option([], "--set", help="override a case field: KEY=VALUE"),
     plot: bool = typer.Option(True, help="also write OUT.png"),
+    overwrite: bool = OVERWRITE,
 ):
     """Run a case and write the netCDF result (and a PNG plot)."""
+    from .runs.soil import snapshot_dir
     c = _load(case, set_)
-    if out.is_dir() or not out.parent.is_dir():
-        err_console.print(f"[red]error[/red] --out: {escape(str(out))} must be a file in an "
-                          "existing folder")
-        raise typer.Exit(2)
+    case_file = resolve_case(case) if case is not None else None
+    _output(out, RESULT_SUFFIX, overwrite, protect=(case_file,))
+    if plot:
+        _output(out.with_suffix(".png"), ".png", overwrite, protect=(case_file,))
+    if c.foundation.type == "soil":
+        _snapshot_folder(snapshot_dir(c, out), overwrite)
     console.print(f"[bold]railcosim[/bold] {escape(describe(c))}")
     t0 = time.perf_counter()
     with Progress(TextColumn("simulated"), BarColumn(), TextColumn("{task.fields[t]:.4f} s"),
-                  TimeRemainingColumn(), console=console, transient=True) as bar:
+                  TimeRemainingColumn(), console=console, transient=True) as bar, \
+            _terminate_as_interrupt():
         task = bar.add_task("run", total=c.solver.t_end, t=0.0)
 
         def progress(t: float) -> None:
             bar.update(task, completed=t, t=t)
 
         try:
-            simulate(c, out, progress)
+            result = simulate(c, out, progress, overwrite)
         except SubsystemDiverged as exc:
-            err_console.print(f"[red]diverged[/red] {escape(str(exc))}; partial result in {out}")
+            err_console.print(f"[red]diverged[/red] {escape(str(exc))}; {escape(_where(exc))}")
             raise typer.Exit(3) from None
-        except KeyboardInterrupt:
-            err_console.print(f"interrupted; partial result in {out}")
+        except KeyboardInterrupt as exc:
+            what = f" ({exc})" if isinstance(exc, Terminated) else ""
+            err_console.print(f"interrupted{what}; {escape(_where(exc))}", highlight=False)
             raise typer.Exit(130) from None
+        except OutputError as exc:
+            _fail(str(exc))
+        except OSError as exc:
+            free = shutil.disk_usage(out.parent).free // 1024
+            _fail(f"writing the result failed: {exc} ({free} kB free in {out.parent}); "
+                  f"{_where(exc)}", EXIT_IO)
     wall = time.perf_counter() - t0
     from .io.results import open_result
-    with open_result(out) as ds:
+    with open_result(result) as ds:
         f = ds["contact_force"].values
         msg = ds.attrs.get("status_message", "")
         warning = ds.attrs.get("warning")
-    console.print(f"wrote {out} in {wall:.2f} s wall; contact force {f.min() / 1e3:.2f} .. "
-                  f"{f.max() / 1e3:.2f} kN; {escape(msg)}", highlight=False)
+    moved = "" if result == out else f" (not {out}: it appeared during the run)"
+    console.print(f"wrote {result}{moved} in {wall:.2f} s wall; contact force "
+                  f"{f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; {escape(msg)}", highlight=False)
     if warning:
         err_console.print("warning: " + escape(warning), highlight=False)
     if plot:
         from .io.plots import plot_result
-        png = plot_result(out, out.with_suffix(".png"))
-        console.print(f"plot {png}")
+        console.print(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
+
+
+def _plot(fn, *args):
+    """``fn(*args)`` (a plot writer); an output or I/O error exits 2 / 4 with one line."""
+    try:
+        return fn(*args)
+    except OutputError as exc:
+        _fail(str(exc))
+    except OSError as exc:
+        _fail(f"writing the plot failed: {exc}", EXIT_IO)
 
 
 @app.command()
@@ -103,15 +197,24 @@ def check(case: str = typer.Argument(..., help="case file"),
 
 @app.command()
 def plot(result: Path = typer.Argument(..., exists=True, help="result file (.nc)"),
-         out: Optional[Path] = typer.Option(None, "-o", "--out", help="PNG (default RESULT.png)")):
+         out: Optional[Path] = typer.Option(None, "-o", "--out",
+                                            help="PNG, or a folder (default RESULT.png)"),
+         overwrite: bool = OVERWRITE):
     """Plot contact force, wheel motion and rail deflection snapshots to PNG."""
     from .io.plots import plot_result, plot_soil_probes
+    from .io.results import open_result
     _readable(result)
-    png = plot_result(result, out or result.with_suffix(".png"))
-    console.print(f"plot {png}")
-    soil = plot_soil_probes(result, png.with_name(png.stem + "_soil.png"))
+    png = out or result.with_suffix(".png")
+    if png.is_dir():
+        png = png / result.with_suffix(".png").name
+    png = _output(png, ".png", overwrite, protect=(result,))
+    with open_result(result) as ds:
+        soil = png.with_name(png.stem + "_soil.png") if "soil_displacement" in ds else None
     if soil:
-        console.print(f"plot {soil}")
+        _output(soil, ".png", overwrite, protect=(result,))
+    console.print(f"plot {_plot(plot_result, result, png, overwrite)}")
+    if soil:
+        console.print(f"plot {_plot(plot_soil_probes, result, soil, overwrite)}")
 
 
 def _readable(path: Path) -> None:
@@ -120,21 +223,41 @@ def _readable(path: Path) -> None:
     try:
         with open_result(path) as ds:
             ds.attrs["status"]
-    except (OSError, ValueError, KeyError) as exc:
-        err_console.print(f"[red]error[/red] {escape(str(path))}: not a railcosim result file "
-                          f"({escape(type(exc).__name__)})")
-        raise typer.Exit(2) from None
+            if "time" not in ds.variables:
+                raise KeyError("no time coordinate")
+    except (OSError, ValueError, KeyError, RuntimeError) as exc:
+        why = exc.args[0] if isinstance(exc, KeyError) and exc.args else type(exc).__name__
+        _fail(f"{path}: not a railcosim result file ({why})")
+
+
+def _show(value) -> str:
+    return "(none)" if value is None else str(value)
 
 
 @app.command()
 def compare(reference: Path = typer.Argument(..., exists=True, help="reference result (A)"),
             other: Path = typer.Argument(..., exists=True, help="result to judge (B)"),
-            plot: Optional[Path] = typer.Option(None, "--plot", help="write an error plot PNG")):
+            plot: Optional[Path] = typer.Option(None, "--plot", help="write an error plot PNG"),
+            force: bool = typer.Option(False, "--force",
+                                       help="compare results of different geometry or speed"),
+            overwrite: bool = OVERWRITE):
     """Error metrics of B against A (rail deflection, sleepers, contact force)."""
-    from .io.compare import compare_results, format_comparison, plot_comparison
+    from .io.compare import (case_differences, compare_results, format_comparison,
+                             incomparable, plot_comparison)
     from .io.results import open_result
     for p in (reference, other):
         _readable(p)
+    if plot:
+        _output(plot, ".png", overwrite, protect=(reference, other))
+    diffs = case_differences(reference, other)
+    if diffs:
+        console.print("case fields that differ (A vs B): " + escape("; ".join(
+            f"{k} {_show(a)} vs {_show(b)}" for k, a, b in diffs)), highlight=False)
+    bad = incomparable(diffs)
+    if bad and not force:
+        _fail(f"the results differ in {', '.join(bad)}: not comparable point by point; "
+              "--force to compare anyway")
+    for p in (reference, other):
         with open_result(p) as ds:
             status, until = ds.attrs.get("status", "?"), ds.attrs.get("completed_until")
         note = "" if status == "completed" else "  (partial: compared up to there)"
@@ -142,7 +265,7 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
                       highlight=False)
     console.print(escape(format_comparison(compare_results(reference, other))), highlight=False)
     if plot:
-        console.print(f"plot {plot_comparison(reference, other, plot)}")
+        console.print(f"plot {_plot(plot_comparison, reference, other, plot, ('A (reference)', 'B'), overwrite)}")
 
 
 @app.command()

@@ -72,6 +72,7 @@ def _run(job: Job, out_dir: str) -> tuple[str, str, str]:
     earlier = _done(path, case)
     if earlier:
         return job.name, str(path), earlier
+    path.unlink(missing_ok=True)  # an earlier run of another case or unfinished: its own file
     try:
         simulate(case, path)
         return job.name, str(path), "completed"

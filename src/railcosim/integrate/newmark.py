@@ -21,7 +21,7 @@ from .banded import cholesky_band, diagonals, half_bandwidth
 STATUS_TEXT = {
     nk.NEWTON_FAILED: "the contact Newton iteration did not converge at the smallest step",
     nk.NON_FINITE: "the state became non-finite (NaN or infinity)",
-    nk.FORCE_LIMIT: "the contact force exceeded its limit (or became NaN)",
+    nk.FORCE_LIMIT: "the contact force exceeded its limit",
     nk.OFF_RAIL: "a wheel left the rail",
 }
 
@@ -29,9 +29,18 @@ STATUS_TEXT = {
 class IntegrationError(RuntimeError):
     """Raised when the time integration cannot proceed (``status`` from the kernel)."""
 
-    def __init__(self, status: int, time: float):
-        self.status, self.time, self.quantity = status, time, STATUS_TEXT[status]
+    def __init__(self, status: int, time: float, quantity: str | None = None):
+        self.status, self.time = status, time
+        self.quantity = quantity or STATUS_TEXT[status]
         super().__init__(f"{self.quantity} at t = {time:.7g} s")
+
+
+def force_limit_text(forces: np.ndarray, limit: float) -> str:
+    """Which way the contact forces [N] failed the kernel's test ``force < limit``."""
+    if np.isnan(forces).any():
+        return "the contact force became NaN"
+    return (f"the contact force exceeded its limit ({np.max(forces):.4g} N > "
+            f"solver.force_limit_factor x static load = {limit:.4g} N)")
 
 
 @dataclass
@@ -217,7 +226,8 @@ class Newmark:
         if status == nk.BUFFER_FULL:
             return int(self.clock[2]) - accepted0  # caller flushes and calls again
         if status != nk.DONE:
-            raise IntegrationError(status, self.t)
+            raise IntegrationError(status, self.t, force_limit_text(self.c_force, self.force_limit)
+                                   if status == nk.FORCE_LIMIT else None)
         self.t = t_start + duration
         return int(self.clock[2]) - accepted0
 

@@ -16,10 +16,39 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
+from railcosim.io.plots import save_figure
 from railcosim.io.results import opened_result
 
 HISTORIES = ("contact_force", "wheel_displacement", "sleeper_displacement")
 SNAPSHOTS = {"rail_deflection": "x", "sleeper_deflection": "sleeper"}
+# case fields that make two results incomparable: the track geometry, where and how fast
+# the vehicle runs, which vehicle, which foundation
+INCOMPARABLE = ("track.n_sleepers", "track.sleeper_spacing", "motion.", "vehicle.type",
+                "foundation.type")
+
+
+def _flat(tree, prefix="") -> dict:
+    """``{"a.b.c": leaf}`` of nested dicts (lists and scalars are leaves)."""
+    if not isinstance(tree, dict):
+        return {prefix: tree}
+    out = {}
+    for key, value in tree.items():
+        out.update(_flat(value, f"{prefix}{key}." if isinstance(value, dict) else prefix + key))
+    return out
+
+
+def case_differences(a, b) -> list[tuple[str, object, object]]:
+    """``(field, value in A, value in B)`` of the case fields (the ``case`` attribute) that
+    differ, but the title; a field missing in one case is None there."""
+    with opened_result(a) as da, opened_result(b) as db:
+        fa, fb = _flat(da.attrs.get("case", {})), _flat(db.attrs.get("case", {}))
+    return [(k, fa.get(k), fb.get(k)) for k in sorted((fa.keys() | fb.keys()) - {"title"})
+            if fa.get(k) != fb.get(k)]
+
+
+def incomparable(differences) -> list[str]:
+    """The fields of :func:`case_differences` listed in :data:`INCOMPARABLE` (by prefix)."""
+    return [k for k, _, _ in differences if k.startswith(INCOMPARABLE)]
 
 
 def _metrics(ref: np.ndarray, err: np.ndarray) -> dict:
@@ -151,7 +180,8 @@ def format_comparison(metrics: dict) -> str:
     return "\n".join(lines)
 
 
-def plot_comparison(a, b, out_png, labels=("A (reference)", "B")) -> Path:
+def plot_comparison(a, b, out_png, labels=("A (reference)", "B"),
+                    overwrite: bool = False) -> Path:
     """Overlay of A and B and error B - A: contact force, sleeper displacement, rail deflection."""
     with opened_result(a) as da, opened_result(b) as db:
         rows = []
@@ -186,7 +216,4 @@ def plot_comparison(a, b, out_png, labels=("A (reference)", "B")) -> Path:
         if not rows:
             axes[0, 0].text(0.5, 0.5, "nothing to compare", ha="center", va="center",
                             transform=axes[0, 0].transAxes)
-        out_png = Path(out_png)
-        out_png.parent.mkdir(parents=True, exist_ok=True)
-        fig.savefig(out_png, dpi=110)
-        return out_png
+        return save_figure(fig, out_png, overwrite)

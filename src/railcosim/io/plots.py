@@ -15,7 +15,7 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from railcosim.io.results import opened_result
+from railcosim.io.results import OutputError, opened_result, written
 
 _SCALE = {
     ("N", "kN"): 1e-3, ("kN", "kN"): 1.0,
@@ -97,10 +97,15 @@ def _title(ds: xr.Dataset, fallback: str) -> str:
     return f"{title}\n{message[:120]}" if message else title
 
 
-def _save(fig: Figure, out_png) -> Path:
+def save_figure(fig: Figure, out_png, overwrite: bool = False) -> Path:
+    """Write ``fig`` to ``out_png`` atomically (:func:`~railcosim.io.results.written`); an
+    existing file is an :class:`~railcosim.io.results.OutputError` unless ``overwrite``."""
     out_png = Path(out_png)
+    if out_png.exists() and not overwrite:
+        raise OutputError(f"{out_png} exists; use --overwrite to replace it")
     out_png.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(out_png, dpi=110)
+    with written(out_png, overwrite) as tmp:
+        fig.savefig(tmp, dpi=110, format="png")
     return out_png
 
 
@@ -108,7 +113,7 @@ def _fallback_name(ds_or_path) -> str:
     return Path(ds_or_path).name if not isinstance(ds_or_path, xr.Dataset) else "result"
 
 
-def plot_result(ds_or_path, out_png) -> Path:
+def plot_result(ds_or_path, out_png, overwrite: bool = False) -> Path:
     """Overview figure: one panel per available history, plus rail deflection snapshots."""
     with opened_result(ds_or_path) as ds:
         panels = [p for p in _HISTORY_PANELS if _has_data(ds, p[0])]
@@ -125,10 +130,10 @@ def plot_result(ds_or_path, out_png) -> Path:
                          transform=axes[0].transAxes)
             axes[0].set_axis_off()
         fig.suptitle(_title(ds, _fallback_name(ds_or_path)))
-        return _save(fig, out_png)
+        return save_figure(fig, out_png, overwrite)
 
 
-def plot_soil_probes(ds_or_path, out_png) -> Path | None:
+def plot_soil_probes(ds_or_path, out_png, overwrite: bool = False) -> Path | None:
     """``soil_displacement(time, probe)`` vs time, one panel per probe; None if absent."""
     with opened_result(ds_or_path) as ds:
         if not _has_data(ds, "soil_displacement"):
@@ -145,4 +150,4 @@ def plot_soil_probes(ds_or_path, out_png) -> Path | None:
             _label_axis(ax, f"probe {probes[i]}", units, True)
         axes[-1].set_xlabel("time (s)")
         fig.suptitle(_title(ds, _fallback_name(ds_or_path)))
-        return _save(fig, out_png)
+        return save_figure(fig, out_png, overwrite)

@@ -9,18 +9,32 @@ Fixed-size snapshots (e.g. the rail deflection along x) go along a second
 unlimited dimension ``snapshot_time``.
 
 The global attribute ``completed_until`` is the last time flushed to disk (NaN
-before the first flush); ``status`` is one of :data:`STATUSES`.
+before the first flush) and ``completed_rows`` the number of rows written completely
+(:func:`open_result` drops any row after them, left by a failed write such as a full disk);
+``status`` is one of :data:`STATUSES`.
 Non-scalar attribute values (dict, list, bool, None) are stored as JSON strings
 and decoded back by :func:`open_result`.
+
+Output files are never overwritten unless asked (``overwrite=True``) and are written
+atomically (:func:`check_output`, :func:`partial_path`, :func:`commit`): the data goes to
+``STEM.partial-PID.SUFFIX`` in the target folder, renamed onto the target when closed.  A
+run that does not complete (diverged, interrupted, failed) is also renamed onto the target
+if the target does not exist; if it exists, the old file is kept and the partial result
+stays under its ``STEM.partial-PID.SUFFIX`` name.  A killed process leaves its rows in the
+partial file, never a half-written target.
 """
 
 from __future__ import annotations
 
 import contextlib
 import datetime as _dt
+import errno
+import itertools
 import json
 import math
 import os
+import shutil
+import tempfile
 import time as _time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
@@ -43,11 +57,100 @@ SIGN_CONVENTION = (
     "displacements measured from the unloaded geometry"
 )
 _RESERVED_ATTRS = (
-    "status", "status_message", "completed_until", "sign_convention",
+    "status", "status_message", "completed_until", "completed_rows", "sign_convention",
     "railcosim_version", "date_created", "json_attrs",
 )
 _JSON_LIST_ATTR = "json_attrs"
+RESULT_SUFFIX = ".nc"
 _MAX_CHUNK_BYTES = 4 * 2**20
+_DISK_MARGIN = 64 * 1024  # free bytes kept beyond a write's chunks (HDF5 metadata)
+
+
+class OutputError(ValueError):
+    """An output path that cannot be used; the message is one line naming the path."""
+
+
+def partial_path(path) -> Path:
+    """Where a file for ``path`` is written before :func:`commit`: ``STEM.partial-PID.SUFFIX``
+    (``-2``, ``-3``, ... appended to PID if that exists)."""
+    path = Path(path)
+    name = f"{path.stem}.partial-{os.getpid()}"
+    for k in itertools.count(1):  # -2, -3, ...: the same process wrote an earlier partial
+        candidate = path.with_name(f"{name}{'' if k == 1 else f'-{k}'}{path.suffix}")
+        if not candidate.exists():
+            return candidate
+
+
+def check_output(path, suffix: str, overwrite: bool = False, protect=()) -> Path:
+    """``path`` if a file with extension ``suffix`` may be written there, else :class:`OutputError`.
+
+    Refused: a folder, another extension, a file in ``protect`` (e.g. the case file), an
+    existing file without ``overwrite``, a missing or unwritable folder (a probe file is
+    created and removed in it).
+    """
+    path = Path(path)
+    if path.is_dir():
+        raise OutputError(f"{path} is a folder; give a file name ending in {suffix}")
+    if path.suffix.lower() != suffix:
+        raise OutputError(f"{path}: the file name must end in {suffix}")
+    for other in protect:
+        if other is not None and path.resolve() == Path(other).resolve():
+            raise OutputError(f"{path} is an input file of the run; choose another name")
+    if path.exists() and not overwrite:
+        raise OutputError(f"{path} exists; use --overwrite to replace it, or another -o name")
+    check_folder(path.parent)
+    return path
+
+
+def check_folder(folder) -> None:
+    """:class:`OutputError` unless files can be created in the existing ``folder``."""
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise OutputError(f"{folder}: no such folder")
+    try:
+        fd, probe = tempfile.mkstemp(dir=folder, prefix=".railcosim-probe-")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise OutputError(f"{folder}: cannot write there ({exc.strerror or exc})") from None
+
+
+def commit(partial, path, keep_existing: bool, overwrite: bool) -> Path:
+    """Move ``partial`` onto ``path`` atomically and return where it ends.
+
+    With ``keep_existing`` (a run that did not complete) an existing ``path`` is kept and the
+    partial file stays where it is; without ``overwrite`` an existing ``path`` is never replaced
+    (hard link, then unlink: atomic and no-clobber; a plain rename where links are unsupported).
+    """
+    partial, path = Path(partial), Path(path)
+    if path.exists() and (keep_existing or not overwrite):
+        return partial
+    if overwrite:
+        os.replace(partial, path)
+        return path
+    try:
+        os.link(partial, path)
+    except FileExistsError:
+        return partial
+    except OSError:  # no hard links on this file system
+        os.replace(partial, path)
+        return path
+    os.unlink(partial)
+    return path
+
+
+@contextlib.contextmanager
+def written(path, overwrite: bool = False) -> Iterator[Path]:
+    """Yield the partial name to write ``path`` to; committed if the block succeeds, removed
+    if it raises (for whole-file writers such as a PNG)."""
+    path = Path(path)
+    tmp = partial_path(path)
+    try:
+        yield tmp
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+    commit(tmp, path, keep_existing=False, overwrite=overwrite)
 
 
 def _encode_attrs(attrs: Mapping) -> dict:
@@ -83,19 +186,31 @@ class ResultWriter:
     Declare coordinates, series and snapshots first, then call :meth:`append`
     once per output time. Used as a context manager, an exception sets the
     status ``"failed"`` (``"interrupted"`` for KeyboardInterrupt) with the
-    exception message, flushes, closes and re-raises.
+    exception message, flushes, closes and re-raises; the exception gets the attribute
+    ``result_path``, where the file ended.
+
+    The rows go to :attr:`partial` (:func:`partial_path`); :meth:`close` moves it onto
+    ``path`` (:func:`commit`) and sets :attr:`final_path`.  An existing ``path`` is an
+    :class:`OutputError` unless ``overwrite``.
     """
 
-    def __init__(self, path, attrs: dict, flush_rows: int = 2000, flush_seconds: float = 5.0):
+    def __init__(self, path, attrs: dict, flush_rows: int = 2000, flush_seconds: float = 5.0,
+                 overwrite: bool = False):
         if flush_rows < 1:
             raise ValueError("flush_rows must be >= 1")
         clash = set(attrs) & set(_RESERVED_ATTRS)
         if clash:
             raise ValueError(f"reserved attribute names: {sorted(clash)}")
         self.path = Path(path)
+        if self.path.exists() and not overwrite:
+            raise OutputError(f"{self.path} exists; use --overwrite to replace it, or another "
+                              "-o name")
+        self.overwrite = bool(overwrite)
+        self.partial = partial_path(self.path)
+        self.final_path: Path | None = None
         self.flush_rows = int(flush_rows)
         self.flush_seconds = float(flush_seconds)
-        self._nc = netCDF4.Dataset(self.path, "w", format="NETCDF4")
+        self._nc = netCDF4.Dataset(self.partial, "w", format="NETCDF4", clobber=False)
         self._nc.createDimension("time", None)
         self._nc.createDimension("snapshot_time", None)
         for dim, name in (("time", "time"), ("snapshot_time", "snapshot time")):
@@ -106,7 +221,7 @@ class ResultWriter:
             "sign_convention": SIGN_CONVENTION,
             "railcosim_version": __version__,
             "date_created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
-            "completed_until": math.nan,
+            "completed_until": math.nan, "completed_rows": 0,
         })
         self._status, self._message = "running", ""
         self._nc.setncatts({"status": "running", "status_message": ""})
@@ -115,6 +230,8 @@ class ResultWriter:
         self._snapshots: dict[str, tuple[int, ...]] = {}
         self._n_buffered = 0
         self._n_written = 0
+        self._row_chunk_bytes = 8 * 1024  # a chunk of every series (and of time), see _create
+        self._snapshot_bytes = 0
         self._last_t = -math.inf
         self._last_flush = _time.monotonic()
         self._nc.sync()
@@ -145,8 +262,18 @@ class ResultWriter:
                 raise KeyError(f"{name!r}: dimension {d!r} undefined, call add_coordinate first")
         return tuple(len(self._nc.dimensions[d]) for d in dims)
 
+    def _check_space(self, need: int) -> None:
+        """OSError ENOSPC before a write that might not fit: HDF5 leaves a file inconsistent
+        when the disk fills during a write, so the run stops while the file is whole."""
+        free = shutil.disk_usage(self.partial.parent).free
+        if free < need + _DISK_MARGIN:
+            raise OSError(errno.ENOSPC, f"disk full: {free // 1024} kB free in "
+                          f"{self.partial.parent}, a write needs up to "
+                          f"{(need + _DISK_MARGIN) // 1024} kB")
+
     def _create(self, name, dims, shape, units, long_name, attrs):
         chunk_rows = max(1, min(self.flush_rows, _MAX_CHUNK_BYTES // (8 * math.prod(shape))))
+        self._row_chunk_bytes += 8 * chunk_rows * math.prod(shape)
         var = self._nc.createVariable(name, "f8", dims, fill_value=np.nan,
                                       chunksizes=(chunk_rows, *shape))
         var.units, var.long_name = units, long_name
@@ -167,6 +294,7 @@ class ResultWriter:
         shape = self._dims_shape(name, dims)
         self._create(name, ("snapshot_time", *dims), shape, units, long_name, {})
         self._snapshots[name] = shape
+        self._snapshot_bytes += 8 * math.prod(shape)
 
     # -- data ---------------------------------------------------------------
     def append(self, t: float, values: dict) -> None:
@@ -216,6 +344,7 @@ class ResultWriter:
         if unknown:
             raise KeyError(f"undeclared snapshots: {sorted(unknown)}")
         k = len(self._nc.dimensions["snapshot_time"])
+        self._check_space(self._snapshot_bytes)
         for name, shape in self._snapshots.items():
             value = np.asarray(values.get(name, np.full(shape, np.nan)), dtype=float)
             if value.shape != shape:
@@ -231,13 +360,22 @@ class ResultWriter:
         self._n_buffered = 0
 
     def _write(self, times: np.ndarray, values: dict) -> None:
-        """Rows ``times`` of the series in ``values`` (the others keep the fill value) to disk."""
+        """Rows ``times`` of the series in ``values`` (the others keep the fill value) to disk;
+        an HDF5 write error is raised as OSError."""
+        try:
+            self._write_rows(times, values)
+        except RuntimeError as exc:
+            raise OSError(f"writing {self.partial}: {exc}") from exc
+
+    def _write_rows(self, times: np.ndarray, values: dict) -> None:
         k, n = self._n_written, len(times)
         if n:
+            self._check_space(self._row_chunk_bytes)
             for name, value in values.items():
                 self._nc.variables[name][k:k + n] = value
             self._nc.variables["time"][k:k + n] = times
-            self._nc.setncattr("completed_until", float(times[-1]))
+            self._nc.sync()  # the rows first, then the attributes that vouch for them
+            self._nc.setncatts({"completed_until": float(times[-1]), "completed_rows": k + n})
             self._n_written = k + n
             self._last_t = max(self._last_t, float(times[-1]))
         self._nc.sync()
@@ -266,39 +404,60 @@ class ResultWriter:
         self._nc.sync()
 
     def close(self, status="completed", message="") -> None:
-        """Flush, set the final status and close (no-op if already closed)."""
+        """Flush, set the final status, close and :func:`commit` (no-op if already closed).
+
+        An I/O error (e.g. disk full) while flushing sets the status ``"failed"`` (if the
+        file still takes it), commits what is on disk and is re-raised.
+        """
         if self.closed:
             return
         try:
-            self.flush()
-            self.set_status(status, message)
+            try:
+                self.flush()
+                self.set_status(status, message)
+            except (OSError, RuntimeError) as exc:  # netCDF4 reports HDF5 errors as RuntimeError
+                status = "failed"
+                with contextlib.suppress(OSError, RuntimeError):
+                    self.set_status(status, f"I/O error: {exc}")
+                raise
         finally:
-            self._nc.close()
+            with contextlib.suppress(OSError, RuntimeError):
+                self._nc.close()
+            self.final_path = commit(self.partial, self.path, status != "completed",
+                                     self.overwrite)
 
     def __enter__(self) -> ResultWriter:
         return self
 
     def __exit__(self, exc_type, exc, tb) -> bool:
-        if exc_type is None:
-            # keep a status set by the solver (e.g. "diverged")
-            if self._status == "running":
-                self.close()
-            else:
-                self.close(self._status, self._message)
-        elif self._status == "diverged":  # the solver already said why it stopped
-            self.close(self._status, self._message)
+        if exc_type is None or self._status == "diverged":
+            # keep a status set by the solver (e.g. "diverged": it already said why it stopped)
+            status = "completed" if self._status == "running" else self._status
+            message = self._message
         else:
             status = "interrupted" if issubclass(exc_type, KeyboardInterrupt) else "failed"
-            self.close(status, f"{exc_type.__name__}: {exc}" if str(exc) else exc_type.__name__)
+            message = f"{exc_type.__name__}: {exc}" if str(exc) else exc_type.__name__
+        try:
+            self.close(status, message)
+        except BaseException as late:  # e.g. disk full in the last flush
+            late.result_path = self.final_path
+            raise
+        finally:
+            if exc is not None:
+                exc.result_path = self.final_path
         return False
 
 
 def open_result(path) -> xr.Dataset:
     """Open a result file (also one still being written or from a crashed run).
 
-    JSON-encoded attributes (global and per variable) are decoded back.
+    JSON-encoded attributes (global and per variable) are decoded back; rows after
+    ``completed_rows`` are dropped.
     """
     ds = xr.open_dataset(path)
+    rows = ds.attrs.get("completed_rows")
+    if rows is not None and "time" in ds.dims and ds.sizes["time"] > rows:
+        ds = ds.isel(time=slice(0, int(rows)))  # a write that failed half-way
     _decode_attrs(ds.attrs)
     for var in ds.variables.values():
         _decode_attrs(var.attrs)

@@ -4,16 +4,19 @@ from __future__ import annotations
 from pathlib import Path
 
 
-def simulate(case, out: str | Path, progress=None) -> Path:
-    """Monolithic, co-simulated or two-step run of ``case``; returns the result path."""
+def simulate(case, out: str | Path, progress=None, overwrite: bool = False) -> Path:
+    """Monolithic, co-simulated or two-step run of ``case``; returns the result path.
+
+    An existing ``out`` is replaced only with ``overwrite`` (see :mod:`railcosim.io.results`
+    for where a run that does not complete leaves its rows)."""
     if case.solver.method == "monolithic":
         from .monolithic import run_monolithic
-        return run_monolithic(case, out, progress)
+        return run_monolithic(case, out, progress, overwrite)
     if case.solver.method == "cosim":
         if case.foundation.type == "soil":
             from .soil import run_soil_cosim
-            return run_soil_cosim(case, out, progress)
+            return run_soil_cosim(case, out, progress, overwrite)
         from .cosim import run_cosim
-        return run_cosim(case, out, progress)
+        return run_cosim(case, out, progress, overwrite)
     from .soil import run_two_step
-    return run_two_step(case, out, progress)
+    return run_two_step(case, out, progress, overwrite)

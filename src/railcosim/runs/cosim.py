@@ -67,7 +67,8 @@ def monolithic_start(system, subs) -> tuple[list[dict[str, np.ndarray]], list[np
     return inputs, states
 
 
-def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
+def run_cosim(case, out: str | Path, progress: Progress | None = None,
+              overwrite: bool = False) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
     c = case.cosim
     subs, system = structural_subsystems(case)
@@ -75,12 +76,13 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
     master = Master(order, c.scheme, c.feedthrough, config_label(case))
     guess, states = monolithic_start(system, order)
     n_iter = master.initialize(0.0, guess, states)
-    return drive(case, out, system, master, *subs, progress, static_start_iterations=n_iter)
+    return drive(case, out, system, master, *subs, progress, overwrite=overwrite,
+                 static_start_iterations=n_iter)
 
 
 def drive(case, out: str | Path, system, master: Master, upper, lower,
           progress: Progress | None = None, soil_probes: list[str] | None = None,
-          **attrs) -> Path:
+          overwrite: bool = False, **attrs) -> Path:
     """Macro-step an initialised ``master`` to ``solver.t_end``, recording as it goes.
 
     ``upper`` holds the vehicle (and the rail and sleepers unless ``lower`` does);
@@ -106,7 +108,7 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
         extra[f"newton_iterations_{who}"] = ((), "1", f"contact Newton iterations ({who})")
     flush_rows = case.output.flush_rows
     attrs = run_attrs(case, method=case.solver.method, cosim=label, **attrs)
-    with ResultWriter(out, attrs, flush_rows) as w:
+    with ResultWriter(out, attrs, flush_rows, overwrite=overwrite) as w:
         rec = SystemRecorder(w, system, extra, soil_probes)
         buf: dict[str, list] = {}
         clock = {"flush": time.monotonic(), "progress": 0.0}
@@ -164,4 +166,4 @@ def drive(case, out: str | Path, system, master: Master, upper, lower,
             flush()
         w.set_status("completed", f"{label}; {n_macro} macro steps",
                      tolerance_warning(above_tolerance, case.solver.dt, case.solver.levels))
-    return Path(out)
+    return w.final_path

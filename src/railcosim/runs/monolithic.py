@@ -28,7 +28,30 @@ def monolithic_static(system) -> tuple[Structure, np.ndarray, np.ndarray]:
     return s, x0, f0
 
 
-def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> Path:
+def output_steps(case) -> int:
+    """The output interval in solver steps: rows at multiples of it, whatever the snapshots."""
+    return max(round(case.output.dt / case.solver.dt), 1)
+
+
+def output_segments(snaps, n_end: float, k: int) -> list[tuple[float, float, float]]:
+    """Integration segments ``(a, b, record_every)`` in steps, from 0 to ``n_end``.
+
+    Segments end at the snapshot steps ``snaps`` and record on one global grid, the
+    multiples of ``k``: every ``k`` from a grid point; once at the end (``b - a``) from a
+    snapshot to the next grid point; nothing (0) between two off-grid points.
+    """
+    inner = {n for n in snaps if 0 < n < n_end - 1e-9}
+    inner |= {g for g in (-(-n // k) * k for n in inner) if g < n_end - 1e-9}
+    points = [0, *sorted(inner), n_end]
+    out = []
+    for a, b in zip(points, points[1:]):
+        every = k if a % k == 0 else (b - a if b % k == 0 else 0)
+        out.append((a, b, every))
+    return out
+
+
+def run_monolithic(case, out: str | Path, progress: Progress | None = None,
+                   overwrite: bool = False) -> Path:
     """Integrate ``case`` monolithically, writing results to ``out`` incrementally."""
     system = build_system(case)
     s, x0, f0 = monolithic_static(system)
@@ -40,14 +63,17 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
     rec = Record.allocate(np.concatenate([veh, slp]), m, case.output.flush_rows)
     nv = len(veh)
     e_limit = s.energy_limit
-    dt = case.solver.dt  # snapshots on the step grid (a segment per snapshot keeps dt)
-    snapshots = sorted({round(t / dt) * dt for t in case.output.snapshot_times})
-    t_end = case.solver.t_end
-    with ResultWriter(out, run_attrs(case, method="monolithic"), case.output.flush_rows) as w:
+    dt, t_end = case.solver.dt, case.solver.t_end
+    n_end = t_end / dt  # in steps; an integer when dt divides t_end
+    n_end = round(n_end) if abs(n_end - round(n_end)) < 1e-9 else n_end
+    # snapshots on the step grid, in steps of dt (a segment ends at each), at most t_end
+    snaps = {min(round(t / dt), n_end) for t in case.output.snapshot_times}
+    with ResultWriter(out, run_attrs(case, method="monolithic"), case.output.flush_rows,
+                      overwrite=overwrite) as w:
         recorder = SystemRecorder(w, system)
         recorder.rows(np.zeros(1), f0[None], integ.c_delta[None].copy(), x0[veh][None],
                       x0[slp][None])
-        if 0.0 in snapshots:
+        if 0 in snaps:
             recorder.snapshot(0.0, x0[rail[0::2]], x0[slp])
 
         def flush() -> None:
@@ -59,14 +85,15 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
                 progress(integ.t)
 
         try:
-            for te in [t for t in snapshots if t > 0] + [t_end]:
+            for a, b, every in output_segments(snaps, n_end, output_steps(case)):
+                te = t_end if b == n_end else b * dt
                 while integ.t < te - 1e-12:
-                    integ.advance(te - integ.t, rec, case.output.dt)
+                    integ.advance(te - integ.t, rec if every else None, every * dt)
                     flush()
                     ke = s.kinetic_energy(integ.v)
                     if not ke <= e_limit:
                         raise SubsystemDiverged("monolithic", integ.t, "kinetic energy [J]", ke)
-                if te in snapshots:
+                if b in snaps:
                     recorder.snapshot(te, integ.x[rail[0::2]], integ.x[slp])
         except IntegrationError as exc:
             w.set_status("diverged", f"monolithic: {exc}")
@@ -79,4 +106,4 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None) -> P
         w.set_status("completed", f"t_end = {t_end} s; accepted steps {int(integ.clock[2])}, "
                      f"rejected {int(integ.clock[1])}, Newton iterations {int(integ.clock[0])}",
                      tolerance_warning(integ.clock[3], integ.dt_max, integ.n_levels))
-    return Path(out)
+    return w.final_path

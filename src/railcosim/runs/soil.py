@@ -39,12 +39,17 @@ def soil_subsystem(case, out: str | Path) -> tuple[Renamed, list[str]]:
     f = case.foundation
     x = case.track.centred_sleeper_x
     probes = case.soil_probes()
-    snap_dir = str(Path(out).with_suffix("")) + "_soil" if f.snapshot_times else None
+    snap_dir = snapshot_dir(case, out)
     params = f.soil_params()
     soil = SoilSubsystem(params, x, probes, method=f.method, dt=f.dt,
                          snapshot_times=f.snapshot_times, snapshot_dir=snap_dir,
                          model=_soil_model(params, tuple(x)), alpha=f.hht_alpha)
     return Renamed(soil, SOIL_NAMES), [p[0] for p in probes]
+
+
+def snapshot_dir(case, out: str | Path) -> str | None:
+    """The folder of the soil surface VTU snapshots of a run writing ``out`` (None: none)."""
+    return str(Path(out).with_suffix("")) + "_soil" if case.foundation.snapshot_times else None
 
 
 def track_subsystem(case, system) -> StructuralSubsystem:
@@ -60,7 +65,8 @@ def _start(case) -> list[dict[str, np.ndarray]]:
     return [{"ballast.b.x": np.zeros(n), "ballast.b.v": np.zeros(n)}, {"ballast.force": forces}]
 
 
-def run_soil_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
+def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
+                   overwrite: bool = False) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
     c = case.cosim
     system = build_system(case, foundation="soil")
@@ -70,16 +76,17 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None) -> P
     guess = _start(case)  # [upper's inputs, lower's inputs]
     master = Master(order, c.scheme, c.feedthrough, config_label(case))
     n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
-    return drive(case, out, system, master, upper, lower, progress, probes,
+    return drive(case, out, system, master, upper, lower, progress, probes, overwrite,
                  static_start_iterations=n_iter, soil_dofs=lower.sub.model.n_dofs)
 
 
-def run_two_step(case, out: str | Path, progress: Progress | None = None) -> Path:
+def run_two_step(case, out: str | Path, progress: Progress | None = None,
+                 overwrite: bool = False) -> Path:
     """Step 1: vehicle/track on the rigid foundation; step 2: the soil under its ballast forces."""
     system = build_system(case, foundation="soil")
     upper = track_subsystem(case, system)
     lower, probes = soil_subsystem(case, out)
     master = OneWay([upper, lower], f"two-step, H = {case.cosim.macro_step:g} s")
     master.initialize(0.0, _start(case))
-    return drive(case, out, system, master, upper, lower, progress, probes,
+    return drive(case, out, system, master, upper, lower, progress, probes, overwrite,
                  soil_dofs=lower.sub.model.n_dofs)
