@@ -15,7 +15,6 @@ under its temporary name (the message names it).
 from __future__ import annotations
 
 import contextlib
-import shutil
 import signal
 import time
 from pathlib import Path
@@ -153,10 +152,8 @@ def run(
             raise typer.Exit(130) from None
         except OutputError as exc:
             _fail(str(exc))
-        except OSError as exc:
-            free = shutil.disk_usage(out.parent).free // 1024
-            _fail(f"writing the result failed: {exc} ({free} kB free in {out.parent}); "
-                  f"{_where(exc)}", EXIT_IO)
+        except OSError as exc:  # disk full, I/O error: the writer set status "failed"
+            _fail(f"writing the result failed: {exc}; {_where(exc)}", EXIT_IO)
     wall = time.perf_counter() - t0
     from .io.results import open_result
     with open_result(result) as ds:
@@ -265,7 +262,8 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
                       highlight=False)
     console.print(escape(format_comparison(compare_results(reference, other))), highlight=False)
     if plot:
-        console.print(f"plot {_plot(plot_comparison, reference, other, plot, ('A (reference)', 'B'), overwrite)}")
+        png = _plot(plot_comparison, reference, other, plot, ("A (reference)", "B"), overwrite)
+        console.print(f"plot {png}")
 
 
 @app.command()

@@ -210,7 +210,28 @@ class ResultWriter:
         self.final_path: Path | None = None
         self.flush_rows = int(flush_rows)
         self.flush_seconds = float(flush_seconds)
-        self._nc = netCDF4.Dataset(self.partial, "w", format="NETCDF4", clobber=False)
+        self._time_buf = np.empty(self.flush_rows)
+        self._buffers: dict[str, np.ndarray] = {}
+        self._snapshots: dict[str, tuple[int, ...]] = {}
+        self._n_buffered = 0
+        self._n_written = 0
+        self._row_chunk_bytes = 8 * 1024  # a chunk of every series (and of time), see _create
+        self._snapshot_bytes = 0
+        self._last_t = -math.inf
+        self._status, self._message = "running", ""
+        try:
+            with self._io():
+                self._nc = netCDF4.Dataset(self.partial, "w", format="NETCDF4", clobber=False)
+                self._start(attrs)
+        except OSError:  # e.g. disk full: nothing worth keeping
+            with contextlib.suppress(AttributeError, RuntimeError, OSError):
+                self._nc.close()
+            self.partial.unlink(missing_ok=True)
+            raise
+        self._last_flush = _time.monotonic()
+
+    def _start(self, attrs: dict) -> None:
+        """The time axes and the global attributes of a new file."""
         self._nc.createDimension("time", None)
         self._nc.createDimension("snapshot_time", None)
         for dim, name in (("time", "time"), ("snapshot_time", "snapshot time")):
@@ -223,17 +244,7 @@ class ResultWriter:
             "date_created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
             "completed_until": math.nan, "completed_rows": 0,
         })
-        self._status, self._message = "running", ""
         self._nc.setncatts({"status": "running", "status_message": ""})
-        self._time_buf = np.empty(self.flush_rows)
-        self._buffers: dict[str, np.ndarray] = {}
-        self._snapshots: dict[str, tuple[int, ...]] = {}
-        self._n_buffered = 0
-        self._n_written = 0
-        self._row_chunk_bytes = 8 * 1024  # a chunk of every series (and of time), see _create
-        self._snapshot_bytes = 0
-        self._last_t = -math.inf
-        self._last_flush = _time.monotonic()
         self._nc.sync()
 
     # -- declarations -------------------------------------------------------
@@ -242,15 +253,16 @@ class ResultWriter:
         values = np.asarray(values)
         if values.ndim != 1:
             raise ValueError(f"coordinate {name!r} must be 1-D")
-        self._nc.createDimension(name, values.size)
-        if values.dtype.kind in "USO":
-            var = self._nc.createVariable(name, str, (name,))
-            var[:] = values.astype(str).astype(object)
-        else:
-            var = self._nc.createVariable(name, values.dtype if values.dtype.kind in "iu" else "f8",
-                                          (name,))
-            var[:] = values
-        var.units, var.long_name = units, long_name
+        with self._io():
+            self._nc.createDimension(name, values.size)
+            if values.dtype.kind in "USO":
+                var = self._nc.createVariable(name, str, (name,))
+                var[:] = values.astype(str).astype(object)
+            else:
+                kind = values.dtype if values.dtype.kind in "iu" else "f8"
+                var = self._nc.createVariable(name, kind, (name,))
+                var[:] = values
+            var.units, var.long_name = units, long_name
 
     def _dims_shape(self, name, dims) -> tuple[int, ...]:
         if name in self._nc.variables:
@@ -271,13 +283,23 @@ class ResultWriter:
                           f"{self.partial.parent}, a write needs up to "
                           f"{(need + _DISK_MARGIN) // 1024} kB")
 
-    def _create(self, name, dims, shape, units, long_name, attrs):
+    @contextlib.contextmanager
+    def _io(self):
+        """HDF5 errors (netCDF4 raises RuntimeError) as OSError, naming the file."""
+        try:
+            yield
+        except RuntimeError as exc:
+            raise OSError(f"writing {self.partial}: {exc}") from exc
+
+    def _create(self, name, dims, shape, units, long_name, attrs) -> int:
+        """Create the variable; returns its chunk size in bytes (allocated whole by HDF5)."""
         chunk_rows = max(1, min(self.flush_rows, _MAX_CHUNK_BYTES // (8 * math.prod(shape))))
-        self._row_chunk_bytes += 8 * chunk_rows * math.prod(shape)
-        var = self._nc.createVariable(name, "f8", dims, fill_value=np.nan,
-                                      chunksizes=(chunk_rows, *shape))
-        var.units, var.long_name = units, long_name
-        var.setncatts(_encode_attrs(attrs))
+        with self._io():
+            var = self._nc.createVariable(name, "f8", dims, fill_value=np.nan,
+                                          chunksizes=(chunk_rows, *shape))
+            var.units, var.long_name = units, long_name
+            var.setncatts(_encode_attrs(attrs))
+        return 8 * chunk_rows * math.prod(shape)
 
     def add_series(self, name, dims: tuple[str, ...], units, long_name, **attrs) -> None:
         """Float64 variable ``(time, *dims)``; must be declared before the first append."""
@@ -285,16 +307,17 @@ class ResultWriter:
             raise RuntimeError("series must be declared before the first append")
         dims = tuple(dims)
         shape = self._dims_shape(name, dims)
-        self._create(name, ("time", *dims), shape, units, long_name, attrs)
+        self._row_chunk_bytes += self._create(name, ("time", *dims), shape, units, long_name,
+                                              attrs)
         self._buffers[name] = np.full((self.flush_rows, *shape), np.nan)
 
     def add_snapshot(self, name, dims: tuple[str, ...], units, long_name) -> None:
         """Float64 variable ``(snapshot_time, *dims)``, written by :meth:`write_snapshot`."""
         dims = tuple(dims)
         shape = self._dims_shape(name, dims)
-        self._create(name, ("snapshot_time", *dims), shape, units, long_name, {})
+        self._snapshot_bytes += self._create(name, ("snapshot_time", *dims), shape, units,
+                                             long_name, {})
         self._snapshots[name] = shape
-        self._snapshot_bytes += 8 * math.prod(shape)
 
     # -- data ---------------------------------------------------------------
     def append(self, t: float, values: dict) -> None:
@@ -344,14 +367,17 @@ class ResultWriter:
         if unknown:
             raise KeyError(f"undeclared snapshots: {sorted(unknown)}")
         k = len(self._nc.dimensions["snapshot_time"])
-        self._check_space(self._snapshot_bytes)
+        rows = {}
         for name, shape in self._snapshots.items():
-            value = np.asarray(values.get(name, np.full(shape, np.nan)), dtype=float)
-            if value.shape != shape:
-                raise ValueError(f"{name!r}: shape {value.shape}, expected {shape}")
-            self._nc.variables[name][k] = value
-        self._nc.variables["snapshot_time"][k] = t
-        self._nc.sync()
+            rows[name] = np.asarray(values.get(name, np.full(shape, np.nan)), dtype=float)
+            if rows[name].shape != shape:
+                raise ValueError(f"{name!r}: shape {rows[name].shape}, expected {shape}")
+        self._check_space(self._snapshot_bytes)
+        with self._io():
+            for name, value in rows.items():
+                self._nc.variables[name][k] = value
+            self._nc.variables["snapshot_time"][k] = t
+            self._nc.sync()
 
     def flush(self) -> None:
         """Write the buffered rows, update ``completed_until`` and sync to disk."""
@@ -362,10 +388,8 @@ class ResultWriter:
     def _write(self, times: np.ndarray, values: dict) -> None:
         """Rows ``times`` of the series in ``values`` (the others keep the fill value) to disk;
         an HDF5 write error is raised as OSError."""
-        try:
+        with self._io():
             self._write_rows(times, values)
-        except RuntimeError as exc:
-            raise OSError(f"writing {self.partial}: {exc}") from exc
 
     def _write_rows(self, times: np.ndarray, values: dict) -> None:
         k, n = self._n_written, len(times)
@@ -400,8 +424,9 @@ class ResultWriter:
         attrs = {"status": status, "status_message": message}
         if warning:
             attrs["warning"] = warning
-        self._nc.setncatts(attrs)
-        self._nc.sync()
+        with self._io():
+            self._nc.setncatts(attrs)
+            self._nc.sync()
 
     def close(self, status="completed", message="") -> None:
         """Flush, set the final status, close and :func:`commit` (no-op if already closed).
@@ -415,9 +440,9 @@ class ResultWriter:
             try:
                 self.flush()
                 self.set_status(status, message)
-            except (OSError, RuntimeError) as exc:  # netCDF4 reports HDF5 errors as RuntimeError
+            except OSError as exc:  # see _io
                 status = "failed"
-                with contextlib.suppress(OSError, RuntimeError):
+                with contextlib.suppress(OSError):
                     self.set_status(status, f"I/O error: {exc}")
                 raise
         finally:
