@@ -223,7 +223,7 @@ class ResultWriter:
             with self._io():
                 self._nc = netCDF4.Dataset(self.partial, "w", format="NETCDF4", clobber=False)
                 self._start(attrs)
-        except OSError:  # e.g. disk full: nothing worth keeping
+        except BaseException:  # e.g. disk full, Ctrl-C: an empty file, nothing worth keeping
             with contextlib.suppress(AttributeError, RuntimeError, OSError):
                 self._nc.close()
             self.partial.unlink(missing_ok=True)
