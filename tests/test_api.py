@@ -8,6 +8,7 @@ import pytest
 
 import railcosim
 from railcosim.errors import CaseError
+from railcosim.io.results import OutputError
 
 
 def test_api_doctest_runs():
@@ -39,5 +40,6 @@ def test_simulate_to_file_equals_in_memory(tmp_path):
     assert out.exists() and mem.attrs["status"] == "completed"
     np.testing.assert_array_equal(mem.contact_force.values, disk.contact_force.values)
     np.testing.assert_array_equal(railcosim.open_result(out).time.values, mem.time.values)
-    with pytest.raises(FileExistsError):
+    with pytest.raises(OutputError, match="exists"):
         railcosim.simulate(c, out)
+    assert railcosim.simulate(c, out, overwrite=True).attrs["status"] == "completed"

@@ -52,7 +52,7 @@ def test_resume_equals_uninterrupted_run(tmp_path, sets, monkeypatch):
     assert status == "interrupted" and checkpoint_path(out).exists()
     case2, resume = load_resume(out)
     assert 0.002 <= resume.state["t"][0] < 0.0025 and case2 == c
-    simulate(case2, out, resume=resume)
+    simulate(case2, out, overwrite=True, resume=resume)  # the resumed file is replaced
     a, _ = series(full)
     b, status = series(out)
     assert status == "completed" and a.keys() == b.keys()

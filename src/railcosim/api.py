@@ -70,7 +70,8 @@ def load_case(name_or_path: str | Path | None = None,
 
 
 def simulate(case: Case, out: str | Path | None = None,
-             progress: Callable[[float], None] | None = None) -> xr.Dataset:
+             progress: Callable[[float], None] | None = None,
+             overwrite: bool = False) -> xr.Dataset:
     """Run ``case`` (monolithic, co-simulated or two-step, as its ``[solver]`` says).
 
     Parameters
@@ -78,10 +79,13 @@ def simulate(case: Case, out: str | Path | None = None,
     case : Case
         From :func:`load_case`.
     out : str or Path, optional
-        Result file (netCDF) to write; it must not exist yet.  None: the result is only
-        returned (written to a temporary file, loaded into memory, removed).
+        Result file (netCDF, ``.nc``) to write, atomically (under a temporary name until the
+        run ends).  None: the result is only returned (written to a temporary file, loaded
+        into memory, removed).
     progress : callable, optional
         Called with the simulated time [s] now and then.
+    overwrite : bool
+        Replace an existing ``out`` (otherwise :class:`~railcosim.io.results.OutputError`).
 
     Returns
     -------
@@ -96,11 +100,7 @@ def simulate(case: Case, out: str | Path | None = None,
     """
     from .runs import simulate as _simulate
     if out is not None:
-        out = Path(out)
-        if out.exists():
-            raise FileExistsError(f"{out} exists: railcosim does not overwrite results")
-        path = _simulate(case, out, progress)
-        return open_result(path)
+        return open_result(_simulate(case, Path(out), progress, overwrite))
     with tempfile.TemporaryDirectory(prefix="railcosim-") as tmp:
         return open_result(_simulate(case, Path(tmp) / "result.nc", progress))
 

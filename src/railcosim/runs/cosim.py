@@ -32,7 +32,7 @@ def config_label(case) -> str:
 
 
 def run_cosim(case, out: str | Path, progress: Progress | None = None,
-              resume: Resume | None = None) -> Path:
+              overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
     c = case.cosim
     system = build_system(case)
@@ -40,7 +40,7 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None,
     master = Master(integration_order(case, upper, lower), c.scheme, c.feedthrough,
                     config_label(case))
     n_iter = master.initialize(0.0)
-    return drive(case, out, master, [upper, lower], progress, resume,
+    return drive(case, out, master, [upper, lower], progress, overwrite, resume,
                  static_start_iterations=n_iter)
 
 
@@ -63,7 +63,7 @@ def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]
 
 
 def drive(case, out: str | Path, master: Master, subs: list, progress: Progress | None = None,
-          resume: Resume | None = None, **attrs) -> Path:
+          overwrite: bool = False, resume: Resume | None = None, **attrs) -> Path:
     """Macro-step an initialised ``master`` to ``solver.t_end``, recording as it goes.
 
     ``subs`` are the master's subsystems in recording priority (the first one's declaration of
@@ -88,7 +88,7 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
     flush_rows = case.output.flush_rows
     attrs = run_attrs(case, method=case.solver.method, cosim=label,
                       checkpoint=checkpoint_path(out).name, **attrs)
-    with ResultWriter(out, attrs, flush_rows) as w:
+    with ResultWriter(out, attrs, flush_rows, overwrite=overwrite) as w:
         rec = Recorder(w, [*recordings, coupling], dims)
         buf: dict[str, list] = {}
         clock = {"flush": time.monotonic(), "progress": 0.0}
@@ -155,4 +155,4 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
                      tolerance_warning(counters["above_tolerance"], case.solver.dt,
                                        case.solver.levels))
     ckpt.unlink(missing_ok=True)  # the run is complete: nothing left to resume
-    return Path(out)
+    return w.final_path

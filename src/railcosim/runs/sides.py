@@ -42,13 +42,17 @@ def _soil_model(params, sleeper_x: tuple[float, ...]):
     return cached_soil_model(params, np.array(sleeper_x), soil_model)[0]
 
 
+def snapshot_dir(case, out: str | Path) -> str | None:
+    """The folder of the soil surface VTU snapshots of a run writing ``out`` (None: none)."""
+    return str(Path(out).with_suffix("")) + "_soil" if case.foundation.snapshot_times else None
+
+
 def soil_subsystem(case, out: str | Path | None = None, names=None) -> Renamed:
     """The soil side of ``case`` (probes :meth:`Case.soil_probes`; VTU snapshots next to
     ``out``), its coupling variables named ``names`` (default :data:`SOIL_NAMES`)."""
     f = case.foundation
     x = case.track.centred_sleeper_x
-    snap_dir = (str(Path(out).with_suffix("")) + "_soil"
-                if f.snapshot_times and out is not None else None)
+    snap_dir = snapshot_dir(case, out) if out is not None else None
     params = f.soil_params()
     soil = SoilSubsystem(params, x, case.soil_probes(), method=f.method, dt=f.dt,
                          snapshot_times=f.snapshot_times, snapshot_dir=snap_dir,

@@ -15,11 +15,13 @@ from .cosim import config_label, drive
 from .monolithic import Progress
 from .resume import Resume
 from .sides import (EQUIVALENT_NAMES, equivalent_track_subsystem, integration_order,
-                    soil_subsystem, start_guess, track_subsystem)
+                    snapshot_dir, soil_subsystem, start_guess, track_subsystem)
+
+__all__ = ["run_soil_cosim", "run_two_step", "snapshot_dir"]
 
 
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
-                   resume: Resume | None = None) -> Path:
+                   overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
     c = case.cosim
     upper, lower = track_subsystem(case), soil_subsystem(case, out)
@@ -27,12 +29,12 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
     guess = start_guess(case)  # [upper's inputs, lower's inputs]
     master = Master(order, c.scheme, c.feedthrough, config_label(case))
     n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
-    return drive(case, out, master, [upper, lower], progress, resume,
+    return drive(case, out, master, [upper, lower], progress, overwrite, resume,
                  static_start_iterations=n_iter)
 
 
 def run_two_step(case, out: str | Path, progress: Progress | None = None,
-                 resume: Resume | None = None) -> Path:
+                 overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Step 1: vehicle/track on the rigid (or ``"equivalent"`` spring–dashpot) foundation;
     step 2: the soil under the forces step 1 gives it."""
     guess = start_guess(case)
@@ -45,4 +47,4 @@ def run_two_step(case, out: str | Path, progress: Progress | None = None,
     master = OneWay([upper, lower], f"two-step ({case.solver.two_step_foundation} foundation), "
                     f"H = {case.cosim.macro_step:g} s")
     master.initialize(0.0, guess)
-    return drive(case, out, master, [upper, lower], progress, resume)
+    return drive(case, out, master, [upper, lower], progress, overwrite, resume)
