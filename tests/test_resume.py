@@ -73,3 +73,53 @@ def test_resume_refuses_what_it_cannot_continue(tmp_path):
     (tmp_path / "garbage.nc").write_bytes(b"not netcdf")
     with pytest.raises(CaseError, match="no readable result"):
         load_resume(tmp_path / "garbage.nc")
+
+
+@pytest.mark.slow
+def test_killed_run_resumed_from_the_command_line(tmp_path):
+    """SIGKILL a co-simulation once a checkpoint exists; `railcosim run --resume` on its
+    partial file ends with the result of the uninterrupted run."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    sets = ["cosim.split='wheel_rail'", "cosim.coupling='X-T'", "cosim.scheme='gauss_seidel'",
+            "cosim.macro_step=1e-5", "solver.dt=1e-6", "solver.t_end=0.06", "output.dt=1e-4",
+            "output.snapshot_times=[0.05]", "output.checkpoint_interval=0.2"]
+    args = ["--set", "solver.method='cosim'"] + [a for s in sets for a in ("--set", s)]
+    cli = [sys.executable, "-m", "railcosim.cli", "run", "--no-plot"]
+    out = tmp_path / "cut.nc"
+    proc = subprocess.Popen(cli + ["-o", str(out)] + args, stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not checkpoint_path(out).exists():
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait(timeout=30)
+    assert checkpoint_path(out).exists(), "no checkpoint before the kill"
+    assert not out.exists()  # the killed run's rows are in its partial file
+    (partial,) = tmp_path.glob("cut.partial-*.nc")
+    done = subprocess.run(cli + ["--resume", str(partial), "-o", str(out)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    full = simulate(case(*(a for a in args if a != "--set")), tmp_path / "full.nc")
+    a, _ = series(full)
+    b, status = series(out)
+    assert status == "completed" and a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_allclose(b[k], a[k], rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(a[k])),
+                                   err_msg=k)
+    assert not checkpoint_path(out).exists()
+
+
+def test_resume_command_line_errors(tmp_path):
+    from typer.testing import CliRunner
+
+    from railcosim.cli import app
+    (tmp_path / "x.nc").write_bytes(b"garbage")
+    for args in (["--resume", str(tmp_path / "x.nc")],
+                 ["paper/wheel_rigid_monolithic", "--resume", str(tmp_path / "x.nc")],
+                 ["--resume", str(tmp_path / "x.nc"), "--set", "solver.t_end=1"]):
+        res = CliRunner().invoke(app, ["run", *args])
+        assert res.exit_code == 2 and "Traceback" not in res.output and "--resume" in res.output

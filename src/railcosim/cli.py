@@ -117,14 +117,24 @@ def describe(case: Case) -> str:
 @app.command()
 def run(
     case: Optional[str] = typer.Argument(None, help="case file (default: the built-in paper case)"),
-    out: Path = typer.Option(Path("railcosim_result.nc"), "-o", "--out", help="result file (.nc)"),
+    out: Optional[Path] = typer.Option(None, "-o", "--out",
+                                       help="result file (.nc) [default: railcosim_result.nc]"),
     set_: list[str] = typer.Option([], "--set", help="override a case field: KEY=VALUE"),
     plot: bool = typer.Option(True, help="also write OUT.png"),
     overwrite: bool = OVERWRITE,
+    resume: Optional[Path] = typer.Option(
+        None, "--resume", help="continue the interrupted or failed co-simulation RESULT.nc "
+        "from its last checkpoint (into RESULT.nc unless -o)"),
 ):
     """Run a case and write the netCDF result (and a PNG plot)."""
     from .runs.soil import snapshot_dir
-    c = _load(case, set_)
+    state = None
+    if resume is not None:
+        c, state = _resumed(resume, case, set_)
+        out, overwrite = (resume, True) if out is None else (out, overwrite)
+    else:
+        c = _load(case, set_)
+    out = out or Path("railcosim_result.nc")
     case_file = resolve_case(case) if case is not None else None
     _output(out, RESULT_SUFFIX, overwrite, protect=(case_file,))
     if plot:
@@ -142,7 +152,7 @@ def run(
             bar.update(task, completed=t, t=t)
 
         try:
-            result = simulate(c, out, progress, overwrite)
+            result = simulate(c, out, progress, overwrite, state)
         except SubsystemDiverged as exc:
             err_console.print(f"[red]diverged[/red] {escape(str(exc))}; {escape(_where(exc))}")
             raise typer.Exit(3) from None
@@ -168,6 +178,19 @@ def run(
     if plot:
         from .io.plots import plot_result
         console.print(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
+
+
+def _resumed(result: Path, case: Optional[str], overrides: list[str]):
+    """The case and checkpoint of ``--resume RESULT``; exit 2 with one line on a problem."""
+    from .runs.resume import load_resume
+    if case is not None or overrides:
+        _fail("--resume: give no case file and no --set (the case is the result's)")
+    try:
+        return load_resume(result)
+    except CaseError as exc:
+        for line in exc.errors:
+            err_console.print(f"[red]error[/red] {escape(line)}", highlight=False)
+        raise typer.Exit(2) from None
 
 
 def _plot(fn, *args):
