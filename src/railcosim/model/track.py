@@ -59,12 +59,11 @@ def add_track(system: System, track: TrackParams, foundation: str | None = None)
     system.add_part(rail)
     system.rails[rail.name] = geometry
     system.add_part(sleeper_part(track))
+    pad = (track.railpad_stiffness, track.railpad_damping)
+    ballast = (track.ballast_stiffness, track.ballast_damping)
     for i in range(track.n_sleepers):
-        node = i * track.elements_per_bay
-        system.springs.append(SpringDamper(
-            "railpad", i, Tip("rail", (2 * node,), (1.0,)), Tip("sleepers", (i,), (1.0,)),
-            track.railpad_stiffness, track.railpad_damping))
-        system.springs.append(SpringDamper(
-            "ballast", i, Tip("sleepers", (i,), (1.0,)),
-            GROUND if foundation is None else Tip(foundation, (i,), (1.0,)),
-            track.ballast_stiffness, track.ballast_damping))
+        sleeper = Tip("sleepers", (i,), (1.0,))
+        rail_w = Tip("rail", (2 * i * track.elements_per_bay,), (1.0,))
+        below = GROUND if foundation is None else Tip(foundation, (i,), (1.0,))
+        system.springs += (SpringDamper("railpad", i, rail_w, sleeper, *pad),
+                           SpringDamper("ballast", i, sleeper, below, *ballast))
