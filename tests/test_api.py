@@ -43,3 +43,14 @@ def test_simulate_to_file_equals_in_memory(tmp_path):
     with pytest.raises(OutputError, match="exists"):
         railcosim.simulate(c, out)
     assert railcosim.simulate(c, out, overwrite=True).attrs["status"] == "completed"
+
+
+def test_readme_python_example_runs(capsys):
+    """The README's Python example, as written there."""
+    import re
+    from pathlib import Path
+    readme = (Path(__file__).parents[1] / "README.md").read_text()
+    (code,) = re.findall(r"### Python\n\n```python\n(.*?)```", readme, flags=re.S)
+    exec(compile(code, "README.md", "exec"), {})
+    out = capsys.readouterr().out
+    assert "completed" in out and "rail deflection error" in out
