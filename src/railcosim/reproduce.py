@@ -13,7 +13,8 @@
 * fig12 — soil displacement under sleeper 20, soft / medium / stiff, Jacobi vs Gauss–Seidel vs
   two-step;
 * fig13 — the same point, single wheel vs half-car, Gauss–Seidel vs two-step;
-* fig14 — the wheel motion of both vehicles, Gauss–Seidel vs two-step (the two-step model's
+* fig14 — the wheel motion of both vehicles, Gauss–Seidel vs two-step on the rigid and on the
+  equivalent foundation (``solver.two_step_foundation``; the rigid two-step model's
   wheel rides on the rigid foundation: its displacement lacks the soil's).
 
 Paper runs use the micro-step 1e-6 s of the paper's monolithic reference; ``--quick`` uses
@@ -406,9 +407,18 @@ def fig12(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
     return lines + [f"  {n}: {st}" for n, (_, st) in res.items() if "diverged" in st]
 
 
-def _vehicle_jobs(quick: bool, log: Log, out: Path, fine: bool) -> dict:
-    jobs = (_soil_jobs("wheel", ("GS", "two_step"), quick, fine)
-            + _soil_jobs("halfcar", ("GS", "two_step"), quick, fine))
+EQUIVALENT = "solver.two_step_foundation='equivalent'"
+
+
+def _vehicle_jobs(quick: bool, log: Log, out: Path, fine: bool, equivalent: bool = False) -> dict:
+    """GS and two-step runs of both vehicles; with ``equivalent`` also the two-step model on the
+    equivalent (spring–dashpot) foundation (``*_two_step_eq``)."""
+    jobs = []
+    for vehicle in ("wheel", "halfcar"):
+        jobs += _soil_jobs(vehicle, ("GS", "two_step"), quick, fine)
+        if equivalent:
+            jobs += [Job(j.name + "_eq", (*j.overrides, EQUIVALENT), j.case)
+                     for j in _soil_jobs(vehicle, ("two_step",), quick, fine)]
     jobs.sort(key=lambda j: SOILS.index(j.name.split("_")[1]))  # consecutive runs share a mesh
     return run_jobs(jobs, out, log, workers=1)
 
@@ -423,13 +433,16 @@ def fig13(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
 
 
 def fig14(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
-    res = _vehicle_jobs(quick, log, out, fine)
-    names = [[f"{v}_{s}_{m}" for v in ("wheel", "halfcar") for m in ("GS", "two_step")] for s in SOILS]
+    """Wheel motion: the two-step model on the rigid and on the equivalent foundation against
+    the Gauss–Seidel co-simulation (the reference of the differences)."""
+    res = _vehicle_jobs(quick, log, out, fine, equivalent=True)
+    methods = ("two_step", "two_step_eq", "GS")
     label = "wheel displacement (mm, + down)"
-    return _soil_figure(out, res, [r[:2] for r in names], "wheel_displacement", 1e3, label,
-                        "Wheel motion: single wheel", "fig14a.png") + \
-        _soil_figure(out, res, [r[2:] for r in names], "wheel_displacement", 1e3, label,
-                     "Wheel motion: half-car (front wheel)", "fig14b.png")
+    return [line for v, title, png in (
+        ("wheel", "Wheel motion: single wheel", "fig14a.png"),
+        ("halfcar", "Wheel motion: half-car (front wheel)", "fig14b.png"))
+        for line in _soil_figure(out, res, [[f"{v}_{s}_{m}" for m in methods] for s in SOILS],
+                                 "wheel_displacement", 1e3, label, title, png)]
 
 
 FIGURES = {"fig8": fig8, "fig9": fig9, "fig10": fig10, "fig11": fig11, "fig12": fig12,
