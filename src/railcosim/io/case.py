@@ -17,9 +17,10 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import Field, ValidationError, field_validator, model_validator
 
 from ..errors import CaseError
+from ..transport.security import check_address
 from ..model.parameters import (
     GRAVITY,
     ContactParams,
@@ -123,6 +124,13 @@ class SubsystemSolver(Params):
 
     dt_max: float | None = Field(None, gt=0, description="maximal micro-step [s]; none: solver.dt")
     adaptive: bool | None = Field(None, description="adaptive micro-step; none: solver.adaptive")
+    address: str | None = Field(None, description="served by `railcosim serve` at tcp://HOST:PORT "
+                                "or ipc://PATH; none: in this process")
+
+    @field_validator("address")
+    @classmethod
+    def _address(cls, v):
+        return None if v is None else check_address(v)
 
 
 class Cosim(Params):
@@ -139,6 +147,19 @@ class Cosim(Params):
         "macro step ('held') or with the partner's kinematics at the exchange time ('exchange')")
     upper: SubsystemSolver = Field(default_factory=SubsystemSolver)
     lower: SubsystemSolver = Field(default_factory=SubsystemSolver)
+    processes: bool = Field(False, description="both sides in local worker processes (ipc)")
+    timeout: float = Field(60.0, gt=0, description="a silent side is dead after this [s]")
+    server_key: str | None = Field(None, description="CURVE: the servers' public .key file")
+    client_key: str | None = Field(None, description="CURVE: this master's .key_secret file")
+
+    @model_validator(mode="after")
+    def _transport(self) -> "Cosim":
+        if self.processes and (self.upper.address or self.lower.address):
+            raise ValueError("cosim.processes: local worker processes and a side's address "
+                             "exclude each other")
+        if (self.server_key is None) != (self.client_key is None):
+            raise ValueError("cosim.server_key, cosim.client_key: CURVE needs both")
+        return self
 
 
 class Case(Params):

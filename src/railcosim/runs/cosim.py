@@ -14,7 +14,8 @@ from ..cosim.split import make_split
 from ..errors import CoSimulationDiverged
 from .monolithic import Progress, run_attrs
 from .recorder import SystemRecorder
-from .sides import SIDES, integration_order, structural_side
+from .connect import connect_sides
+from .sides import integration_order
 
 FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
 GROUP_DIM = {"contact": "contact", "railpad": "sleeper", "ballast": "sleeper"}
@@ -31,7 +32,7 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
     c = case.cosim
     system = build_system(case)
-    upper, lower = (structural_side(case, side, system) for side in SIDES)
+    upper, lower = connect_sides(case, out)
     master = Master(integration_order(case, upper, lower), c.scheme, c.feedthrough,
                     config_label(case))
     n_iter = master.initialize(0.0)

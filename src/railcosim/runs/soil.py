@@ -14,14 +14,15 @@ from ..cosim.master import Master, OneWay
 from ..model.build import build_system
 from .cosim import config_label, drive
 from .monolithic import Progress
-from .sides import integration_order, soil_subsystem, start_guess, track_subsystem
+from .connect import connect_sides
+from .sides import integration_order, start_guess
 
 
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
     c = case.cosim
     system = build_system(case, foundation="soil")
-    upper, lower = track_subsystem(case, system), soil_subsystem(case, out)
+    upper, lower = connect_sides(case, out)
     probes = [p[0] for p in case.soil_probes()]
     order = integration_order(case, upper, lower)
     guess = start_guess(case)  # [upper's inputs, lower's inputs]
@@ -34,7 +35,7 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None) -> P
 def run_two_step(case, out: str | Path, progress: Progress | None = None) -> Path:
     """Step 1: vehicle/track on the rigid foundation; step 2: the soil under its ballast forces."""
     system = build_system(case, foundation="soil")
-    upper, lower = track_subsystem(case, system), soil_subsystem(case, out)
+    upper, lower = connect_sides(case, out)
     probes = [p[0] for p in case.soil_probes()]
     master = OneWay([upper, lower], f"two-step, H = {case.cosim.macro_step:g} s")
     master.initialize(0.0, start_guess(case))

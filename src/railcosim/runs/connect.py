@@ -1,0 +1,141 @@
+"""Where the sides of a case live: in this process, behind a server, or in local workers.
+
+:func:`connect_sides` is the one place a run obtains its two subsystems: a side whose
+``[cosim.<side>] address`` is set is a :class:`~railcosim.transport.client.RemoteSubsystem`
+of the server there; with ``cosim.processes`` both sides run as worker processes
+(``python -m railcosim.runs.worker``) over ipc in a temporary folder, which exit when their
+master dies (parent watch and ``cosim.timeout``) and are reaped by :meth:`terminate`.
+"""
+from __future__ import annotations
+
+import json
+import os
+import selectors
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from ..cosim.subsystem import Subsystem
+from ..transport.client import PeerDead, RemoteSubsystem
+from ..transport.security import TOKEN_ENV, ClientAuth, ServerAuth
+from ..transport.server import serve
+from .sides import SIDES, build_side
+
+TRANSPORT_FIELDS = ("cosim.processes", "cosim.timeout", "cosim.server_key", "cosim.client_key",
+                    "cosim.upper.address", "cosim.lower.address")
+WORKER_HEARTBEAT = 1.0  # s between "busy" messages of a stepping worker
+
+
+def _flatten(d: dict, prefix: str = "") -> dict[str, str]:
+    out = {}
+    for k, v in d.items():
+        if isinstance(v, dict):
+            out.update(_flatten(v, f"{prefix}{k}."))
+        else:
+            out[f"{prefix}{k}"] = json.dumps(v, sort_keys=True)
+    return out
+
+
+def side_fields(case, side: str) -> dict[str, str]:
+    """The case fields a side is built from (``key -> JSON value``): everything but the title,
+    the output settings and where the sides live.  Master and server must agree on them."""
+    data = case.model_dump(mode="json")
+    data.pop("title", None)
+    data.pop("output", None)
+    fields = {k: v for k, v in _flatten(data).items() if k not in TRANSPORT_FIELDS}
+    fields["side"] = json.dumps(side)
+    return fields
+
+
+def client_auth(case) -> ClientAuth | None:
+    c, token = case.cosim, os.environ.get(TOKEN_ENV) or None
+    if c.client_key is None and token is None:
+        return None
+    return ClientAuth(Path(c.client_key) if c.client_key else None,
+                      Path(c.server_key) if c.server_key else None, token)
+
+
+def serve_side(case, side: str, bind: str, *, out=None, auth: ServerAuth | None = None,
+               allow_remote: bool = False, heartbeat: float | None = WORKER_HEARTBEAT,
+               parent: int | None = None, ready=None) -> str:
+    """Build ``side`` of ``case`` and serve it at ``bind`` for one run."""
+    sub = build_side(case, side, out)
+    try:
+        return serve(sub, bind, side=side, case_fields=side_fields(case, side), auth=auth,
+                     timeout=case.cosim.timeout, heartbeat=heartbeat,
+                     allow_remote=allow_remote, parent=parent, ready=ready)
+    except ValueError:
+        sub.terminate()
+        raise
+
+
+def connect_sides(case, out: str | Path | None = None) -> list[Subsystem]:
+    """``[upper, lower]`` of ``case``: in-process, remote or local workers (see module)."""
+    c = case.cosim
+    if c.processes:
+        return start_workers(case, out)
+    sides: list[Subsystem] = []
+    try:
+        for side in SIDES:
+            address = getattr(c, side).address
+            sides.append(build_side(case, side, out) if address is None else RemoteSubsystem(
+                address, side, side_fields(case, side), timeout=c.timeout,
+                auth=client_auth(case)))
+    except BaseException:
+        for s in sides:
+            s.terminate()
+        raise
+    return sides
+
+
+def start_workers(case, out: str | Path | None = None) -> list[Subsystem]:
+    """Both sides in worker processes (built concurrently), connected over ipc."""
+    folder = Path(tempfile.mkdtemp(prefix="railcosim-"))
+    case_file = folder / "case.json"
+    case_file.write_text(json.dumps(case.model_dump(mode="json")))
+    procs, sides = {}, []
+    try:
+        for side in SIDES:
+            cmd = [sys.executable, "-m", "railcosim.runs.worker", str(case_file), side,
+                   f"ipc://{folder / side}", str(os.getpid())]
+            if out is not None:
+                cmd.append(str(out))
+            procs[side] = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
+        for side in SIDES:
+            address = _ready(procs[side], side, case.cosim.timeout)
+            sides.append(RemoteSubsystem(address, side, side_fields(case, side),
+                                         timeout=case.cosim.timeout, process=procs.pop(side)))
+    except BaseException:
+        for s in sides:
+            s.terminate()
+        for p in procs.values():
+            p.kill()
+            p.wait()
+        shutil.rmtree(folder, ignore_errors=True)
+        raise
+    sides[-1].on_close(lambda: shutil.rmtree(folder, ignore_errors=True))
+    return sides
+
+
+def _ready(proc: subprocess.Popen, side: str, timeout: float) -> str:
+    """The address a starting worker prints (``ready ADDRESS``), within ``timeout`` s."""
+    sel = selectors.DefaultSelector()
+    sel.register(proc.stdout, selectors.EVENT_READ)
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if sel.select(deadline - time.monotonic()):
+            line = proc.stdout.readline().decode()
+            if line.startswith("ready "):
+                sel.close()
+                proc.stdout.close()
+                return line.split(None, 1)[1].strip()
+            if not line:
+                break
+    sel.close()
+    code = proc.poll()
+    raise PeerDead(side, "worker", 0.0, "the worker process exited (code "
+                   f"{code}) before serving" if code is not None
+                   else f"the worker did not start within {timeout:g} s")
