@@ -1,7 +1,9 @@
-"""Command line: ``railcosim run | check | plot | compare | reproduce``.
+"""Command line: ``railcosim run | check | plot | compare | reproduce | serve | keygen``.
 
 Exit codes: 0 success, 2 invalid case or arguments (one message per problem, no traceback),
-3 numerical divergence (the partial result stays on disk), 130 interrupted.
+3 numerical divergence (the partial result stays on disk), 4 a remote side or worker process
+failed or fell silent (message names side, address and simulated time; partial result kept,
+status ``failed``), 130 interrupted.
 """
 from __future__ import annotations
 
@@ -17,6 +19,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from .errors import CaseError, SubsystemDiverged
 from .io.case import Case, load_case, resolve_case
 from .runs import simulate
+from .transport.client import TransportError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Co-simulation of railway vehicle / track / soil dynamics.")
@@ -49,9 +52,11 @@ def run(
     out: Path = typer.Option(Path("railcosim_result.nc"), "-o", "--out", help="result file"),
     set_: list[str] = typer.Option([], "--set", help="override a case field: KEY=VALUE"),
     plot: bool = typer.Option(True, help="also write OUT.png"),
+    processes: bool = typer.Option(False, "--processes", help="both sides in local worker "
+                                   "processes (= --set cosim.processes=true)"),
 ):
     """Run a case and write the netCDF result (and a PNG plot)."""
-    c = _load(case, set_)
+    c = _load(case, set_ + (["cosim.processes=true"] if processes else []))
     if out.is_dir() or not out.parent.is_dir():
         err_console.print(f"[red]error[/red] --out: {escape(str(out))} must be a file in an "
                           "existing folder")
@@ -70,6 +75,9 @@ def run(
         except SubsystemDiverged as exc:
             err_console.print(f"[red]diverged[/red] {escape(str(exc))}; partial result in {out}")
             raise typer.Exit(3) from None
+        except TransportError as exc:
+            err_console.print(f"[red]failed[/red] {escape(str(exc))}; partial result in {out}")
+            raise typer.Exit(4) from None
         except KeyboardInterrupt:
             err_console.print(f"interrupted; partial result in {out}")
             raise typer.Exit(130) from None
@@ -157,6 +165,45 @@ def reproduce(figure: str = typer.Argument(..., help="fig8 | fig9 | fig10 | fig1
         raise typer.Exit(2)
     for line in reproduce_figure(figure, out, quick=quick, log=console.print, fine=fine):
         console.print(line, highlight=False)
+
+
+@app.command()
+def serve(case: str = typer.Argument(..., help="case file (the master's case)"),
+          side: str = typer.Option(..., "--side", help="upper | lower"),
+          bind: str = typer.Option("tcp://127.0.0.1:5555", "--bind",
+                                   help="tcp://IP:PORT or ipc://PATH"),
+          set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE"),
+          out: Optional[Path] = typer.Option(None, "-o", "--out", help="where the side's own "
+                                             "output (soil VTU snapshots) goes"),
+          allow_remote: bool = typer.Option(False, "--allow-remote",
+                                            help="allow a non-loopback --bind (needs auth)"),
+          server_key: Optional[Path] = typer.Option(None, help="CURVE: this server's .key_secret"),
+          client_keys: Optional[Path] = typer.Option(None, help="CURVE: folder of the accepted "
+                                                     "clients' .key files")):
+    """Serve one side of a case's split to a master (one run; token: RAILCOSIM_TOKEN)."""
+    from .runs.connect import serve_side, server_auth
+    c = _load(case, set_)
+    try:
+        why = serve_side(c, side, bind, out=out, auth=server_auth(server_key, client_keys),
+                         allow_remote=allow_remote, ready=lambda a: console.print(
+                             f"serving side {side} at {a}", highlight=False))
+    except ValueError as exc:
+        err_console.print(f"[red]error[/red] {escape(str(exc))}", highlight=False)
+        raise typer.Exit(2) from None
+    console.print(f"session ended: {why}", highlight=False)
+
+
+@app.command()
+def keygen(folder: Path = typer.Argument(..., help="folder for the key files"),
+           name: str = typer.Option("server", help="key name: NAME.key, NAME.key_secret")):
+    """Write a CURVE key pair (public NAME.key, secret NAME.key_secret) for serve / run."""
+    from .transport.security import keygen as make_keys
+    try:
+        public, secret = make_keys(folder, name)
+    except (ValueError, OSError) as exc:
+        err_console.print(f"[red]error[/red] {escape(str(exc))}", highlight=False)
+        raise typer.Exit(2) from None
+    console.print(f"wrote {public} (public) and {secret} (secret)", highlight=False)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -58,6 +58,17 @@ def client_auth(case) -> ClientAuth | None:
                       Path(c.server_key) if c.server_key else None, token)
 
 
+def server_auth(secret_key=None, client_keys=None) -> ServerAuth | None:
+    """A server's authentication: CURVE keys and/or the token of ``RAILCOSIM_TOKEN``."""
+    token = os.environ.get(TOKEN_ENV) or None
+    if secret_key is None and client_keys is None and token is None:
+        return None
+    if (secret_key is None) != (client_keys is None):
+        raise ValueError("--server-key, --client-keys: CURVE needs both")
+    return ServerAuth(Path(secret_key) if secret_key else None,
+                      Path(client_keys) if client_keys else None, token)
+
+
 def serve_side(case, side: str, bind: str, *, out=None, auth: ServerAuth | None = None,
                allow_remote: bool = False, heartbeat: float | None = WORKER_HEARTBEAT,
                parent: int | None = None, ready=None) -> str:
