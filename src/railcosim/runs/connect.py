@@ -27,6 +27,7 @@ from .sides import SIDES, build_side
 TRANSPORT_FIELDS = ("cosim.processes", "cosim.timeout", "cosim.server_key", "cosim.client_key",
                     "cosim.upper.address", "cosim.lower.address")
 WORKER_HEARTBEAT = 1.0  # s between "busy" messages of a stepping worker
+WORKER_START = 600.0  # s a worker may take to build its side (a fine soil mesh takes minutes)
 
 
 def _flatten(d: dict, prefix: str = "") -> dict[str, str]:
@@ -116,7 +117,7 @@ def start_workers(case, out: str | Path | None = None) -> list[Subsystem]:
                 cmd.append(str(out))
             procs[side] = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
         for side in SIDES:
-            address = _ready(procs[side], side, case.cosim.timeout)
+            address = _ready(procs[side], side, max(case.cosim.timeout, WORKER_START))
             sides.append(RemoteSubsystem(address, side, side_fields(case, side),
                                          timeout=case.cosim.timeout, process=procs.pop(side)))
     except BaseException:
@@ -147,6 +148,6 @@ def _ready(proc: subprocess.Popen, side: str, timeout: float) -> str:
                 break
     sel.close()
     code = proc.poll()
-    raise PeerDead(side, "worker", 0.0, "the worker process exited (code "
+    raise PeerDead(side, f"worker process {proc.pid}", None, "the worker exited (code "
                    f"{code}) before serving" if code is not None
                    else f"the worker did not start within {timeout:g} s")
