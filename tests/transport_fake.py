@@ -1,5 +1,6 @@
 """A small subsystem for the transport tests, and its server: ``python transport_fake.py BIND
-[--sleep S] [--heartbeat H] [--timeout T] [--parent PID] [--token TOK]``.
+[--sleep S] [--heartbeat H] [--timeout T] [--parent PID] [--token TOK] [--server-key F
+--client-keys DIR] [--allow-remote]``.
 
 State: x' = u (two channels), outputs y = x; records the series ``x`` over the string
 coordinate ``probe`` and the snapshot ``field`` over the numeric coordinate ``mode``.
@@ -97,9 +98,14 @@ if __name__ == "__main__":
     p.add_argument("--timeout", type=float, default=60.0)
     p.add_argument("--parent", type=int, default=None)
     p.add_argument("--token", default=None)
+    p.add_argument("--server-key", default=None)
+    p.add_argument("--client-keys", default=None)
+    p.add_argument("--allow-remote", action="store_true")
     a = p.parse_args()
-    why = serve(Fake(a.sleep), a.bind, side="lower", case_fields=FIELDS,
-                auth=ServerAuth(token=a.token) if a.token else None, timeout=a.timeout,
-                heartbeat=a.heartbeat or None, parent=a.parent,
+    auth = (ServerAuth(a.server_key and Path(a.server_key), a.client_keys and Path(a.client_keys),
+                       a.token) if a.token or a.server_key else None)
+    why = serve(Fake(a.sleep), a.bind, side="lower", case_fields=FIELDS, auth=auth,
+                timeout=a.timeout, heartbeat=a.heartbeat or None, parent=a.parent,
+                allow_remote=a.allow_remote,
                 ready=lambda addr: print("ready", addr, flush=True))
     print("ended", why, flush=True)
