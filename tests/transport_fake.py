@@ -55,7 +55,8 @@ class Fake(Subsystem):
     def do_step(self, t, H):
         if abs(t - self.t) > 1e-12:
             raise RuntimeError(f"step from {t}, state at {self.t}")
-        time.sleep(self.sleep)
+        if self.sleep:
+            time.sleep(self.sleep)
         self.x = self.x + H * self.u + 0.5 * H * H * self.r
         self.u = self.u + H * self.r
         self.t = t + H

@@ -3,8 +3,9 @@
 ``start_step`` sends the ``do_step`` request and returns; ``wait_step`` receives its reply, so a
 master stepping two remote sides concurrently (Jacobi) waits for the slower one only.  The step
 reply carries the outputs at ``t + H`` (cached until the inputs or the state change), and
-``set_inputs`` is pipelined (its acknowledgement is read with the next reply), so a macro-step
-exchange costs one round trip per side.
+``set_inputs`` travels with the next ``do_step`` (or, before any other call, as a pipelined
+message whose acknowledgement is read with the next reply), so a macro-step exchange costs one
+round trip per side.
 
 A peer that does not answer within ``timeout`` seconds (a server reporting ``busy`` during a
 long step extends it), or whose connection drops, raises :class:`PeerDead` naming the side,
@@ -83,7 +84,7 @@ class RemoteSubsystem(Subsystem):
                  timeout: float = 60.0, auth: ClientAuth | None = None, process=None):
         self.address, self.side, self.timeout = check_address(address), side, float(timeout)
         self.t: float | None = None
-        self._acks, self._pending = [], None
+        self._acks, self._pending, self._deferred = [], None, None
         self._outputs: dict[str, np.ndarray] | None = None
         self._link = {"seq": 0, "connected": False, "terminated": False}
         self._closed = False
@@ -131,10 +132,11 @@ class RemoteSubsystem(Subsystem):
             raise RuntimeError(f"{self.side}: {call} between start_step and wait_step")
         seq = self._link["seq"]
         self._link["seq"] += 1
-        self.sock.send_multipart(encode(call, seq, arrays, **fields), copy=False)
+        self.sock.send_multipart(encode(call, seq, arrays, **fields))
         return seq
 
     def _call(self, call: str, arrays=None, **fields):
+        self._flush_inputs()
         return self._receive(self._send(call, arrays, **fields))
 
     def _receive(self, seq: int):
@@ -220,12 +222,18 @@ class RemoteSubsystem(Subsystem):
         arrays = self._inputs("values/", values)
         if rates is not None:
             arrays.update(self._inputs("rates/", rates))
-        self._outputs = None
-        self._acks.append(self._send("set_inputs", arrays))
+        self._outputs, self._deferred = None, arrays
+
+    def _flush_inputs(self) -> None:
+        """Send inputs held back for the next ``do_step`` before any other call."""
+        if self._deferred is not None:
+            arrays, self._deferred = self._deferred, None
+            self._acks.append(self._send("set_inputs", arrays))
 
     def start_step(self, t: float, H: float) -> None:
-        self._outputs = None
-        self._pending = (self._send("do_step", t=float(t), H=float(H)), float(t) + float(H))
+        arrays, self._deferred, self._outputs = self._deferred, None, None
+        self._pending = (self._send("do_step", arrays, t=float(t), H=float(H)),
+                         float(t) + float(H))
 
     def wait_step(self) -> StepReport:
         seq, t_next = self._pending

@@ -125,7 +125,7 @@ class Server:
         self.ctx.term()
 
     def _send(self, peer: bytes, frames: list[bytes]) -> None:
-        self.sock.send_multipart([peer, *frames], copy=False)
+        self.sock.send_multipart([peer, *frames])
 
     def _handle(self, frames: list[bytes]) -> bool:
         """Answer one message; True when the session terminated."""
@@ -208,15 +208,14 @@ class Server:
             self.ready = True
             self._send(peer, encode("ok", seq))
         elif call == "set_inputs":
-            values = check_arrays(msg.arrays, s.inputs, "values", "values/")
-            rates = (check_arrays(msg.arrays, s.inputs, "rates", "rates/")
-                     if any(k.startswith("rates/") for k in msg.arrays) else None)
-            s.set_inputs(values, rates)
+            self._set_inputs(msg.arrays)
             self._send(peer, encode("ok", seq))
-        elif call == "do_step":
+        elif call == "do_step":  # with inputs: set_inputs, then do_step
             t, H = finite_number(h, "t"), finite_number(h, "H")
             if not H > 0:
                 raise ProtocolError("value", f"H = {H} must be > 0")
+            if msg.arrays:
+                self._set_inputs(msg.arrays)
             report = self._step(peer, seq, t, H)
             outputs = {f"outputs/{k}": v for k, v in s.get_outputs().items()}
             self._send(peer, encode("step", seq, outputs, report=encode_report(report)))
@@ -234,6 +233,13 @@ class Server:
                 call, getattr(s, call))()
             self._send(peer, encode("arrays", seq, {k: np.asarray(v, float)
                                                     for k, v in values.items()}))
+
+    def _set_inputs(self, arrays: dict) -> None:
+        s = self.sub
+        values = check_arrays(arrays, s.inputs, "values", "values/")
+        rates = (check_arrays(arrays, s.inputs, "rates", "rates/")
+                 if any(k.startswith("rates/") for k in arrays) else None)
+        s.set_inputs(values, rates)
 
     def _step(self, peer: bytes, seq: int, t: float, H: float):
         """``do_step`` (in a thread, sending ``busy`` every ``heartbeat`` s, if heartbeats)."""
