@@ -89,8 +89,8 @@ def decode(frames: list[bytes], calls: tuple[str, ...], max_elements: int | None
     call, seq, desc = h.get("call"), h.get("seq"), h.get("arrays", [])
     if call not in calls:
         raise ProtocolError("call", f"call {call!r} not allowed here; one of {list(calls)}")
-    if not isinstance(seq, int) or isinstance(seq, bool) or seq < 0:
-        raise ProtocolError("malformed", f"seq {seq!r} is no non-negative integer")
+    if not isinstance(seq, int) or isinstance(seq, bool) or seq < -1:  # -1: error of no request
+        raise ProtocolError("malformed", f"seq {seq!r} is no integer >= -1")
     if not isinstance(desc, list):
         raise ProtocolError("malformed", "arrays is no list")
     if len(desc) != len(frames) - 1:
