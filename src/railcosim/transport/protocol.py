@@ -13,7 +13,7 @@ descriptors, frame lengths, bounds, finite values where required) and raises
 from __future__ import annotations
 
 import math
-from dataclasses import asdict, dataclass
+from dataclasses import dataclass
 
 import msgpack
 import numpy as np
@@ -99,7 +99,7 @@ def decode(frames: list[bytes], calls: tuple[str, ...], max_elements: int | None
     arrays = {}
     for d, frame in zip(desc, frames[1:]):
         name, arr = _array(d, frame, max_elements)
-        if finite and not math.isfinite(float(arr.sum())) and not np.all(np.isfinite(arr)):
+        if finite and not np.isfinite(arr).all():
             raise ProtocolError("nonfinite", f"array {name!r} has non-finite values")
         arrays[name] = arr
     return Message(call, seq, h, arrays)
@@ -119,7 +119,7 @@ def _array(d, frame: bytes, max_elements: int | None) -> tuple[str, np.ndarray]:
                             f"{max_elements}")
     if len(frame) != 8 * n:
         raise ProtocolError("shape", f"array {name!r}: {len(frame)} bytes for shape {shape}")
-    return name, np.frombuffer(frame, dtype=WIRE).reshape(shape).astype(float)
+    return name, np.frombuffer(frame, dtype=WIRE).astype(float).reshape(shape)  # own copy
 
 
 def finite_number(h: dict, key: str) -> float:
@@ -145,12 +145,15 @@ def check_arrays(arrays: dict[str, np.ndarray], declared: dict[str, int], what: 
 
 
 # -- structured values -------------------------------------------------------------------------
+REPORT_FIELDS = tuple(StepReport.__dataclass_fields__)
+
+
 def encode_report(r: StepReport) -> dict:
-    return asdict(r)
+    return {k: getattr(r, k) for k in REPORT_FIELDS}
 
 
 def decode_report(d) -> StepReport:
-    if not isinstance(d, dict) or set(d) != set(StepReport.__dataclass_fields__):
+    if not isinstance(d, dict) or set(d) != set(REPORT_FIELDS):
         raise ProtocolError("malformed", f"step report {str(d)[:80]}")
     if not all(isinstance(v, int) and not isinstance(v, bool) for v in d.values()):
         raise ProtocolError("malformed", "step report fields must be integers")

@@ -10,13 +10,14 @@ Malformed messages (garbage, truncated, oversized, wrong version, shape or order
 values) get an ``error`` reply and change nothing: the server keeps serving the session and
 the next valid client.  Errors of the subsystem are returned as ``diverged`` /
 ``value`` errors; any other exception is a ``failed`` error after which only ``terminate`` is
-accepted.  While a step runs, the server sends ``busy`` every ``heartbeat`` seconds.
+accepted.  While a (long) step runs, the server sends ``busy`` every ``heartbeat`` seconds.
 """
 from __future__ import annotations
 
 import hashlib
 import hmac
 import json
+import math
 import os
 import threading
 import time
@@ -94,6 +95,7 @@ class Server:
         self.peer: bytes | None = None
         self.seq = 0
         self.ready = self.broken = False
+        self._last_step = math.inf  # s, duration of the last step (first one: in a thread)
 
     # -- loop ------------------------------------------------------------------------------
     def serve_forever(self) -> str:
@@ -242,9 +244,14 @@ class Server:
         s.set_inputs(values, rates)
 
     def _step(self, peer: bytes, seq: int, t: float, H: float):
-        """``do_step`` (in a thread, sending ``busy`` every ``heartbeat`` s, if heartbeats)."""
-        if not self.heartbeat:
-            return self.sub.do_step(t, H)
+        """``do_step``; while it runs, ``busy`` every ``heartbeat`` s.  Steps run in a thread
+        (the serving thread sends the heartbeats) unless the last one took less than half a
+        heartbeat: then inline (a thread per short step would double its round trip)."""
+        if not self.heartbeat or self._last_step < self.heartbeat / 2:
+            t0 = time.monotonic()
+            report = self.sub.do_step(t, H)
+            self._last_step = time.monotonic() - t0
+            return report
         box: dict = {}
 
         def run() -> None:
@@ -253,6 +260,7 @@ class Server:
             except BaseException as exc:  # re-raised in the serving thread
                 box["error"] = exc
 
+        t0 = time.monotonic()
         worker = threading.Thread(target=run, daemon=True)
         worker.start()
         while True:
@@ -260,6 +268,7 @@ class Server:
             if not worker.is_alive():
                 break
             self._send(peer, encode("busy", seq))
+        self._last_step = time.monotonic() - t0
         if "error" in box:
             raise box["error"]
         return box["report"]

@@ -1,0 +1,215 @@
+"""Benchmark of the transport (railcosim.transport): latency, overhead, Jacobi concurrency.
+
+1. Round trip of one W/R macro-step exchange (inputs with ``do_step``, the step report and the
+   outputs back: one float each way) against a trivial side served in another process, over
+   ipc and tcp loopback, with and without the server's ``busy`` heartbeat thread; next to the
+   round trip of a bare pyzmq DEALER/ROUTER message (the machine's floor).
+2. Overhead of worker processes (``cosim.processes``) against in-process: W/R X–T,
+   Gauss–Seidel (and Jacobi), H = 1e-4 s, micro-step 1e-6 s; time of ``Master.step`` only.
+3. ``--soil``: Jacobi over two worker processes on the sleeper/soil split (half-car, coarse
+   medium soil), stepping both sides concurrently (``start_step`` on both, then ``wait_step``),
+   against each side stepping alone.
+
+Run:  python benchmarks/bench_transport.py [--quick] [--soil]
+"""
+from __future__ import annotations
+
+import os
+import statistics
+import subprocess
+import sys
+import time
+
+import numpy as np
+
+N_EXCHANGE = 5000
+WR = "paper/wheel_rigid_cosim_WR_XT_GS"
+
+
+def _echo_server(address: str, heartbeat: float | None) -> None:
+    """Serve a side doing nothing (in the child process)."""
+    from railcosim.cosim.subsystem import StepReport, Subsystem
+    from railcosim.transport.server import serve
+
+    class Echo(Subsystem):
+        name, inputs, outputs = "echo", {"contact.b.x": 1}, {"contact.force": 1}
+        feedthrough, u = ("contact.force",), np.zeros(1)
+
+        def initialize(self, t0, inputs):
+            self.u = np.asarray(inputs["contact.b.x"], float)
+
+        def set_inputs(self, values, rates=None):
+            self.u = np.asarray(values["contact.b.x"], float)
+
+        def do_step(self, t, H):
+            return StepReport(micro_steps=1)
+
+        def get_outputs(self):
+            return {"contact.force": self.u * 2.0}
+
+        def save_state(self):
+            return self.u.copy()
+
+        def restore_state(self, state):
+            self.u = state.copy()
+
+    serve(Echo(), address, side="lower", case_fields={}, heartbeat=heartbeat,
+          ready=lambda a: print("ready", a, flush=True))
+
+
+def _raw_server(address: str) -> None:
+    import zmq
+    sock = zmq.Context().socket(zmq.ROUTER)
+    sock.bind(address)
+    print("ready", address, flush=True)
+    while True:
+        frames = sock.recv_multipart()
+        if frames[1] == b"quit":
+            return
+        sock.send_multipart(frames)
+
+
+def _child(kind: str, address: str, heartbeat: str = "none") -> subprocess.Popen:
+    p = subprocess.Popen([sys.executable, __file__, "--child", kind, address, heartbeat],
+                         stdout=subprocess.PIPE, text=True)
+    assert p.stdout.readline().startswith("ready")
+    return p
+
+
+def _percentiles(samples: list[float]) -> str:
+    s = sorted(samples)
+    return (f"median {statistics.median(s) * 1e6:6.1f} µs, p10 {s[len(s) // 10] * 1e6:6.1f}, "
+            f"p90 {s[9 * len(s) // 10] * 1e6:6.1f}")
+
+
+def latency(n: int) -> None:
+    import zmq
+
+    from railcosim.transport.client import RemoteSubsystem
+    for address in ("ipc:///tmp/railcosim-bench", "tcp://127.0.0.1:5591"):
+        p = _child("raw", address)
+        ctx = zmq.Context()
+        sock = ctx.socket(zmq.DEALER)
+        sock.connect(address)
+        samples = []
+        for i in range(n + 200):
+            t0 = time.perf_counter()
+            sock.send_multipart([b"x" * 40, b"y" * 8])
+            sock.recv_multipart()
+            if i >= 200:
+                samples.append(time.perf_counter() - t0)
+        sock.send_multipart([b"quit", b""])
+        sock.close()
+        ctx.term()
+        p.wait()
+        print(f"{address:28s} bare pyzmq round trip        {_percentiles(samples)}")
+        for hb in ("none", "1.0"):
+            p = _child("echo", address, hb)
+            r = RemoteSubsystem(address, "lower", {}, timeout=10)
+            r.initialize(0.0, {"contact.b.x": np.zeros(1)})
+            u, t, H, samples = {"contact.b.x": np.ones(1)}, 0.0, 1e-4, []
+            for i in range(n + 200):
+                t0 = time.perf_counter()
+                r.set_inputs(u)
+                r.do_step(t, H)
+                r.get_outputs()
+                if i >= 200:
+                    samples.append(time.perf_counter() - t0)
+                t += H
+            r.terminate()
+            p.wait()
+            print(f"{address:28s} W/R exchange, heartbeat {hb:4s} {_percentiles(samples)}")
+
+
+def overhead(n_steps: int) -> None:
+    from railcosim.cosim.master import Master
+    from railcosim.io.case import load_case
+    from railcosim.runs.connect import connect_sides
+    from railcosim.runs.sides import integration_order
+    for scheme in ("gauss_seidel", "jacobi"):
+        times = {}
+        for procs in (False, True):
+            case = load_case(WR, [f"cosim.scheme='{scheme}'".replace("'", '"'),
+                                  f"cosim.processes={'true' if procs else 'false'}"])
+            upper, lower = connect_sides(case)
+            m = Master(integration_order(case, upper, lower), scheme, case.cosim.feedthrough)
+            m.initialize(0.0)
+            H = case.cosim.macro_step
+            for _ in range(20):  # warm-up
+                m.step(H)
+            best = []
+            for _ in range(3):
+                t0 = time.perf_counter()
+                for _ in range(n_steps):
+                    m.step(H)
+                best.append((time.perf_counter() - t0) / n_steps)
+            times[procs] = min(best)
+            for s in (upper, lower):
+                s.terminate()
+        print(f"W/R X-T {scheme:12s} H = 1e-4 s: in-process {times[False] * 1e6:7.1f} µs/macro "
+              f"step, worker processes {times[True] * 1e6:7.1f} µs: ratio "
+              f"{times[True] / times[False]:.3f} (best of 3 x {n_steps} steps)")
+
+
+def jacobi_soil(n_steps: int) -> None:
+    from railcosim.cosim.master import Master
+    from railcosim.io.case import load_case
+    from railcosim.runs.connect import connect_sides
+    from railcosim.runs.sides import start_guess
+    over = ["foundation.target_frequency=15", "cosim.scheme='jacobi'".replace("'", '"')]
+    case = load_case("paper/halfcar_medium_J", over)
+    H = case.cosim.macro_step
+    alone = {}
+    for procs in (False, True):
+        case = load_case("paper/halfcar_medium_J", over + [f"cosim.processes={str(procs).lower()}"])
+        upper, lower = connect_sides(case)
+        m = Master([upper, lower], "jacobi", case.cosim.feedthrough)
+        m.initialize(0.0, start_guess(case))
+        t = 0.0
+        if not procs:  # each side alone (its inputs held)
+            for s in (upper, lower):
+                t0 = time.perf_counter()
+                for k in range(n_steps):
+                    s.do_step(t + k * H, H)
+                alone[s.name] = (time.perf_counter() - t0) / n_steps
+            print(f"soil split, {lower.sub.model.n_dofs} soil DOFs, H = {H:g} s: alone "
+                  + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in alone.items()))
+        else:
+            t0 = time.perf_counter()
+            for k in range(n_steps):
+                for s in m.subs:
+                    s.start_step(t + k * H, H)
+                for s in m.subs:
+                    s.wait_step()
+                for i in (0, 1):  # exchange
+                    m._pass(i, t + (k + 1) * H)
+                for i in (0, 1):
+                    m.subs[i].set_inputs(m._inputs[i])
+            wall = (time.perf_counter() - t0) / n_steps
+            print(f"Jacobi over two processes: {wall * 1e3:.2f} ms per macro step = "
+                  f"{wall / max(alone.values()):.2f} x the slower side alone, "
+                  f"{wall / sum(alone.values()):.2f} x both in sequence")
+        for s in (upper, lower):
+            s.terminate()
+
+
+def main() -> None:
+    if sys.argv[1:2] == ["--child"]:
+        kind, address, hb = sys.argv[2:5]
+        if kind == "raw":
+            _raw_server(address)
+        else:
+            _echo_server(address, None if hb == "none" else float(hb))
+        return
+    quick = "--quick" in sys.argv
+    print(f"{os.uname().nodename}, {os.cpu_count()} cores; load average "
+          f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+    latency(500 if quick else N_EXCHANGE)
+    overhead(100 if quick else 500)
+    if "--soil" in sys.argv:
+        jacobi_soil(5 if quick else 20)
+    print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
+
+
+if __name__ == "__main__":
+    main()
