@@ -190,6 +190,9 @@ def serve(case: str = typer.Argument(..., help="case file (the master's case)"),
     except ValueError as exc:
         err_console.print(f"[red]error[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(2) from None
+    except KeyboardInterrupt:
+        err_console.print("interrupted")
+        raise typer.Exit(130) from None
     console.print(f"session ended: {why}", highlight=False)
 
 

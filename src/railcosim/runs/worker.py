@@ -18,7 +18,9 @@ PR_SET_PDEATHSIG = 1
 
 def _exit_with_parent(parent: int) -> None:
     """SIGTERM when ``parent`` dies (set before the heavy imports: it kills a worker still
-    building its side; once serving, :func:`_ready` makes it a clean exit)."""
+    building its side; once serving, :func:`_ready` makes it a clean exit).  Ctrl-C in the
+    terminal reaches the whole process group: the master handles it, the worker ignores it."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
     if sys.platform.startswith("linux"):
         ctypes.CDLL(None, use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
     if os.getppid() != parent:  # died before the watch was set
