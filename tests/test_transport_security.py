@@ -11,7 +11,7 @@ import pytest
 from transport_fake import FIELDS
 from transport_util import HERE, env, fake_server, start, stop
 
-from railcosim.transport.client import RemoteError, RemoteSubsystem
+from railcosim.transport.client import RemoteError, RemoteSubsystem, TransportError
 from railcosim.transport.security import ClientAuth, is_loopback, keygen
 
 
@@ -128,6 +128,11 @@ def test_server_in_its_own_namespace_with_curve(tmp_path, namespaces):
 
 
 def test_bad_key_files_are_one_clear_error(tmp_path):
-    with pytest.raises(ValueError, match="no CURVE key file"):
+    r = subprocess.run([sys.executable, "-m", "railcosim.cli", "check",
+                        "paper/wheel_rigid_cosim_WR_XT_GS", "--set", "cosim.server_key=s.key",
+                        "--set", "cosim.client_key=c.key_secret"], capture_output=True,
+                       text=True, env=env(), cwd=tmp_path)
+    assert r.returncode == 2 and "cosim.server_key: no file s.key" in r.stderr
+    with pytest.raises(TransportError, match="no CURVE key file"):
         RemoteSubsystem("ipc:///nonexistent", "lower", FIELDS, timeout=1,
                         auth=ClientAuth(tmp_path / "missing.key_secret", tmp_path / "s.key"))

@@ -159,6 +159,9 @@ class Cosim(Params):
                              "exclude each other")
         if (self.server_key is None) != (self.client_key is None):
             raise ValueError("cosim.server_key, cosim.client_key: CURVE needs both")
+        for name in ("server_key", "client_key"):
+            if getattr(self, name) is not None and not Path(getattr(self, name)).is_file():
+                raise ValueError(f"cosim.{name}: no file {getattr(self, name)}")
         return self
 
 

@@ -93,9 +93,9 @@ class RemoteSubsystem(Subsystem):
         self.sock.linger = 0
         try:
             secure_client(self.sock, auth)
-        except ValueError:
+        except ValueError as exc:
             self.ctx.destroy(linger=0)
-            raise
+            raise TransportError(side, address, None, str(exc)) from None
         self.monitor = self.sock.get_monitor_socket(MONITOR)
         self._cleanups: list = []
         self._finalizer = weakref.finalize(self, _close, self.ctx, self.sock, self.monitor,
