@@ -105,6 +105,21 @@ def array(header, data, name):
     raise ValueError(f"array {name!r} missing or malformed")
 
 
+def recording(vehicle):
+    """What the vehicle records (railcosim's names: its recorder writes them)."""
+    var = lambda name, dim, units, long_name: {"name": name, "dims": [dim], "units": units,  # noqa: E731
+                                               "long_name": long_name, "attrs": {}}
+    dofs = ["wheel", "body"] if vehicle.m_b else ["wheel"]
+    return {"coordinates": [
+                {"name": "contact", "values": [0], "units": "1", "long_name": "contact index"},
+                {"name": "vehicle_dof", "values": dofs, "units": "1", "long_name": "vehicle DOF"}],
+            "series": [var("contact_force", "contact", "N", "wheel/rail contact force"),
+                       var("contact_compression", "contact", "m", "Hertz compression"),
+                       var("wheel_displacement", "contact", "m", "wheel displacement"),
+                       var("vehicle_displacement", "vehicle_dof", "m", "vehicle DOFs")],
+            "snapshots": [], "attrs": {}}
+
+
 def handle(vehicle, h, data):
     """Reply (call, arrays, fields) to one request."""
     call, s = h["call"], vehicle.state
@@ -117,7 +132,7 @@ def handle(vehicle, h, data):
         return "hello", [], {"name": "two-mass vehicle", "side": "upper", "inputs": {IN: 1},
                              "outputs": {OUT: 1}, "feedthrough": [OUT], "state_size": 10,
                              "max_elements": 10, "heartbeat": None,
-                             "recording": {"coordinates": [], "series": [], "snapshots": []}}
+                             "recording": recording(vehicle)}
     if call == "initialize":
         vehicle.initialize(h["t0"], array(h, data, "inputs/" + IN)[0])
     elif call == "set_inputs" or (call == "do_step" and data):
@@ -135,13 +150,18 @@ def handle(vehicle, h, data):
         return "arrays", [("state", list(s))], {}
     if call == "restore_state":
         vehicle.state = array(h, data, "state")
-    if call == "probes":  # what railcosim's recorder reads today: wheel, last contact state
+    if call == "record":  # the contact of the last micro-step, as railcosim's structures do
+        dofs = [s[1], s[2]] if vehicle.m_b else [s[1]]
+        return "arrays", [("contact_force", [vehicle.last[0]]),
+                          ("contact_compression", [vehicle.last[1]]),
+                          ("wheel_displacement", [s[1]]), ("vehicle_displacement", dofs)], {}
+    if call == "probes":  # read by railcosim's recorder before the recording refactor
         return "arrays", [("vehicle", [s[1]]), ("contact_force", [vehicle.last[0]]),
                           ("contact_compression", [vehicle.last[1]])], {}
-    if call in ("record", "snapshot"):
+    if call == "snapshot":
         return "arrays", [], {}
     if call == "recording":
-        return "recording", [], {"recording": {"coordinates": [], "series": [], "snapshots": []}}
+        return "recording", [], {"recording": recording(vehicle)}
     if call not in ("initialize", "set_inputs", "restore_state", "terminate"):
         return "error", [], {"code": "call", "message": f"{call} not supported"}
     return "ok", [], {}

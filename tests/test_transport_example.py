@@ -43,3 +43,23 @@ def test_example_vehicle_with_railcosim_track(tmp_path, wheel, body):
         assert np.max(np.abs(sleepers - sleepers_ref)) <= 1e-6 * np.max(np.abs(sleepers_ref))
     else:  # a sprung body: another vehicle; the wheel/rail force differs but stays bounded
         assert 1e-4 * weight < np.max(np.abs(f - f_ref)) < 0.2 * weight
+
+
+def test_example_declares_and_records_through_the_interface(tmp_path):
+    from railcosim.runs.connect import side_fields
+    from railcosim.transport.client import RemoteSubsystem
+    address = f"ipc://{tmp_path}/vehicle"
+    server, _ = start([sys.executable, EXAMPLE, address])
+    try:
+        r = RemoteSubsystem(address, "upper", side_fields(load_case(CASE, SHORT), "upper"))
+        rec = r.recording()
+        assert [v.name for v in rec.series] == ["contact_force", "contact_compression",
+                                                "wheel_displacement", "vehicle_displacement"]
+        r.initialize(0.0, {"contact.b.x": np.zeros(1)})
+        values = r.record()
+        assert values["contact_force"][0] == pytest.approx(1e4 * 9.81, rel=1e-12)
+        assert values["vehicle_displacement"].shape == (2,)  # shapes checked against the coords
+        r.terminate()
+        assert server.wait(10) == 0
+    finally:
+        stop(server)

@@ -62,8 +62,9 @@ SOIL = ["track.n_sleepers=21", "foundation.radius=8", "foundation.target_frequen
 
 
 def _soil_steps(extra: list[str], n: int = 4) -> list[dict]:
-    """Coupling values and probes over ``n`` macro steps of the sleeper/soil split (at the
-    master's level: the soil run driver still reads the soil's size from the soil object)."""
+    """Coupling values and both sides' full states over ``n`` macro steps of the sleeper/soil
+    split (at the master's level: the soil run driver still reads the soil's size from the
+    soil object)."""
     from railcosim.cosim.master import Master
     from railcosim.runs.connect import connect_sides
     from railcosim.runs.sides import start_guess
@@ -75,7 +76,8 @@ def _soil_steps(extra: list[str], n: int = 4) -> list[dict]:
         rows = []
         for _ in range(n):
             m.step(case.cosim.macro_step)
-            rows.append({**m.coupling_values(), **lower.probes(), **upper.probes()})
+            rows.append({**m.coupling_values(), "upper": upper.save_state(),
+                         "lower": lower.save_state()})
         return rows
     finally:
         upper.terminate()

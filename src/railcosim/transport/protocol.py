@@ -164,14 +164,20 @@ def _coordinate_values(values: np.ndarray) -> list:
     return [str(v) for v in values] if values.dtype.kind in "USO" else [float(v) for v in values]
 
 
+def _attrs(attrs: dict) -> dict:
+    """Attributes as plain numbers and strings."""
+    return {str(k): v.item() if isinstance(v, np.generic) else v for k, v in attrs.items()}
+
+
 def encode_recording(rec: Recording) -> dict:
     """The declaration as plain maps (coordinate values numbers or strings)."""
     var = lambda v: {"name": v.name, "dims": list(v.dims), "units": v.units,  # noqa: E731
-                     "long_name": v.long_name, "attrs": v.attrs}
+                     "long_name": v.long_name, "attrs": _attrs(v.attrs)}
     return {"coordinates": [{"name": c.name, "values": _coordinate_values(np.asarray(c.values)),
                              "units": c.units, "long_name": c.long_name}
                             for c in rec.coordinates],
-            "series": [var(v) for v in rec.series], "snapshots": [var(v) for v in rec.snapshots]}
+            "series": [var(v) for v in rec.series], "snapshots": [var(v) for v in rec.snapshots],
+            "attrs": _attrs(getattr(rec, "attrs", {}))}  # Recording.attrs: the recording refactor
 
 
 def decode_recording(d) -> Recording:
@@ -180,8 +186,10 @@ def decode_recording(d) -> Recording:
                                   str(c["long_name"])) for c in d["coordinates"])
         var = lambda v: Variable(str(v["name"]), tuple(str(x) for x in v["dims"]),  # noqa: E731
                                  str(v["units"]), str(v["long_name"]), dict(v["attrs"]))
+        extra = ({"attrs": dict(d.get("attrs", {}))}  # once Recording has attrs (refactor)
+                 if "attrs" in Recording.__dataclass_fields__ else {})
         return Recording(coords, tuple(var(v) for v in d["series"]),
-                         tuple(var(v) for v in d["snapshots"]))
+                         tuple(var(v) for v in d["snapshots"]), **extra)
     except (KeyError, TypeError, ValueError) as exc:
         raise ProtocolError("malformed", f"recording declaration: {exc}") from None
 
