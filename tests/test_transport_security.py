@@ -136,3 +136,30 @@ def test_bad_key_files_are_one_clear_error(tmp_path):
     with pytest.raises(TransportError, match="no CURVE key file"):
         RemoteSubsystem("ipc:///nonexistent", "lower", FIELDS, timeout=1,
                         auth=ClientAuth(tmp_path / "missing.key_secret", tmp_path / "s.key"))
+
+
+def test_railcosim_run_against_a_curve_server_in_a_namespace(tmp_path, namespaces):
+    """End to end: `railcosim serve --allow-remote` with CURVE keys in one namespace, `railcosim
+    run` with cosim.server_key / cosim.client_key in the other."""
+    srv, cli, ip = namespaces
+    keygen(tmp_path, "server")
+    keygen(tmp_path / "clients", "master")
+    case, short = "paper/wheel_rigid_cosim_WR_XT_GS", ["--set", "solver.t_end=1e-3",
+                                                       "--set", "output.snapshot_times=[]"]
+    address = f"tcp://{ip}:5556"
+    server, _ = start(["ip", "netns", "exec", srv, sys.executable, "-m", "railcosim.cli",
+                       "serve", case, "--side", "lower", "--bind", address, "--allow-remote",
+                       "--server-key", str(tmp_path / "server.key_secret"),
+                       "--client-keys", str(tmp_path / "clients"), *short])
+    try:
+        r = subprocess.run(
+            ["ip", "netns", "exec", cli, sys.executable, "-m", "railcosim.cli", "run", case,
+             "--no-plot", "-o", str(tmp_path / "r.nc"), *short,
+             "--set", f"cosim.lower.address={address}",
+             "--set", f"cosim.server_key={tmp_path / 'server.key'}",
+             "--set", f"cosim.client_key={tmp_path / 'clients/master.key_secret'}"],
+            capture_output=True, text=True, env=env(), timeout=120)
+        assert r.returncode == 0, r.stderr
+        assert server.wait(10) == 0
+    finally:
+        stop(server)
