@@ -20,7 +20,7 @@ from pathlib import Path
 
 from ..cosim.subsystem import Subsystem
 from ..transport.client import PeerDead, RemoteSubsystem
-from ..transport.security import TOKEN_ENV, ClientAuth, ServerAuth
+from ..transport.security import TOKEN_ENV, ClientAuth, ServerAuth, check_bind
 from ..transport.server import serve
 from .sides import SIDES, build_side
 
@@ -73,7 +73,11 @@ def server_auth(secret_key=None, client_keys=None) -> ServerAuth | None:
 def serve_side(case, side: str, bind: str, *, out=None, auth: ServerAuth | None = None,
                allow_remote: bool = False, heartbeat: float | None = WORKER_HEARTBEAT,
                parent: int | None = None, ready=None) -> str:
-    """Build ``side`` of ``case`` and serve it at ``bind`` for one run."""
+    """Build ``side`` of ``case`` and serve it at ``bind`` for one run (the address and its
+    policy checked before the side is built)."""
+    check_bind(bind, allow_remote, auth)
+    if side not in SIDES:
+        raise ValueError(f"--side: unknown {side!r}; one of {SIDES}")
     sub = build_side(case, side, out)
     try:
         return serve(sub, bind, side=side, case_fields=side_fields(case, side), auth=auth,

@@ -49,6 +49,18 @@ def is_loopback(address: str) -> bool:
         return False
 
 
+def check_bind(bind: str, allow_remote: bool, auth: "ServerAuth | None") -> str:
+    """``bind`` if a server may bind it: loopback, or ``allow_remote`` with authentication."""
+    check_address(bind, bind=True)
+    if not is_loopback(bind):
+        if not allow_remote:
+            raise ValueError(f"--bind {bind}: not loopback; binding it needs --allow-remote")
+        if auth is None or not auth.required():
+            raise ValueError(f"--bind {bind}: a non-loopback server needs authentication "
+                             "(CURVE keys or a token)")
+    return bind
+
+
 @dataclass(frozen=True)
 class ServerAuth:
     """``secret_key``: the server's ``.key_secret`` file; ``client_keys``: folder of the accepted

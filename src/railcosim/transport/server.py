@@ -30,7 +30,7 @@ from ..errors import SubsystemDiverged
 from .protocol import (MAX_ARRAYS, MAX_HEADER, REQUESTS, ProtocolError, check_arrays, decode,
                        encode, encode_recording, encode_report, error_frames, finite_number,
                        recording_shapes)
-from .security import ServerAuth, check_address, is_loopback, secure_server
+from .security import ServerAuth, check_bind, secure_server
 
 READY_CALLS = set(REQUESTS) - {"hello", "initialize", "start_from"}
 
@@ -60,13 +60,7 @@ class Server:
                  auth: ServerAuth | None = None, timeout: float = 60.0,
                  heartbeat: float | None = 1.0, allow_remote: bool = False,
                  parent: int | None = None):
-        check_address(bind, bind=True)
-        if not is_loopback(bind):
-            if not allow_remote:
-                raise ValueError(f"--bind {bind}: not loopback; binding it needs --allow-remote")
-            if auth is None or not auth.required():
-                raise ValueError(f"--bind {bind}: a non-loopback server needs authentication "
-                                 "(CURVE keys or a token)")
+        check_bind(bind, allow_remote, auth)
         self.sub, self.side, self.fields = sub, side, dict(case_fields)
         self.hash = fields_hash(self.fields)
         self.auth, self.timeout, self.heartbeat, self.parent = auth, timeout, heartbeat, parent
