@@ -138,3 +138,41 @@ def test_remote_equals_local_and_forwards_everything(tmp_path):
         remote.terminate()  # harmless twice
     finally:
         stop(proc)
+
+
+def test_client_checks_what_the_server_sends(tmp_path):
+    """A server breaking its own declaration (bounds, shapes, sequence) is a clear error."""
+    import threading
+
+    import zmq
+    address = f"ipc://{tmp_path}/rogue"
+    ctx = zmq.Context()
+    sock = ctx.socket(zmq.ROUTER)
+    sock.bind(address)
+    replies = [
+        lambda s: encode("hello", s, name="rogue", side="lower", inputs={"u": 2},
+                         outputs={"y": 2}, feedthrough=[], state_size=3, max_elements=4,
+                         heartbeat=None, recording=encode_recording(Fake().recording())),
+        lambda s: encode("arrays", s, {"y": np.zeros(50)}),  # above max_elements
+        lambda s: encode("arrays", s, {"y": np.zeros(3)}),  # not the declared length
+        lambda s: encode("arrays", s, {"state": np.zeros(2)}),  # save_state of another size
+        lambda s: encode("arrays", s + 7, {"y": np.zeros(2)}),  # reply to another request
+    ]
+
+    def rogue():
+        for reply in replies:
+            peer, *frames = sock.recv_multipart()
+            sock.send_multipart([peer, *reply(decode(frames, REQUESTS, 100).seq)])
+
+    thread = threading.Thread(target=rogue, daemon=True)
+    thread.start()
+    try:
+        r = RemoteSubsystem(address, "lower", FIELDS, timeout=5)
+        for call, code in (("get_outputs", "size"), ("get_outputs", "shape"),
+                           ("save_state", "shape"), ("get_outputs", "sequence")):
+            with pytest.raises(RemoteError, match=code):
+                getattr(r, call)()
+        thread.join(5)
+    finally:
+        sock.close(linger=0)
+        ctx.term()
