@@ -103,6 +103,7 @@ def _run(*args, **kw):
                           text=True, env=env(), timeout=120, **kw)
 
 
+@pytest.mark.slow  # railcosim CLI processes
 def test_workers_exit_when_the_master_is_killed(tmp_path):
     master = subprocess.Popen(
         [sys.executable, "-m", "railcosim.cli", "run", CASE, "--processes", "--no-plot",
@@ -128,6 +129,7 @@ def test_workers_exit_when_the_master_is_killed(tmp_path):
             os.kill(p, signal.SIGKILL)
 
 
+@pytest.mark.slow  # railcosim CLI processes
 def test_server_killed_mid_run_fails_the_run_with_exit_4(tmp_path):
     address = f"ipc://{tmp_path}/lower"
     server, _ = start([sys.executable, "-m", "railcosim.cli", "serve", CASE, "--side", "lower",
@@ -164,6 +166,7 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+@pytest.mark.slow  # railcosim CLI processes
 def test_bad_addresses_one_clear_line(tmp_path):
     port = _free_port()
     r = _run("run", CASE, "--no-plot", "-o", str(tmp_path / "r.nc"),
@@ -178,6 +181,7 @@ def test_bad_addresses_one_clear_line(tmp_path):
     assert r.returncode == 2 and "authentication" in r.stderr
 
 
+@pytest.mark.slow  # railcosim CLI processes
 def test_port_in_use_and_server_of_another_case(tmp_path):
     port = _free_port()
     address = f"tcp://127.0.0.1:{port}"

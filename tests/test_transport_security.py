@@ -138,6 +138,7 @@ def test_bad_key_files_are_one_clear_error(tmp_path):
                         auth=ClientAuth(tmp_path / "missing.key_secret", tmp_path / "s.key"))
 
 
+@pytest.mark.slow  # two railcosim CLI processes
 def test_railcosim_run_against_a_curve_server_in_a_namespace(tmp_path, namespaces):
     """End to end: `railcosim serve --allow-remote` with CURVE keys in one namespace, `railcosim
     run` with cosim.server_key / cosim.client_key in the other."""
