@@ -130,7 +130,7 @@ def test_workers_exit_when_the_master_is_killed(tmp_path):
 
 
 @pytest.mark.slow  # railcosim CLI processes
-def test_server_killed_mid_run_fails_the_run_with_exit_4(tmp_path):
+def test_server_killed_mid_run_fails_the_run_with_exit_5(tmp_path):
     address = f"ipc://{tmp_path}/lower"
     server, _ = start([sys.executable, "-m", "railcosim.cli", "serve", CASE, "--side", "lower",
                        "--bind", address])
@@ -147,7 +147,7 @@ def test_server_killed_mid_run_fails_the_run_with_exit_4(tmp_path):
         time.sleep(1.5)
         server.kill()
         _, err = master.communicate(timeout=30)
-        assert master.returncode == 4, err
+        assert master.returncode == 5, err
         lines = err.strip().splitlines()
         assert len(lines) == 1 and "Traceback" not in err
         assert f"side 'lower' at {address} at t = " in lines[0] and "dropped" in lines[0]
@@ -171,7 +171,7 @@ def test_bad_addresses_one_clear_line(tmp_path):
     port = _free_port()
     r = _run("run", CASE, "--no-plot", "-o", str(tmp_path / "r.nc"),
              "--set", f'cosim.lower.address="tcp://127.0.0.1:{port}"')
-    assert r.returncode == 4 and "Traceback" not in r.stderr
+    assert r.returncode == 5 and "Traceback" not in r.stderr
     assert f"side 'lower' at tcp://127.0.0.1:{port}" in r.stderr and "refused" in r.stderr
     r = _run("check", CASE, "--set", 'cosim.upper.address="tcp://nowhere"')
     assert r.returncode == 2 and "cosim.upper.address" in r.stderr and "Traceback" not in r.stderr
@@ -192,7 +192,7 @@ def test_port_in_use_and_server_of_another_case(tmp_path):
         assert r.returncode == 2 and "in use" in r.stderr and "Traceback" not in r.stderr
         r = _run("run", CASE, "--no-plot", "-o", str(tmp_path / "r.nc"),
                  "--set", f'cosim.lower.address="{address}"')
-        assert r.returncode == 4 and "Traceback" not in r.stderr
+        assert r.returncode == 5 and "Traceback" not in r.stderr
         assert "another case" in r.stderr and "track.railpad_stiffness (server 150000000.0, " \
             "client 180000000.0)" in r.stderr
     finally:

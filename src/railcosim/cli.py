@@ -1,7 +1,7 @@
 """Command line: ``railcosim run | check | plot | compare | reproduce | serve | keygen``.
 
 Exit codes: 0 success, 2 invalid case or arguments (one message per problem, no traceback),
-3 numerical divergence (the partial result stays on disk), 4 a remote side or worker process
+3 numerical divergence (the partial result stays on disk), 5 a remote side or worker process
 failed or fell silent (message names side, address and simulated time; partial result kept,
 status ``failed``), 130 interrupted.
 """
@@ -20,6 +20,8 @@ from .errors import CaseError, SubsystemDiverged
 from .io.case import Case, load_case, resolve_case
 from .runs import simulate
 from .transport.client import TransportError
+
+EXIT_TRANSPORT = 5  # a remote side or worker process failed or fell silent
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Co-simulation of railway vehicle / track / soil dynamics.")
@@ -77,7 +79,7 @@ def run(
             raise typer.Exit(3) from None
         except TransportError as exc:
             err_console.print(f"[red]failed[/red] {escape(str(exc))}; partial result in {out}")
-            raise typer.Exit(4) from None
+            raise typer.Exit(EXIT_TRANSPORT) from None
         except KeyboardInterrupt:
             err_console.print(f"interrupted; partial result in {out}")
             raise typer.Exit(130) from None
