@@ -98,6 +98,11 @@ def _workers_of(pid: int) -> list[int]:
     return found
 
 
+def _started(folder) -> bool:
+    """A result file is being written (under its own or a temporary ``r*.nc`` name)."""
+    return any(folder.glob("r*.nc"))
+
+
 def _run(*args, **kw):
     return subprocess.run([sys.executable, "-m", "railcosim.cli", *args], capture_output=True,
                           text=True, env=env(), timeout=120, **kw)
@@ -114,7 +119,7 @@ def test_workers_exit_when_the_master_is_killed(tmp_path):
         while len(_workers_of(master.pid)) < 2 and time.monotonic() < deadline:
             time.sleep(0.1)
         assert len(_workers_of(master.pid)) == 2
-        while not (tmp_path / "r.nc").exists() and time.monotonic() < deadline:
+        while not _started(tmp_path) and time.monotonic() < deadline:
             time.sleep(0.1)  # the run is stepping
         time.sleep(1.0)
         assert len(_workers_of(master.pid)) == 2
@@ -142,7 +147,7 @@ def test_server_killed_mid_run_fails_the_run_with_exit_5(tmp_path):
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env())
     try:
         deadline = time.monotonic() + 60
-        while not out.exists() and time.monotonic() < deadline:
+        while not _started(tmp_path) and time.monotonic() < deadline:
             time.sleep(0.1)
         time.sleep(1.5)
         server.kill()
