@@ -1,8 +1,10 @@
-"""Command line: ``railcosim run | check | plot | compare | reproduce``.
+"""Command line: ``railcosim run | check | plot | compare | reproduce | serve | keygen``.
 
 Exit codes: 0 success, 2 invalid case, arguments or output path (one message per problem, no
 traceback, nothing computed), 3 numerical divergence, 4 an I/O error while writing (e.g. disk
-full), 130 interrupted (Ctrl-C, SIGTERM, SIGHUP).  A run that stops early keeps the rows
+full), 5 a remote side or worker process failed or fell silent (the message names the side,
+the address and the simulated time; status ``failed``), 130 interrupted (Ctrl-C, SIGTERM,
+SIGHUP).  A run that stops early keeps the rows
 computed, with its status (``diverged``, ``failed``, ``interrupted``) in the file.
 
 Output files are never overwritten without ``--overwrite``; a result must end in ``.nc``, a
@@ -29,6 +31,9 @@ from .errors import CaseError, SubsystemDiverged
 from .io.case import Case, load_case, resolve_case
 from .io.results import RESULT_SUFFIX, OutputError, check_folder, check_output
 from .runs import simulate
+from .transport.client import TransportError
+
+EXIT_TRANSPORT = 5  # a remote side or worker process failed or fell silent
 
 app = typer.Typer(add_completion=False, no_args_is_help=True,
                   help="Co-simulation of railway vehicle / track / soil dynamics.")
@@ -122,6 +127,8 @@ def run(
     set_: list[str] = typer.Option([], "--set", help="override a case field: KEY=VALUE"),
     plot: bool = typer.Option(True, help="also write OUT.png"),
     overwrite: bool = OVERWRITE,
+    processes: bool = typer.Option(False, "--processes", help="both sides in local worker "
+                                   "processes (= --set cosim.processes=true)"),
     resume: Optional[Path] = typer.Option(
         None, "--resume", help="continue the interrupted or failed co-simulation RESULT.nc "
         "from its last checkpoint (into RESULT.nc unless -o)"),
@@ -133,7 +140,7 @@ def run(
         c, state = _resumed(resume, case, set_)
         out, overwrite = (resume, True) if out is None else (out, overwrite)
     else:
-        c = _load(case, set_)
+        c = _load(case, set_ + (["cosim.processes=true"] if processes else []))
     out = out or Path("railcosim_result.nc")
     case_file = resolve_case(case) if case is not None else None
     _output(out, RESULT_SUFFIX, overwrite, protect=(case_file,))
@@ -156,6 +163,10 @@ def run(
         except SubsystemDiverged as exc:
             err_console.print(f"[red]diverged[/red] {escape(str(exc))}; {escape(_where(exc))}")
             raise typer.Exit(3) from None
+        except TransportError as exc:
+            err_console.print(f"[red]failed[/red] {escape(str(exc))}; {escape(_where(exc))}",
+                              highlight=False)
+            raise typer.Exit(EXIT_TRANSPORT) from None
         except KeyboardInterrupt as exc:
             what = f" ({exc})" if isinstance(exc, Terminated) else ""
             err_console.print(f"interrupted{what}; {escape(_where(exc))}", highlight=False)
@@ -301,6 +312,48 @@ def reproduce(figure: str = typer.Argument(..., help="fig8 | fig9 | fig10 | fig1
         raise typer.Exit(2)
     for line in reproduce_figure(figure, out, quick=quick, log=console.print, fine=fine):
         console.print(line, highlight=False)
+
+
+@app.command()
+def serve(case: str = typer.Argument(..., help="case file (the master's case)"),
+          side: str = typer.Option(..., "--side", help="upper | lower"),
+          bind: str = typer.Option("tcp://127.0.0.1:5555", "--bind",
+                                   help="tcp://IP:PORT or ipc://PATH"),
+          set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE"),
+          out: Optional[Path] = typer.Option(None, "-o", "--out", help="where the side's own "
+                                             "output (soil VTU snapshots) goes"),
+          allow_remote: bool = typer.Option(False, "--allow-remote",
+                                            help="allow a non-loopback --bind (needs auth)"),
+          server_key: Optional[Path] = typer.Option(None, help="CURVE: this server's .key_secret"),
+          client_keys: Optional[Path] = typer.Option(None, help="CURVE: folder of the accepted "
+                                                     "clients' .key files")):
+    """Serve one side of a case's split to a master (one run; token: RAILCOSIM_TOKEN)."""
+    from .runs.connect import serve_side, server_auth
+    c = _load(case, set_)
+    try:
+        why = serve_side(c, side, bind, out=out, auth=server_auth(server_key, client_keys),
+                         allow_remote=allow_remote, ready=lambda a: console.print(
+                             f"serving side {side} at {a}", highlight=False))
+    except ValueError as exc:
+        err_console.print(f"[red]error[/red] {escape(str(exc))}", highlight=False)
+        raise typer.Exit(2) from None
+    except KeyboardInterrupt:
+        err_console.print("interrupted")
+        raise typer.Exit(130) from None
+    console.print(f"session ended: {why}", highlight=False)
+
+
+@app.command()
+def keygen(folder: Path = typer.Argument(..., help="folder for the key files"),
+           name: str = typer.Option("server", help="key name: NAME.key, NAME.key_secret")):
+    """Write a CURVE key pair (public NAME.key, secret NAME.key_secret) for serve / run."""
+    from .transport.security import keygen as make_keys
+    try:
+        public, secret = make_keys(folder, name)
+    except (ValueError, OSError) as exc:
+        err_console.print(f"[red]error[/red] {escape(str(exc))}", highlight=False)
+        raise typer.Exit(2) from None
+    console.print(f"wrote {public} (public) and {secret} (secret)", highlight=False)
 
 
 if __name__ == "__main__":  # pragma: no cover

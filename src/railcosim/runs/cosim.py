@@ -8,7 +8,6 @@ import numpy as np
 
 from ..integrate.newmark import tolerance_warning
 from ..io.results import ResultWriter
-from ..model.build import build_system
 from ..cosim.master import Master
 from ..cosim.subsystem import Recording, Variable
 from ..cosim.split import make_split
@@ -17,7 +16,8 @@ from .monolithic import Progress, run_attrs
 from .checkpoint import case_digest, checkpoint_path, write_checkpoint
 from .recorder import Recorder
 from .resume import Resume
-from .sides import SIDES, integration_order, structural_side
+from .connect import connect_sides
+from .sides import integration_order
 
 FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
 PROGRESS_EVERY = 0.2  # s of wall time between progress reports
@@ -35,8 +35,7 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None,
               overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
     c = case.cosim
-    system = build_system(case)
-    upper, lower = (structural_side(case, side, system) for side in SIDES)
+    upper, lower = connect_sides(case, out)
     master = Master(integration_order(case, upper, lower), c.scheme, c.feedthrough,
                     config_label(case))
     n_iter = master.initialize(0.0)
@@ -72,6 +71,15 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
     ``output.checkpoint_interval`` s of wall time, after the rows reach the disk, a checkpoint
     (:mod:`.checkpoint`) is written beside ``out``; ``resume`` continues from one.
     """
+    try:
+        return _drive(case, out, master, subs, progress, overwrite, resume, attrs)
+    finally:  # the run owns its subsystems: servers and worker processes end with it
+        for sub in subs:
+            sub.terminate()
+
+
+def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
+           resume: Resume | None, attrs: dict) -> Path:
     c = case.cosim
     label = master.config
     H, t_end = c.macro_step, case.solver.t_end

@@ -80,8 +80,8 @@ def equivalent_foundation(case, tol: float = 1e-4, maxit: int = 20) -> tuple[np.
     (1 - nu); Lysmer & Richart 1966), ``c_s`` the shear-wave speed.
     """
     f = case.foundation
-    soil = soil_subsystem(case)
-    forces = start_guess(case)[1]["ballast.force"]
+    soil = soil_subsystem(case)  # named as in the soil co-simulation
+    (forces,) = start_guess(case)[1].values()
     n = len(forces)
     zero = {"foundation.b.x": np.zeros(n), "foundation.b.v": np.zeros(n)}
     k = None
@@ -135,9 +135,17 @@ def build_side(case, side: str, out: str | Path | None = None) -> Subsystem:
     """The subsystem of ``side`` ("upper" | "lower") of ``case``'s split."""
     if side not in SIDES:
         raise ValueError(f"side: unknown {side!r}; one of {SIDES}")
-    if case.foundation.type == "soil":
-        return track_subsystem(case) if side == "upper" else soil_subsystem(case, out)
-    return structural_side(case, side)
+    if case.foundation.type != "soil":
+        return structural_side(case, side)
+    if _equivalent(case):
+        return (equivalent_track_subsystem(case) if side == "upper"
+                else soil_subsystem(case, out, EQUIVALENT_NAMES))
+    return track_subsystem(case) if side == "upper" else soil_subsystem(case, out)
+
+
+def _equivalent(case) -> bool:
+    """A two-step run on the equivalent foundation (``solver.two_step_foundation``)."""
+    return case.solver.method == "two_step" and case.solver.two_step_foundation == "equivalent"
 
 
 def build_sides(case, out: str | Path | None = None) -> list[Subsystem]:
@@ -155,7 +163,9 @@ def start_guess(case) -> list[dict[str, np.ndarray]] | None:
     s, x, _ = monolithic_static(build_system(case))
     n = case.track.n_sleepers
     forces = case.track.ballast_stiffness * x[s.dofs("sleepers")]
-    return [{"ballast.b.x": np.zeros(n), "ballast.b.v": np.zeros(n)}, {"ballast.force": forces}]
+    group = "foundation" if _equivalent(case) else "ballast"  # the group cut towards the soil
+    return [{f"{group}.b.x": np.zeros(n), f"{group}.b.v": np.zeros(n)},
+            {f"{group}.force": forces}]
 
 
 def integration_order(case, upper, lower) -> list:

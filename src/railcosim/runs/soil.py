@@ -14,8 +14,8 @@ from ..cosim.master import Master, OneWay
 from .cosim import config_label, drive
 from .monolithic import Progress
 from .resume import Resume
-from .sides import (EQUIVALENT_NAMES, equivalent_track_subsystem, integration_order,
-                    snapshot_dir, soil_subsystem, start_guess, track_subsystem)
+from .connect import connect_sides
+from .sides import integration_order, snapshot_dir, start_guess
 
 __all__ = ["run_soil_cosim", "run_two_step", "snapshot_dir"]
 
@@ -24,7 +24,7 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
                    overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
     c = case.cosim
-    upper, lower = track_subsystem(case), soil_subsystem(case, out)
+    upper, lower = connect_sides(case, out)
     order = integration_order(case, upper, lower)
     guess = start_guess(case)  # [upper's inputs, lower's inputs]
     master = Master(order, c.scheme, c.feedthrough, config_label(case))
@@ -37,14 +37,8 @@ def run_two_step(case, out: str | Path, progress: Progress | None = None,
                  overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Step 1: vehicle/track on the rigid (or ``"equivalent"`` spring–dashpot) foundation;
     step 2: the soil under the forces step 1 gives it."""
-    guess = start_guess(case)
-    if case.solver.two_step_foundation == "equivalent":
-        upper, lower = (equivalent_track_subsystem(case),
-                        soil_subsystem(case, out, EQUIVALENT_NAMES))
-        guess = [{k.replace("ballast", "foundation"): v for k, v in g.items()} for g in guess]
-    else:
-        upper, lower = track_subsystem(case), soil_subsystem(case, out)
+    upper, lower = connect_sides(case, out)
     master = OneWay([upper, lower], f"two-step ({case.solver.two_step_foundation} foundation), "
                     f"H = {case.cosim.macro_step:g} s")
-    master.initialize(0.0, guess)
+    master.initialize(0.0, start_guess(case))
     return drive(case, out, master, [upper, lower], progress, overwrite, resume)
