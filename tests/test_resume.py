@@ -39,6 +39,8 @@ def series(path):
 @pytest.mark.parametrize("sets", [
     ("cosim.split='wheel_rail'", "cosim.coupling='X-T'", "cosim.scheme='jacobi'"),
     ("cosim.split='rail_sleeper'", "cosim.coupling='X-X'", "cosim.scheme='gauss_seidel'"),
+    ("cosim.split='rail_sleeper'", "cosim.coupling='X-T'", "cosim.scheme='jacobi'",
+     "cosim.processes=true"),  # both sides in worker processes: states over the wire
 ])
 def test_resume_equals_uninterrupted_run(tmp_path, sets, monkeypatch):
     import railcosim.runs.cosim as driver
