@@ -31,6 +31,16 @@ def interrupted(c, out, at):
         simulate(c, out, progress)
 
 
+def assert_same_result(reference, path):
+    """Every variable of the completed result ``path`` equals ``reference``'s within 1e-12."""
+    a, _ = series(reference)
+    b, status = series(path)
+    assert status == "completed" and a.keys() == b.keys()
+    for k in a:
+        np.testing.assert_allclose(b[k], a[k], rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(a[k])),
+                                   err_msg=k)
+
+
 def series(path):
     with open_result(path) as ds:
         return {k: v.values for k, v in ds.data_vars.items()}, ds.attrs["status"]
@@ -55,12 +65,7 @@ def test_resume_equals_uninterrupted_run(tmp_path, sets, monkeypatch):
     case2, resume = load_resume(out)
     assert 0.002 <= resume.state["t"][0] < 0.0025 and case2 == c
     simulate(case2, out, overwrite=True, resume=resume)  # the resumed file is replaced
-    a, _ = series(full)
-    b, status = series(out)
-    assert status == "completed" and a.keys() == b.keys()
-    for k in a:
-        np.testing.assert_allclose(b[k], a[k], rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(a[k])),
-                                   err_msg=k)
+    assert_same_result(full, out)
 
 
 def test_resume_refuses_what_it_cannot_continue(tmp_path):
@@ -106,12 +111,7 @@ def test_killed_run_resumed_from_the_command_line(tmp_path):
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     full = simulate(case(*(a for a in args if a != "--set")), tmp_path / "full.nc")
-    a, _ = series(full)
-    b, status = series(out)
-    assert status == "completed" and a.keys() == b.keys()
-    for k in a:
-        np.testing.assert_allclose(b[k], a[k], rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(a[k])),
-                                   err_msg=k)
+    assert_same_result(full, out)
     assert not checkpoint_path(out).exists()
 
 
