@@ -263,6 +263,7 @@ def static_equilibrium(s: Structure, load: np.ndarray, prescribed: np.ndarray, t
     x = np.zeros(n)
     K = s.K.tocsc()
     scale = max(np.max(np.abs(rhs)), weight)
+    k_norm = float(abs(K).sum(axis=1).max()) if n else 0.0  # |K|_inf: the round-off floor of R
     f = np.zeros(m)
     for it in range(maxit):
         delta = B @ x + offset
@@ -274,7 +275,9 @@ def static_equilibrium(s: Structure, load: np.ndarray, prescribed: np.ndarray, t
         if it == 0:
             f = f - kt * (delta - (B @ x + offset))  # secant start from delta0
         R = K @ x + B.T @ f - rhs
-        if it > 0 and np.max(np.abs(R)) <= 1e-11 * scale:
+        floor = 100 * np.finfo(float).eps * ((k_norm + np.max(kt, initial=0.0)) * np.max(np.abs(x))
+                                             + scale)
+        if it > 0 and np.max(np.abs(R)) <= max(1e-11 * scale, floor):
             break
         J = (K + B.T @ sp.diags(kt) @ B).tocsc()
         dx = spla.spsolve(J, -R)

@@ -12,16 +12,16 @@ the value is read as a TOML value (number, boolean, string, array), else as a pl
 from __future__ import annotations
 
 import math
+import re
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from ..errors import CaseError
 from ..model.parameters import (
-    GRAVITY,
     ContactParams,
     HalfCarParams,
     Params,
@@ -31,16 +31,25 @@ from ..model.parameters import (
 
 PROBE_REACH = 0.95  # soil probes lie within this fraction of the kernel's radius
 GB_PER_DOF = 25e-6  # peak memory of a soil run per DOF (benchmarks/soil_results.md: 22-29 kB)
+MAX_STEPS = 10**9  # time steps of one integrator over the run (solver.t_end / step)
+MAX_MACRO_STEPS = 10**7  # co-simulation macro steps (the driver lists them)
+BUFFER_GB = 2.0  # memory of the rows buffered before writing (output.flush_rows)
+ROW_EXTRA = 10  # values per buffered row besides the sleepers (vehicle, contacts, time)
+MAX_REPR = 60  # characters of a rejected value shown in a message
 
 Vehicle = Annotated[WheelParams | HalfCarParams, Field(discriminator="type")]
+VEHICLES = {"wheel": WheelParams, "halfcar": HalfCarParams}
+NUMBER_ERRORS = ("greater_than", "greater_than_equal", "less_than", "less_than_equal",
+                 "finite_number", "int_type", "float_type", "int_from_float")
 
 
 class Motion(Params):
     """Constant forward speed; the front wheel is at ``reference_position`` at ``reference_time``."""
 
     speed: float = Field(300 / 3.6, gt=0, le=400, description="forward speed [m/s]")
-    reference_time: float = Field(0.2, ge=0, description="time of the reference position [s]")
-    reference_position: float | Literal["middle"] = Field(
+    reference_time: float = Field(0.2, ge=0, le=3600, description="time of the reference "
+                                  "position [s]")
+    reference_position: Annotated[float, Field(ge=0, le=1e6)] | Literal["middle"] = Field(
         "middle", description="front-wheel position at reference_time [m] or 'middle' of the rail")
 
 
@@ -48,8 +57,8 @@ class SoilProbe(Params):
     """A named point of the soil surface whose vertical displacement is recorded."""
 
     name: str = Field(pattern=r"^[A-Za-z_][A-Za-z0-9_]*$", description="probe name")
-    x: float = Field(description="along the track, from the start of the rail [m]")
-    y: float = Field(0.0, description="lateral distance from the track axis [m]")
+    x: float = Field(ge=-1e6, le=1e6, description="along the track, from the start of the rail [m]")
+    y: float = Field(0.0, ge=-1e6, le=1e6, description="lateral distance from the track axis [m]")
 
 
 class Foundation(Params):
@@ -62,22 +71,22 @@ class Foundation(Params):
 
     type: Literal["rigid", "soil"] = "rigid"
     soil: Literal["soft", "medium", "stiff"] = Field("medium", description="preset soil")
-    young_modulus: float | None = Field(None, gt=0, description="E [Pa]; none: the preset's")
+    young_modulus: float | None = Field(None, ge=1e5, le=1e12, description="E [Pa]; none: the preset's")
     poisson_ratio: float = Field(0.25, ge=0, lt=0.5, description="nu [-]")
-    density: float = Field(1540.0, gt=0, description="rho [kg/m^3]")
+    density: float = Field(1540.0, ge=10, le=1e5, description="rho [kg/m^3]")
     rayleigh_beta: float = Field(4e-4, ge=0, lt=1, description="C = beta K [s]")
-    radius: float = Field(30.0, gt=0, description="radius of the hemispherical kernel [m]")
-    target_frequency: float = Field(40.0, gt=0, description="highest frequency meshed [Hz]")
-    elements_per_wavelength: float = Field(6.0, gt=0, description="per shear wavelength [-]")
-    element_order: Literal[1, 2] = Field(1, description="linear (1) or quadratic (2) tetrahedra")
+    radius: float = Field(30.0, ge=1, le=1e4, description="radius of the hemispherical kernel [m]")
+    target_frequency: float = Field(40.0, ge=0.1, le=1e4, description="highest frequency meshed [Hz]")
+    elements_per_wavelength: float = Field(6.0, ge=1, le=100, description="per shear wavelength [-]")
+    element_order: int = Field(1, ge=1, le=2, description="linear (1) or quadratic (2) tetrahedra")
     symmetry: bool = Field(True, description="half model, symmetry plane on the track axis")
-    footing_length: float = Field(2.6, gt=0, description="sleeper length across the track [m]")
-    footing_width: float = Field(0.25, gt=0, description="sleeper width along the track [m]")
+    footing_length: float = Field(2.6, ge=0.01, le=10, description="sleeper length across the track [m]")
+    footing_width: float = Field(0.25, ge=0.01, le=10, description="sleeper width along the track [m]")
     method: Literal["hht", "explicit"] = Field("hht", description="soil time integration")
     hht_alpha: float = Field(-0.05, ge=-1 / 3, le=0, description="HHT alpha (0: Newmark) [-]")
-    dt: float | None = Field(None, gt=0, description="soil step [s]; none: the macro step")
+    dt: float | None = Field(None, gt=0, le=1, description="soil step [s]; none: the macro step")
     snapshot_times: list[float] = Field([], description="surface VTU snapshots (ParaView) [s]")
-    max_dofs: int = Field(800_000, ge=1, description="largest soil mesh accepted (estimated "
+    max_dofs: int = Field(800_000, ge=1, le=10**8, description="largest soil mesh accepted (estimated "
                           "before meshing; about 25 kB of memory per DOF) [-]")
     probes: list[SoilProbe] | None = Field(
         None, description="recorded surface points; none: under sleeper 20 and 5, 10, 20 m "
@@ -100,28 +109,28 @@ class Solver(Params):
     """Time integration (Newmark beta = 1/4, gamma = 1/2 for the vehicle/track)."""
 
     method: Literal["monolithic", "cosim", "two_step"] = "monolithic"
-    t_end: float = Field(0.25, gt=0, description="end time [s]")
-    dt: float = Field(1e-6, gt=0, description="(maximal) time step [s]")
+    t_end: float = Field(0.25, gt=0, le=3600, description="end time [s]")
+    dt: float = Field(1e-6, gt=0, le=1, description="(maximal) time step [s]")
     adaptive: bool = Field(False, description="adaptive step (halve/grow, see README)")
     levels: int = Field(10, ge=1, le=30, description="adaptive: step sizes dt/2^k, k < levels")
-    atol: float = Field(1e-9, gt=0, description="adaptive: absolute local error [m]")
-    rtol: float = Field(1e-5, ge=0, description="adaptive: relative local error [-]")
+    atol: float = Field(1e-9, gt=0, le=1, description="adaptive: absolute local error [m]")
+    rtol: float = Field(1e-5, ge=0, le=1, description="adaptive: relative local error [-]")
     force_limit_factor: float = Field(
-        50.0, gt=1, description="a contact force above factor x static load is divergence [-]")
+        50.0, gt=1, le=1e6, description="a contact force above factor x static load is divergence [-]")
 
 
 class Output(Params):
     """What is recorded: time series every ``dt``, rail deflection at ``snapshot_times``."""
 
-    dt: float = Field(1e-5, gt=0, description="recording interval [s] (at least one step)")
+    dt: float = Field(1e-5, gt=0, le=3600, description="recording interval [s] (at least one step)")
     snapshot_times: list[float] = Field([0.2], description="times of the rail snapshots [s]")
-    flush_rows: int = Field(2000, ge=1, description="rows buffered before writing to disk")
+    flush_rows: int = Field(2000, ge=1, le=10**6, description="rows buffered before writing to disk")
 
 
 class SubsystemSolver(Params):
     """Micro-integration of one co-simulated subsystem."""
 
-    dt_max: float | None = Field(None, gt=0, description="maximal micro-step [s]; none: solver.dt")
+    dt_max: float | None = Field(None, gt=0, le=1, description="maximal micro-step [s]; none: solver.dt")
     adaptive: bool | None = Field(None, description="adaptive micro-step; none: solver.adaptive")
 
 
@@ -133,7 +142,7 @@ class Cosim(Params):
         "X-T", description="what the upper / lower subsystem receives: X kinematics, T force")
     scheme: Literal["jacobi", "gauss_seidel"] = "jacobi"
     first: Literal["upper", "lower"] = Field("upper", description="Gauss-Seidel: which goes first")
-    macro_step: float = Field(1e-4, gt=0, description="macro (exchange) step H [s]")
+    macro_step: float = Field(1e-4, gt=0, le=1, description="macro (exchange) step H [s]")
     feedthrough: Literal["held", "exchange"] = Field(
         "exchange", description="X-T: force evaluated with the kinematics held over the last "
         "macro step ('held') or with the partner's kinematics at the exchange time ('exchange')")
@@ -162,8 +171,7 @@ class Case(Params):
     @property
     def static_wheel_load(self) -> float:
         """Static load of one wheel on the rail (N)."""
-        v = self.vehicle
-        return v.wheel_load if isinstance(v, HalfCarParams) else v.mass * GRAVITY
+        return self.vehicle.static_wheel_load
 
     def integrator_options(self, sub: "SubsystemSolver | None" = None) -> dict:
         """Keyword arguments of :class:`~railcosim.integrate.newmark.Newmark` for the whole
@@ -224,20 +232,65 @@ class Case(Params):
                               f"allowed: < {PROBE_REACH} foundation.radius = {reach:.3g} m")
         return errors
 
+    def _step_errors(self) -> list[str]:
+        """At most ``MAX_STEPS`` steps of each integrator and ``MAX_MACRO_STEPS`` macro steps."""
+        s, c, f = self.solver, self.cosim, self.foundation
+        steps = {"solver.dt": (s.dt, MAX_STEPS)}
+        if s.method != "monolithic":
+            steps["cosim.macro_step"] = (c.macro_step, MAX_MACRO_STEPS)
+            steps.update({f"cosim.{k}.dt_max": (sub.dt_max, MAX_STEPS)
+                          for k, sub in (("upper", c.upper), ("lower", c.lower)) if sub.dt_max})
+            if f.type == "soil" and f.dt:
+                steps["foundation.dt"] = (f.dt, MAX_STEPS)
+        return [f"{k}: {h:g} s is too small: solver.t_end = {s.t_end:g} s would take more than "
+                f"{most:.0e} steps (allowed: {k} >= {s.t_end / most:.3g} s)"
+                for k, (h, most) in steps.items() if s.t_end / h > most]
+
+    def _buffer_errors(self) -> list[str]:
+        """Rows buffered before writing within ``BUFFER_GB`` of memory."""
+        n, row = self.output.flush_rows, self.track.n_sleepers + ROW_EXTRA
+        most = int(BUFFER_GB * 1e9 / (8 * row))
+        if n <= most:
+            return []
+        return [f"output.flush_rows: {n:,} rows of about {row:,} values would buffer "
+                f"{n * row * 8e-9:.3g} GB (allowed: <= {most:,} rows, {BUFFER_GB:g} GB, with "
+                f"track.n_sleepers = {self.track.n_sleepers:,})"]
+
+    def _time_errors(self) -> list[str]:
+        """Time steps no longer than the run, snapshot times within it."""
+        s, errors = self.solver, []
+        for name, dt in (("solver.dt", s.dt), ("output.dt", self.output.dt)):
+            if dt > s.t_end:
+                errors.append(f"{name}: {dt:g} s is larger than solver.t_end = {s.t_end:g} s "
+                              f"(allowed: 0 < {name} <= t_end)")
+        if s.method == "cosim" and self.cosim.macro_step > s.t_end:
+            errors.append(f"cosim.macro_step: {self.cosim.macro_step:g} s is larger than "
+                          f"solver.t_end = {s.t_end:g} s (allowed: 0 < cosim.macro_step <= "
+                          "t_end)")
+        for name in ("output.snapshot_times", "foundation.snapshot_times"):
+            section, key = name.split(".")
+            errors += [f"{name}: {t:g} s outside [0, solver.t_end = {s.t_end:g}] s"
+                       for t in getattr(getattr(self, section), key) if not 0 <= t <= s.t_end]
+        return errors + self._step_errors()
+
+    def _soil_errors(self) -> list[str]:
+        """The soil run's own checks: its parameters, the footings inside the kernel, the
+        probes and the mesh size."""
+        errors = []
+        if self.solver.method == "monolithic":
+            errors.append("solver.method: 'monolithic' is available on the rigid foundation "
+                          "(foundation.type = 'rigid'); use 'cosim' or 'two_step'")
+        try:
+            self.foundation.soil_params().check_sleepers(self.track.centred_sleeper_x)
+        except ValueError as exc:
+            errors.append(f"foundation.{exc}" if str(exc).startswith("radius:")
+                          else f"foundation: {exc}")
+        return errors + self._probe_errors() + self._size_errors()
+
     @model_validator(mode="after")
     def _consistent(self) -> "Case":
-        errors = []
+        errors = self._time_errors() + self._buffer_errors()
         s = self.solver
-        if s.dt > s.t_end:
-            errors.append(f"solver.dt: {s.dt:g} s is larger than solver.t_end = {s.t_end:g} s "
-                          f"(allowed: 0 < dt <= t_end)")
-        if self.output.dt > s.t_end:
-            errors.append(f"output.dt: {self.output.dt:g} s is larger than solver.t_end = "
-                          f"{s.t_end:g} s (allowed: 0 < output.dt <= t_end)")
-        for t in self.output.snapshot_times:
-            if not 0 <= t <= s.t_end:
-                errors.append(f"output.snapshot_times: {t:g} s outside [0, solver.t_end = "
-                              f"{s.t_end:g}] s")
         x0 = self.x_front_at_zero
         x_end = x0 + self.motion.speed * s.t_end
         L = self.track.length
@@ -249,9 +302,6 @@ class Case(Params):
                 f"solver.t_end)")
         if s.method == "cosim":
             c = self.cosim
-            if c.macro_step > s.t_end:
-                errors.append(f"cosim.macro_step: {c.macro_step:g} s is larger than "
-                              f"solver.t_end = {s.t_end:g} s")
             if c.split == "sleeper_soil" and c.coupling != "X-T":
                 errors.append("cosim.coupling: the soil receives the ballast forces: 'X-T' "
                               "(allowed with split 'sleeper_soil')")
@@ -260,25 +310,23 @@ class Case(Params):
             if c.split != "sleeper_soil" and self.foundation.type == "soil":
                 errors.append("cosim.split: with a soil foundation the split is 'sleeper_soil'")
         if self.foundation.type == "soil":
-            if s.method == "monolithic":
-                errors.append("solver.method: 'monolithic' is available on the rigid foundation "
-                              "(foundation.type = 'rigid'); use 'cosim' or 'two_step'")
-            half = self.track.length / 2
-            if half >= self.foundation.radius:
-                errors.append(f"foundation.radius: {self.foundation.radius:g} m must exceed half "
-                              f"the track length ({half:g} m)")
-            if s.method == "two_step" or s.method == "cosim":
-                try:
-                    self.foundation.soil_params()
-                except ValueError as exc:
-                    errors.append(f"foundation: {exc}")
-            errors += self._probe_errors()
-            errors += self._size_errors()
+            errors += self._soil_errors()
         elif s.method == "two_step":
             errors.append("solver.method: 'two_step' needs foundation.type = 'soil'")
         if errors:
             raise ValueError("\n".join(errors))
         return self
+
+
+def printable(text: str) -> str:
+    """``text`` with control characters (escape sequences, line breaks) shown escaped,
+    repr-style (``\\x1b``), so that a message cannot act on the terminal."""
+    return "".join(ch if ch.isprintable() else repr(ch)[1:-1] for ch in text)
+
+
+def _short_repr(value: Any) -> str:
+    text = repr(value)
+    return text if len(text) <= MAX_REPR else text[:MAX_REPR - 5] + "[...]"
 
 
 def _set_path(data: dict, dotted: str, value: Any) -> None:
@@ -287,7 +335,7 @@ def _set_path(data: dict, dotted: str, value: Any) -> None:
     for k in keys[:-1]:
         node = node.setdefault(k, {})
         if not isinstance(node, dict):
-            raise CaseError([f"{dotted}: '{k}' is not a section"])
+            raise CaseError([printable(f"{dotted}: '{k}' is not a section")])
     node[keys[-1]] = value
 
 
@@ -299,30 +347,81 @@ def parse_value(text: str) -> Any:
         return text
 
 
-def _format(err: dict) -> str:
-    loc = ".".join(str(p) for p in err["loc"] if p not in ("wheel", "halfcar")
-                   and not str(p).startswith(("float", "literal[", "function-")))
-    msg = err["msg"].removeprefix("Value error, ")
-    if err["type"] == "extra_forbidden":
-        msg = "unknown key"
-    ctx = err.get("ctx") or {}
-    bounds = {k: ctx[k] for k in ("gt", "ge", "lt", "le") if k in ctx}
-    if bounds:
-        sym = {"gt": ">", "ge": ">=", "lt": "<", "le": "<="}
-        msg += " (allowed: " + ", ".join(f"{sym[k]} {v}" for k, v in bounds.items()) + ")"
+def _field(loc: tuple) -> tuple[str, Any] | None:
+    """Name and pydantic ``FieldInfo`` of the case field at an error's ``loc``."""
+    model, found = Case, None
+    for part in loc:
+        if part in VEHICLES:
+            model = VEHICLES[part]
+        elif isinstance(part, str) and model is not None and part in model.model_fields:
+            found = part, model.model_fields[part]
+            models = [t for t in _types(found[1].annotation) if isinstance(t, type)
+                      and issubclass(t, BaseModel)]
+            model = models[0] if len(models) == 1 else None
+        elif model is not None and not isinstance(part, int):
+            return None
+    return found
+
+
+def _types(annotation) -> list:
+    """The types in an annotation (``X | None``, ``list[X]``, ``Annotated[X, ...]``)."""
+    args = get_args(annotation)
+    return [t for a in args for t in _types(a)] if args else [annotation]
+
+
+def _union_bounds(annotation) -> list:
+    """The bounds of the ``Annotated[float, Field(...)]`` in a union."""
+    return [b for a in get_args(annotation) for m in getattr(a, "__metadata__", ())
+            for b in getattr(m, "metadata", ())]
+
+
+def _allowed(loc: tuple) -> str:
+    """``lo <= name <= hi unit`` of a numeric case field, from its bounds and description."""
+    field = _field(loc)
+    if field is None:
+        return ""
+    name, info = field
+    lo = hi = ""
+    for m in info.metadata or _union_bounds(info.annotation):
+        for attr, sym in (("gt", "<"), ("ge", "<=")):
+            if getattr(m, attr, None) is not None:
+                lo = f"{getattr(m, attr):g} {sym} "
+        for attr, sym in (("lt", "<"), ("le", "<=")):
+            if getattr(m, attr, None) is not None:
+                hi = f" {sym} {getattr(m, attr):g}"
+    units = re.findall(r"\[([^\]]+)\]", info.description or "")
+    unit = f" {units[-1]}" if units and units[-1] != "-" else ""
+    return f"{lo}{name}{hi}{unit}" if lo or hi else ""
+
+
+def _format(err: dict) -> list[str]:
+    """The lines of one pydantic error: ``field: message (allowed: ...); got value``; the
+    case's own checks (``value_error``) give one line per problem."""
+    loc = printable(".".join(str(p) for p in err["loc"] if p not in VEHICLES
+                             and not str(p).startswith(("float", "literal[", "function-", "constrained-"))))
+    if err["type"] == "value_error":
+        lines = err["msg"].removeprefix("Value error, ").split("\n")
+        return [printable(f"{loc}: {line}" if loc else line) for line in lines]
+    msg = "unknown key" if err["type"] == "extra_forbidden" else printable(err["msg"])
+    if err["type"] in NUMBER_ERRORS:
+        allowed = _allowed(err["loc"])
+        msg += f" (allowed: {allowed})" if allowed else ""
     if "input" in err and err["type"] != "extra_forbidden" and not isinstance(err["input"], dict):
-        msg += f"; got {err['input']!r}"
-    return f"{loc}: {msg}" if loc else msg
+        msg += f"; got {printable(_short_repr(err['input']))}"
+    return [f"{loc}: {msg}" if loc else msg]
 
 
 def case_from_dict(data: dict) -> Case:
     try:
         return Case.model_validate(data, strict=True)  # "1e-5" or 81.0 for an int: errors
     except ValidationError as exc:
-        lines = []
-        for e in exc.errors():
-            lines.extend(_format(e).split("\n"))
-        raise CaseError(lines) from None
+        errors = exc.errors()
+        number = {e["loc"][:-1] for e in errors
+                  if e["loc"] and str(e["loc"][-1]).startswith("constrained-")}
+        raise CaseError([line for e in errors  # a number for 'number | word': its error only
+                         if not (e["type"] == "literal_error" and e["loc"][:-1] in number
+                                 and isinstance(e.get("input"), (int, float)))
+                         for line in _format(e)]) from None
 
 
 DEFAULT_CASE = "paper/wheel_rigid_monolithic.toml"
@@ -347,6 +446,26 @@ def resolve_case(name_or_path: str | Path | None) -> Path:
     return p
 
 
+def _read_toml(path: Path) -> dict:
+    """The TOML table of a UTF-8 case file (a UTF-8 byte-order mark is allowed)."""
+    name = printable(str(path))
+    try:
+        raw = path.read_bytes()
+    except OSError as exc:
+        raise CaseError([f"{name}: cannot read the case file ({printable(exc.strerror or str(exc))})"]) from None
+    try:
+        text = raw.decode("utf-8-sig")
+    except UnicodeDecodeError as exc:
+        utf16 = " (it looks like UTF-16)" if raw[:2] in (b"\xff\xfe", b"\xfe\xff") else ""
+        raise CaseError([f"{name}: not UTF-8 text{utf16}: byte {raw[exc.start]:#04x} at "
+                         f"offset {exc.start} (allowed: a UTF-8 text file; re-save it as "
+                         "UTF-8)"]) from None
+    try:
+        return tomllib.loads(text)
+    except (tomllib.TOMLDecodeError, RecursionError) as exc:
+        raise CaseError([f"{name}: not valid TOML ({printable(str(exc))})"]) from None
+
+
 def load_case(path: str | Path | None = None, overrides: list[str] | None = None) -> Case:
     """Read, override and validate a case: a file or a shipped case name (``paper/...``);
     ``None``: every field at its default (the paper's single wheel)."""
@@ -354,18 +473,18 @@ def load_case(path: str | Path | None = None, overrides: list[str] | None = None
     if path is not None:
         p = resolve_case(path)
         if not p.is_file():
-            raise CaseError([f"{p}: no such case file"])
-        try:
-            data = tomllib.loads(p.read_text())
-        except tomllib.TOMLDecodeError as exc:
-            raise CaseError([f"{p}: not valid TOML ({exc})"]) from None
+            raise CaseError([f"{printable(str(p))}: no such case file"])
+        data = _read_toml(p)
     changed = []
     for item in overrides or []:
+        if any(ch in item for ch in "\n\r"):
+            raise CaseError([f"--set {printable(item)}: contains a line break (allowed: one "
+                             "KEY=VALUE on one line per --set)"])
         if "=" not in item:
-            raise CaseError([f"--set {item}: expected KEY=VALUE"])
+            raise CaseError([f"--set {printable(item)}: expected KEY=VALUE"])
         key, value = (part.strip() for part in item.split("=", 1))
         if not all(k.strip() for k in key.split(".")):
-            raise CaseError([f"--set {item}: empty key name in {key!r}"])
+            raise CaseError([f"--set {printable(item)}: empty key name in {key!r}"])
         _set_path(data, key, parse_value(value))
         if key != "title":
             changed.append(f"{key}={value}")

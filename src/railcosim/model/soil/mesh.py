@@ -153,8 +153,7 @@ def soil_mesh(params: SoilParams, sleeper_x: np.ndarray) -> tuple[MeshTet1, list
     """Mesh of the soil kernel with the sleeper footings of ``params`` at ``sleeper_x`` [m]."""
     footprints = sleeper_footprints(params, sleeper_x)
     x = np.asarray(sleeper_x, float)
-    if np.any(np.hypot(np.abs(x) + params.footing_width, params.footing_length) >= params.radius):
-        raise ValueError("sleepers must lie well inside the hemisphere (|x| + footing < radius)")
+    params.check_sleepers(x)
     box = (x.min(), x.max(), 0.5 * params.footing_length)
     mesh = hemisphere_mesh(params.radius, params.far_element_size, params.near_element_size,
                            params.size_growth, box, footprints, params.symmetry)

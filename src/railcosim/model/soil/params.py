@@ -89,6 +89,16 @@ class SoilParams:
             raise ValueError("SoilParams.footing_length and footing_width must be smaller "
                              "than radius")
 
+    def check_sleepers(self, sleeper_x) -> None:
+        """``ValueError`` unless every footing at ``sleeper_x`` [m] lies inside the kernel:
+        hypot(|x| + footing_width, footing_length) < radius."""
+        x = np.abs(np.asarray(sleeper_x, float))
+        reach = float(np.max(np.hypot(x + self.footing_width, self.footing_length)))
+        if not reach < self.radius:
+            raise ValueError(f"radius: {self.radius:g} m must exceed {reach:.4g} m, the distance "
+                             "from the kernel's centre to the farthest footing corner (allowed: "
+                             f"radius > {reach:.4g} m, or a shorter track)")
+
     @property
     def shear_modulus(self) -> float:
         """G = E / (2 (1 + nu)) [Pa]."""
