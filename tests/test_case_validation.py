@@ -213,7 +213,7 @@ MUTANTS = [
 @pytest.mark.parametrize("path, sets", MUTANTS, ids=[" ".join(s) for _, s in MUTANTS])
 def test_what_check_accepts_builds(path, sets):
     try:
-        case = load_case(path, SHORT + sets)
+        case = load_case(path, sets if path == SOIL else SHORT + sets)
     except CaseError as exc:
         assert exc.errors and all(":" in line for line in exc.errors)
         return
@@ -231,6 +231,16 @@ def test_soil_radius_must_clear_the_footings():
     """The mesher's check (footing corners inside the kernel), not only half the track."""
     with pytest.raises(CaseError, match=r"foundation.radius: 24.3 m must exceed 24.\d+ m"):
         load_case(SOIL, ["foundation.radius=24.3"])
+
+
+def test_soil_footings_must_not_overlap():
+    with pytest.raises(CaseError, match=r"foundation.footing_width: 0.6 m must be smaller than "
+                       r"the sleeper spacing 0.6 m \(allowed: footings that do not overlap\)"):
+        load_case(SOIL, ["foundation.footing_width=0.6"])
+    with pytest.raises(CaseError, match=r"foundation.footing_length: 10 m and footing_width "
+                       r"0.25 m must be smaller than radius = 10 m"):
+        load_case(SOIL, ["foundation.footing_length=10", "foundation.radius=10",
+                         "track.n_sleepers=2"])
 
 
 def test_static_load_with_a_given_car_mass():

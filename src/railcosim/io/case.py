@@ -282,9 +282,8 @@ class Case(Params):
                           "(foundation.type = 'rigid'); use 'cosim' or 'two_step'")
         try:
             self.foundation.soil_params().check_sleepers(self.track.centred_sleeper_x)
-        except ValueError as exc:
-            errors.append(f"foundation.{exc}" if str(exc).startswith("radius:")
-                          else f"foundation: {exc}")
+        except ValueError as exc:  # messages name a SoilParams field, a foundation key here
+            errors.append(f"foundation.{str(exc).removeprefix('SoilParams.')}")
         return errors + self._probe_errors() + self._size_errors()
 
     @model_validator(mode="after")
@@ -401,7 +400,8 @@ def _format(err: dict) -> list[str]:
                              and not str(p).startswith(("float", "literal[", "function-", "constrained-"))))
     if err["type"] == "value_error":
         lines = err["msg"].removeprefix("Value error, ").split("\n")
-        return [printable(f"{loc}: {line}" if loc else line) for line in lines]
+        return [printable(f"{loc}: {line}" if loc and not line.startswith(f"{loc}.") else line)
+                for line in lines]
     msg = "unknown key" if err["type"] == "extra_forbidden" else printable(err["msg"])
     if err["type"] in NUMBER_ERRORS:
         allowed = _allowed(err["loc"])

@@ -66,7 +66,7 @@ class SoilParams:
         for name in positive:
             value = getattr(self, name)
             if not (np.isfinite(value) and value > 0):
-                raise ValueError(f"SoilParams.{name} must be finite and > 0, got {value!r}")
+                raise ValueError(f"SoilParams.{name}: must be finite and > 0, got {value!r}")
         checks = {
             "poisson_ratio": 0.0 <= self.poisson_ratio < 0.5,
             "rayleigh_beta": 0.0 <= self.rayleigh_beta < 1.0,
@@ -77,27 +77,32 @@ class SoilParams:
                   "boundary_spring_normal": ">= 0", "boundary_spring_tangential": ">= 0"}
         for name, ok in checks.items():
             if not ok:
-                raise ValueError(f"SoilParams.{name} must be in {ranges[name]}, "
+                raise ValueError(f"SoilParams.{name}: must be in {ranges[name]}, "
                                  f"got {getattr(self, name)!r}")
         if self.element_order not in (1, 2):
-            raise ValueError("SoilParams.element_order must be 1 or 2, "
+            raise ValueError("SoilParams.element_order: must be 1 or 2, "
                              f"got {self.element_order!r}")
         if self.track_element_size is not None and not self.track_element_size > 0:
-            raise ValueError("SoilParams.track_element_size must be > 0 or None, "
+            raise ValueError("SoilParams.track_element_size: must be > 0 or None, "
                              f"got {self.track_element_size!r}")
         if self.footing_length >= self.radius or self.footing_width >= self.radius:
-            raise ValueError("SoilParams.footing_length and footing_width must be smaller "
-                             "than radius")
+            raise ValueError(f"SoilParams.footing_length: {self.footing_length:g} m and "
+                             f"footing_width {self.footing_width:g} m must be smaller than "
+                             f"radius = {self.radius:g} m")
 
     def check_sleepers(self, sleeper_x) -> None:
-        """``ValueError`` unless every footing at ``sleeper_x`` [m] lies inside the kernel:
-        hypot(|x| + footing_width, footing_length) < radius."""
-        x = np.abs(np.asarray(sleeper_x, float))
-        reach = float(np.max(np.hypot(x + self.footing_width, self.footing_length)))
+        """``ValueError`` unless the footings at ``sleeper_x`` [m] lie inside the kernel,
+        hypot(|x| + footing_width, footing_length) < radius, and do not overlap."""
+        x = np.sort(np.asarray(sleeper_x, float))
+        reach = float(np.max(np.hypot(np.abs(x) + self.footing_width, self.footing_length)))
         if not reach < self.radius:
             raise ValueError(f"radius: {self.radius:g} m must exceed {reach:.4g} m, the distance "
                              "from the kernel's centre to the farthest footing corner (allowed: "
                              f"radius > {reach:.4g} m, or a shorter track)")
+        gap = float(np.min(np.diff(x))) if len(x) > 1 else np.inf
+        if not self.footing_width < gap:
+            raise ValueError(f"footing_width: {self.footing_width:g} m must be smaller than the "
+                             f"sleeper spacing {gap:g} m (allowed: footings that do not overlap)")
 
     @property
     def shear_modulus(self) -> float:
