@@ -22,8 +22,8 @@ def check(tmp_path, text: str, *sets: str):
 @pytest.mark.parametrize("text, sets, expected", [
     ("[track]\nsleepers = 81\n", (), "track.sleepers: unknown key"),
     ("[solver]\ndt = 'fast'\n", (), "solver.dt: Input should be a valid number"),
-    ("[vehicle]\ntype = 'wheel'\nmass = -10.0\n", (), "vehicle.mass: Input should be greater than or equal to 1 (allowed: 1 <= mass <= 1e+06 kg)"),
-    ("[track]\nrailpad_stiffness = -1.0\n", (), "track.railpad_stiffness: Input should be greater than or equal to 1000"),
+    ("[vehicle]\ntype = 'wheel'\nmass = -10.0\n", (), "vehicle.mass: Input should be greater than or equal to 0.001 (allowed: 0.001 <= mass <= 1e+06 kg)"),
+    ("[track]\nrailpad_stiffness = -1.0\n", (), "track.railpad_stiffness: Input should be greater than or equal to 1 (allowed: 1 <= railpad_stiffness"),
     ("[track.rail]\nyoung_modulus = 0\n", (), "track.rail.young_modulus: Input should be greater than or equal to 1000000"),
     ("[solver]\ndt = 0.5\nt_end = 0.25\n", (), "solver.dt: 0.5 s is larger than solver.t_end"),
     ("", ("solver.t_end=1.0",), "motion: the vehicle runs from"),
