@@ -346,6 +346,12 @@ def test_escape_sequences_in_a_file_name():
     assert line == "error no\\x1b[2Jsuch.toml: no such case file"
 
 
+def test_deeply_nested_values():
+    for value in ["[" * 3000 + "]" * 3000, "{a=" * 3000 + "1" + "}" * 3000]:
+        with pytest.raises(CaseError, match="nested too deeply"):
+            load_case(None, ["output.snapshot_times=" + value])
+
+
 def test_long_values_are_shortened():
     with pytest.raises(CaseError) as exc:
         load_case(RIGID, ["track.n_sleepers=" + "9" * 400])

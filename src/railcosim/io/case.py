@@ -71,22 +71,28 @@ class Foundation(Params):
 
     type: Literal["rigid", "soil"] = "rigid"
     soil: Literal["soft", "medium", "stiff"] = Field("medium", description="preset soil")
-    young_modulus: float | None = Field(None, ge=1e5, le=1e12, description="E [Pa]; none: the preset's")
+    young_modulus: float | None = Field(None, ge=1e5, le=1e12,
+                                        description="E [Pa]; none: the preset's")
     poisson_ratio: float = Field(0.25, ge=0, lt=0.5, description="nu [-]")
     density: float = Field(1540.0, ge=10, le=1e5, description="rho [kg/m^3]")
     rayleigh_beta: float = Field(4e-4, ge=0, lt=1, description="C = beta K [s]")
     radius: float = Field(30.0, ge=1, le=1e4, description="radius of the hemispherical kernel [m]")
-    target_frequency: float = Field(40.0, ge=0.1, le=1e4, description="highest frequency meshed [Hz]")
-    elements_per_wavelength: float = Field(6.0, ge=1, le=100, description="per shear wavelength [-]")
+    target_frequency: float = Field(40.0, ge=0.1, le=1e4,
+                                    description="highest frequency meshed [Hz]")
+    elements_per_wavelength: float = Field(6.0, ge=1, le=100,
+                                           description="per shear wavelength [-]")
     element_order: int = Field(1, ge=1, le=2, description="linear (1) or quadratic (2) tetrahedra")
     symmetry: bool = Field(True, description="half model, symmetry plane on the track axis")
-    footing_length: float = Field(2.6, ge=0.01, le=10, description="sleeper length across the track [m]")
-    footing_width: float = Field(0.25, ge=0.01, le=10, description="sleeper width along the track [m]")
+    footing_length: float = Field(2.6, ge=0.01, le=10,
+                                  description="sleeper length across the track [m]")
+    footing_width: float = Field(0.25, ge=0.01, le=10,
+                                 description="sleeper width along the track [m]")
     method: Literal["hht", "explicit"] = Field("hht", description="soil time integration")
     hht_alpha: float = Field(-0.05, ge=-1 / 3, le=0, description="HHT alpha (0: Newmark) [-]")
     dt: float | None = Field(None, gt=0, le=1, description="soil step [s]; none: the macro step")
     snapshot_times: list[float] = Field([], description="surface VTU snapshots (ParaView) [s]")
-    max_dofs: int = Field(800_000, ge=1, le=10**8, description="largest soil mesh accepted (estimated "
+    max_dofs: int = Field(800_000, ge=1, le=10**8,
+                          description="largest soil mesh accepted (estimated "
                           "before meshing; about 25 kB of memory per DOF) [-]")
     probes: list[SoilProbe] | None = Field(
         None, description="recorded surface points; none: under sleeper 20 and 5, 10, 20 m "
@@ -116,7 +122,8 @@ class Solver(Params):
     atol: float = Field(1e-9, gt=0, le=1, description="adaptive: absolute local error [m]")
     rtol: float = Field(1e-5, ge=0, le=1, description="adaptive: relative local error [-]")
     force_limit_factor: float = Field(
-        50.0, gt=1, le=1e6, description="a contact force above factor x static load is divergence [-]")
+        50.0, gt=1, le=1e6,
+        description="a contact force above factor x static load is divergence [-]")
 
 
 class Output(Params):
@@ -124,13 +131,15 @@ class Output(Params):
 
     dt: float = Field(1e-5, gt=0, le=3600, description="recording interval [s] (at least one step)")
     snapshot_times: list[float] = Field([0.2], description="times of the rail snapshots [s]")
-    flush_rows: int = Field(2000, ge=1, le=10**6, description="rows buffered before writing to disk")
+    flush_rows: int = Field(2000, ge=1, le=10**6,
+                            description="rows buffered before writing to disk")
 
 
 class SubsystemSolver(Params):
     """Micro-integration of one co-simulated subsystem."""
 
-    dt_max: float | None = Field(None, gt=0, le=1, description="maximal micro-step [s]; none: solver.dt")
+    dt_max: float | None = Field(None, gt=0, le=1,
+                                 description="maximal micro-step [s]; none: solver.dt")
     adaptive: bool | None = Field(None, description="adaptive micro-step; none: solver.adaptive")
 
 
@@ -344,6 +353,9 @@ def parse_value(text: str) -> Any:
         return tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:  # arrays or tables nested thousands deep
+        raise CaseError([f"--set value {printable(text[:MAX_REPR])}[...]: nested too deeply"]) \
+            from None
 
 
 def _field(loc: tuple) -> tuple[str, Any] | None:
@@ -396,8 +408,9 @@ def _allowed(loc: tuple) -> str:
 def _format(err: dict) -> list[str]:
     """The lines of one pydantic error: ``field: message (allowed: ...); got value``; the
     case's own checks (``value_error``) give one line per problem."""
-    loc = printable(".".join(str(p) for p in err["loc"] if p not in VEHICLES
-                             and not str(p).startswith(("float", "literal[", "function-", "constrained-"))))
+    tags = ("float", "literal[", "function-", "constrained-")  # union members, not fields
+    loc = printable(".".join(str(p) for p in err["loc"]
+                             if p not in VEHICLES and not str(p).startswith(tags)))
     if err["type"] == "value_error":
         lines = err["msg"].removeprefix("Value error, ").split("\n")
         return [printable(f"{loc}: {line}" if loc and not line.startswith(f"{loc}.") else line)
@@ -452,7 +465,8 @@ def _read_toml(path: Path) -> dict:
     try:
         raw = path.read_bytes()
     except OSError as exc:
-        raise CaseError([f"{name}: cannot read the case file ({printable(exc.strerror or str(exc))})"]) from None
+        reason = printable(exc.strerror or str(exc))
+        raise CaseError([f"{name}: cannot read the case file ({reason})"]) from None
     try:
         text = raw.decode("utf-8-sig")
     except UnicodeDecodeError as exc:

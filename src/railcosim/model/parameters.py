@@ -33,7 +33,8 @@ class RailParams(Params):
 
     young_modulus: float = Field(210e9, ge=1e6, le=1e13, description="Young's modulus E_r [Pa]")
     area: float = Field(63.8e-4, ge=1e-6, le=1.0, description="cross-section A_r [m^2]")
-    second_moment: float = Field(1987.8e-8, ge=1e-12, le=1.0, description="second moment of area I_r [m^4]")
+    second_moment: float = Field(1987.8e-8, ge=1e-12, le=1.0,
+                                 description="second moment of area I_r [m^4]")
     density: float = Field(7800.0, ge=1.0, le=1e5, description="density rho_r [kg/m^3]")
 
     @property
@@ -53,9 +54,11 @@ class TrackParams(Params):
     sleeper_spacing: float = Field(0.6, ge=0.05, le=10.0, description="sleeper spacing [m]")
     elements_per_bay: int = Field(2, ge=1, le=64, description="rail elements between sleepers [-]")
     sleeper_mass: float = Field(90.84, ge=1e-3, le=1e5, description="sleeper mass (one rail) [kg]")
-    railpad_stiffness: float = Field(180e6, ge=1.0, le=1e12, description="railpad stiffness k_p [N/m]")
+    railpad_stiffness: float = Field(180e6, ge=1.0, le=1e12,
+                                     description="railpad stiffness k_p [N/m]")
     railpad_damping: float = Field(28e3, ge=0, le=1e9, description="railpad damping d_p [N s/m]")
-    ballast_stiffness: float = Field(25.5e6, ge=1.0, le=1e12, description="ballast stiffness k_b [N/m]")
+    ballast_stiffness: float = Field(25.5e6, ge=1.0, le=1e12,
+                                     description="ballast stiffness k_b [N/m]")
     ballast_damping: float = Field(40e3, ge=0, le=1e9, description="ballast damping d_b [N s/m]")
     gravity: bool = Field(True, description="self-weight of rail and sleepers")
 
@@ -103,14 +106,17 @@ class HalfCarParams(Params):
     type: Literal["halfcar"] = "halfcar"
     wheel_mass: float = Field(1000.0, ge=1e-3, le=1e6, description="half wheelset mass [kg]")
     bogie_mass: float = Field(1600.0, ge=1e-3, le=1e6, description="half bogie frame mass [kg]")
-    bogie_pitch_inertia: float = Field(1600.0, ge=1e-3, le=1e7, description="bogie pitch inertia [kg m^2]")
+    bogie_pitch_inertia: float = Field(1600.0, ge=1e-3, le=1e7,
+                                       description="bogie pitch inertia [kg m^2]")
     axle_spacing: float = Field(2.5, ge=0.1, le=50.0, description="bogie wheelbase [m]")
     primary_stiffness: float = Field(6e6, ge=1.0, le=1e12, description="k1 per wheel [N/m]")
     primary_damping: float = Field(0.5e3, ge=0, le=1e9, description="d1 per wheel [N s/m]")
     secondary_stiffness: float = Field(0.5e6, ge=1.0, le=1e12, description="k2 [N/m]")
     secondary_damping: float = Field(30e3, ge=0, le=1e9, description="d2 [N s/m]")
-    wheel_load: float = Field(10_000.0 * GRAVITY, ge=10.0, le=1e7, description="static load per wheel [N]")
-    car_mass: float | None = Field(None, ge=1e-3, le=1e7, description="car body part mass [kg]; none: tuned")
+    wheel_load: float = Field(10_000.0 * GRAVITY, ge=10.0, le=1e7,
+                              description="static load per wheel [N]")
+    car_mass: float | None = Field(None, ge=1e-3, le=1e7,
+                                   description="car body part mass [kg]; none: tuned")
 
     @property
     def tuned_car_mass(self) -> float:
