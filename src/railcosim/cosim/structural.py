@@ -168,7 +168,11 @@ class StructuralSubsystem(Subsystem):
                 raise ValueError(f"{name}: no '{group}' element is cut by these parts")
             self.own = self.springs[0].own
             n_el = len(self.springs)
-            self.V = TipMatrix(np.array([c.vector for c in self.springs]).T)
+            self.V = TipMatrix(sp.csr_matrix(  # sparse: linear in the number of elements
+                (np.concatenate([c.coef for c in self.springs]),
+                 (np.concatenate([c.dofs for c in self.springs]),
+                  np.repeat(np.arange(n_el), [len(c.dofs) for c in self.springs]))),
+                shape=(s.n, n_el)))
             self.k = np.array([c.element.stiffness for c in self.springs])
             self.d = np.array([c.element.damping for c in self.springs])
             damped = bool(np.any(self.d > 0))

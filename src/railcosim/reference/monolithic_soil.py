@@ -43,7 +43,7 @@ def track_soil_structure(case, model, probes: list[tuple[str, float, float]]) ->
     rows, cols, kv, dv = [], [], [], []
     for cs in sorted((c for c in t.cut_springs if c.element.group == "ballast"),
                      key=lambda c: c.element.index):
-        i = int(np.flatnonzero(cs.vector)[0])
+        i = int(cs.dofs[cs.coef != 0].min())
         f = nt + int(model.footing[cs.element.index])
         k, d = cs.element.stiffness, cs.element.damping
         rows += [i, f, f]
