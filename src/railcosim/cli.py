@@ -1,4 +1,4 @@
-"""Command line: ``railcosim run | check | plot | compare | reproduce``.
+"""Command line: ``railcosim run | check | plot | compare | reproduce | fmu``.
 
 Exit codes: 0 success, 2 invalid case or arguments (one message per problem, no traceback),
 3 numerical divergence (the partial result stays on disk), 130 interrupted.
@@ -157,6 +157,31 @@ def reproduce(figure: str = typer.Argument(..., help="fig8 | fig9 | fig10 | fig1
         raise typer.Exit(2)
     for line in reproduce_figure(figure, out, quick=quick, log=console.print, fine=fine):
         console.print(line, highlight=False)
+
+
+@app.command()
+def fmu(case: str = typer.Argument(..., help="case file"),
+        side: str = typer.Option(..., "--side", help="upper | lower side of the case's split"),
+        out: Path = typer.Option(..., "-o", "--out", help="FMU file to write"),
+        set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE"),
+        overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing OUT")):
+    """Write an FMI 2.0 co-simulation FMU of one side of a case's split (pythonfmu; it runs
+    in a Python with railcosim installed)."""
+    from .runs.sides import SIDES, build_side, in_process
+    from .transport.fmu_export import export_fmu
+    c = _load(case, set_)
+    problem = (f"--side: unknown {side!r}; one of {', '.join(SIDES)}" if side not in SIDES else
+               f"--out: {out} exists (--overwrite to replace it)" if out.exists() and not overwrite
+               else f"--out: {out} must be a file in an existing folder"
+               if out.is_dir() or not out.parent.is_dir() else None)
+    if problem:
+        err_console.print(f"[red]error[/red] {escape(problem)}", highlight=False)
+        raise typer.Exit(2)
+    own = in_process(c)
+    sub = build_side(own, side)
+    export_fmu(own.model_dump(mode="json"), side, sub, out, overwrite=overwrite)
+    console.print(escape(f"wrote {out}: FMI 2.0 co-simulation FMU of the {side} side; inputs "
+                         f"{dict(sub.inputs)}, outputs {dict(sub.outputs)}"), highlight=False)
 
 
 if __name__ == "__main__":  # pragma: no cover

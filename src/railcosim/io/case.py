@@ -126,6 +126,11 @@ class SubsystemSolver(Params):
 
     dt_max: float | None = Field(None, gt=0, description="maximal micro-step [s]; none: solver.dt")
     adaptive: bool | None = Field(None, description="adaptive micro-step; none: solver.adaptive")
+    fmu: str | None = Field(None, description="an FMI 2.0 co-simulation FMU as this side (path; "
+                            "relative to the case file); none: railcosim's own subsystem")
+    fmu_map: dict[str, str] = Field(default_factory=dict, description="FMU variable -> coupling "
+                                    "variable (`F = \"contact.force[1]\"`, `contact_force = "
+                                    "\"contact.force\"`); empty: railcosim's names (`contact_force[1]`)")
 
 
 class Cosim(Params):
@@ -142,6 +147,14 @@ class Cosim(Params):
         "macro step ('held') or with the partner's kinematics at the exchange time ('exchange')")
     upper: SubsystemSolver = Field(default_factory=SubsystemSolver)
     lower: SubsystemSolver = Field(default_factory=SubsystemSolver)
+
+
+def _fmu_errors(case: "Case") -> list[str]:
+    """Problems of the FMU sides of ``case`` (:func:`railcosim.runs.sides.fmu_errors`)."""
+    if not (case.cosim.upper.fmu or case.cosim.lower.fmu):
+        return []
+    from ..runs.sides import fmu_errors
+    return fmu_errors(case)
 
 
 class Case(Params):
@@ -283,6 +296,13 @@ class Case(Params):
             raise ValueError("\n".join(errors))
         return self
 
+    @model_validator(mode="after")
+    def _fmu_sides(self) -> "Case":
+        errors = _fmu_errors(self)
+        if errors:
+            raise ValueError("\n".join(errors))
+        return self
+
 
 def _set_path(data: dict, dotted: str, value: Any) -> None:
     keys = dotted.split(".")
@@ -362,6 +382,10 @@ def load_case(path: str | Path | None = None, overrides: list[str] | None = None
             data = tomllib.loads(p.read_text())
         except tomllib.TOMLDecodeError as exc:
             raise CaseError([f"{p}: not valid TOML ({exc})"]) from None
+        for side in ("upper", "lower"):  # FMU paths relative to the case file
+            sub = data.get("cosim", {}).get(side, {})
+            if isinstance(sub, dict) and isinstance(sub.get("fmu"), str):
+                sub["fmu"] = str(p.parent / Path(sub["fmu"]).expanduser())
     changed = []
     for item in overrides or []:
         if "=" not in item:

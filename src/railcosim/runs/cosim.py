@@ -17,7 +17,7 @@ from .monolithic import Progress, run_attrs
 from .checkpoint import case_digest, checkpoint_path, write_checkpoint
 from .recorder import Recorder
 from .resume import Resume
-from .sides import SIDES, integration_order, structural_side
+from .sides import build_sides, integration_order
 
 FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
 PROGRESS_EVERY = 0.2  # s of wall time between progress reports
@@ -36,7 +36,7 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None,
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
     c = case.cosim
     system = build_system(case)
-    upper, lower = (structural_side(case, side, system) for side in SIDES)
+    upper, lower = build_sides(case, system=system)
     master = Master(integration_order(case, upper, lower), c.scheme, c.feedthrough,
                     config_label(case))
     n_iter = master.initialize(0.0)

@@ -75,18 +75,92 @@ def structural_side(case, side: str, system=None) -> StructuralSubsystem:
     return sub
 
 
-def build_side(case, side: str, out: str | Path | None = None) -> Subsystem:
-    """The subsystem of ``side`` ("upper" | "lower") of ``case``'s split."""
+def build_side(case, side: str, out: str | Path | None = None, system=None) -> Subsystem:
+    """The subsystem of ``side`` ("upper" | "lower") of ``case``'s split: the FMU that
+    ``cosim.<side>.fmu`` names (:func:`fmu_side`), else railcosim's own (``system``: the
+    case's rigid-foundation system, if already built)."""
     if side not in SIDES:
         raise ValueError(f"side: unknown {side!r}; one of {SIDES}")
+    if getattr(case.cosim, side).fmu:
+        return fmu_side(case, side)
     if case.foundation.type == "soil":
         return track_subsystem(case) if side == "upper" else soil_subsystem(case, out)
-    return structural_side(case, side)
+    return structural_side(case, side, system)
 
 
-def build_sides(case, out: str | Path | None = None) -> list[Subsystem]:
+def build_sides(case, out: str | Path | None = None, system=None) -> list[Subsystem]:
     """``[upper, lower]`` of ``case`` (:func:`build_side`)."""
-    return [build_side(case, side, out) for side in SIDES]
+    return [build_side(case, side, out, system) for side in SIDES]
+
+
+def in_process(case):
+    """``case`` with railcosim's own subsystems on both sides (no FMU)."""
+    none = {"fmu": None, "fmu_map": {}}
+    c = case.cosim
+    return case.model_copy(update={"cosim": c.model_copy(update={
+        "upper": c.upper.model_copy(update=none), "lower": c.lower.model_copy(update=none)})})
+
+
+def _fmu_interface(case, side: str):
+    """The FMU of ``side``, checked: (model description, inputs, outputs as value references
+    per coupling variable, the map used); raises ``FmuInvalid``."""
+    from ..transport.fmu_export import fmi_names
+    from ..transport.fmu_subsystem import FmuInvalid, coupling_map, open_fmu
+
+    cfg = getattr(case.cosim, side)
+    md = open_fmu(cfg.fmu)
+    own = build_side(in_process(case), side)  # what the partner expects of this side
+    var_map = dict(cfg.fmu_map) or {
+        name: f"{k}[{i + 1}]" for arrays in (own.inputs, own.outputs)
+        for k, n in arrays.items() for i, name in enumerate(fmi_names(k, n))}
+    inputs, outputs = coupling_map(md, cfg.fmu, var_map)
+    for what, got, want, exact in (("input", inputs, own.inputs, True),
+                                   ("output", outputs, own.outputs, False)):
+        for k, n in want.items():
+            if len(got.get(k, ())) != n:
+                raise FmuInvalid(f"{cfg.fmu}: the {side} side needs the {what} '{k}' "
+                                 f"({n} entries); the map gives {len(got.get(k, ()))}")
+        extra = set(got) - set(want) if exact else set()
+        if extra:
+            raise FmuInvalid(f"{cfg.fmu}: input '{sorted(extra)[0]}' is no output of the "
+                             f"other side ({', '.join(sorted(own.inputs))})")
+    return md, var_map
+
+
+def fmu_errors(case) -> list[str]:
+    """``cosim.<side>.fmu: ...`` lines for every unusable FMU side of ``case`` (the FMU opened,
+    its map checked against the coupling variables; nothing instantiated)."""
+    from ..transport.fmu_subsystem import FmuInvalid
+
+    errors = []
+    for side in SIDES:
+        cfg = getattr(case.cosim, side)
+        if not cfg.fmu:
+            continue
+        field = f"cosim.{side}.fmu"
+        if case.solver.method != "cosim":
+            errors.append(f"{field}: an FMU side needs solver.method = 'cosim'")
+            continue
+        try:
+            md, _ = _fmu_interface(case, side)
+        except FmuInvalid as exc:
+            errors.append(f"{field}: {exc}")
+            continue
+        cs = md.coSimulation
+        if case.output.checkpoint_interval > 0 and not (
+                cs.canGetAndSetFMUstate and cs.canSerializeFMUstate):
+            errors.append(f"{field}: {cfg.fmu} cannot get, set and serialize its state, which "
+                          "checkpoints need; set output.checkpoint_interval = 0")
+    return errors
+
+
+def fmu_side(case, side: str) -> Subsystem:
+    """The FMU ``cosim.<side>.fmu`` as the subsystem of ``side`` (checked by the case's
+    validation: :func:`fmu_errors`)."""
+    from ..transport.fmu_subsystem import FmuSubsystem
+
+    _, var_map = _fmu_interface(case, side)
+    return FmuSubsystem(getattr(case.cosim, side).fmu, side, var_map, case.cosim.macro_step)
 
 
 def start_guess(case) -> list[dict[str, np.ndarray]] | None:

@@ -14,14 +14,14 @@ from ..cosim.master import Master, OneWay
 from .cosim import config_label, drive
 from .monolithic import Progress
 from .resume import Resume
-from .sides import integration_order, soil_subsystem, start_guess, track_subsystem
+from .sides import build_sides, integration_order, soil_subsystem, start_guess, track_subsystem
 
 
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
                    resume: Resume | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
     c = case.cosim
-    upper, lower = track_subsystem(case), soil_subsystem(case, out)
+    upper, lower = build_sides(case, out)
     order = integration_order(case, upper, lower)
     guess = start_guess(case)  # [upper's inputs, lower's inputs]
     master = Master(order, c.scheme, c.feedthrough, config_label(case))

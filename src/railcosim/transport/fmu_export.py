@@ -1,0 +1,245 @@
+"""A railcosim subsystem as an FMI 2.0 co-simulation FMU (pythonfmu).
+
+The FMU holds, as resources, a small slave module and ``railcosim_side.json`` (the case as JSON
+and the side's name); when instantiated it rebuilds the side from the case
+(``runs.sides.build_side``) and runs it in the host's Python, which must have railcosim (and
+its dependencies) installed: pythonfmu's binary embeds no interpreter of its own.
+
+Variables (FMI structured names, 1-based indices): every coupling array ``g.a.x`` of ``n``
+entries is ``g_a_x[1]`` .. ``g_a_x[n]`` (inputs: causality ``input``; outputs: ``output``),
+followed by the side's recorded series and snapshots as further outputs
+(``record.contact_force[1]``, ``snapshot.rail_deflection[40]``; their declaration in
+``railcosim_recording.json``).  ``ModelStructure``
+lists the direct feed-through: a force output depends on every input, the other outputs on none.
+
+Initialization mode: reading outputs gives the static equilibrium under the inputs set so far
+(``Subsystem.initialize``); inputs set after the last read (or before exit, if none) are held
+from the start time.  Capabilities: ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` from
+``save_state``/``restore_state`` (JSON of the float state, exact); variable communication step
+size; no input derivatives (pythonfmu 0.7 does not implement ``fmi2SetRealInputDerivatives``).
+"""
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
+from pythonfmu.enums import Fmi2Status
+
+from ..errors import SubsystemDiverged
+from ..cosim.subsystem import Recording, Subsystem
+
+SPEC = "railcosim_side.json"
+RECORDING = "railcosim_recording.json"
+RECORDED_PREFIX = {"series": "record.", "snap": "snapshot."}  # beside the coupling names
+SLAVE_MODULE = '''"""railcosim: one side of a case's split (railcosim_side.json) as an FMU slave."""
+from railcosim.transport import fmu_export
+
+
+class RailcosimSide(fmu_export.SubsystemSlave):
+    def build_subsystem(self, spec):
+        from railcosim.io.case import case_from_dict
+        from railcosim.runs.sides import build_side
+        return build_side(case_from_dict(spec["case"]), spec["side"])
+'''
+
+
+def fmi_names(name: str, n: int, prefix: str = "") -> list[str]:
+    """FMI structured names of the ``n`` entries of array ``name``: ``a.b.c`` -> ``a_b_c[1..n]``
+    (after ``prefix``)."""
+    base = prefix + name.replace(".", "_")
+    return [f"{base}[{i}]" for i in range(1, n + 1)]
+
+
+def recorded_sizes(rec: Recording) -> tuple[dict[str, int], dict[str, int]]:
+    """Flat sizes of the series and snapshots of ``rec`` whose dimensions it declares."""
+    dims = {c.name: len(c.values) for c in rec.coordinates}
+
+    def sizes(variables):
+        return {v.name: int(np.prod([dims[d] for d in v.dims]))
+                for v in variables if all(d in dims for d in v.dims)}
+    return sizes(rec.series), sizes(rec.snapshots)
+
+
+def recording_json(rec: Recording) -> dict:
+    """``rec`` as JSON (coordinates with their values, series, snapshots, attributes)."""
+    def var(v):
+        return {"name": v.name, "dims": list(v.dims), "units": v.units, "long_name": v.long_name,
+                "attrs": v.attrs}
+    return {"coordinates": [{"name": c.name, "values": np.asarray(c.values).tolist(),
+                             "units": c.units, "long_name": c.long_name}
+                            for c in rec.coordinates],
+            "series": [var(v) for v in rec.series], "snapshots": [var(v) for v in rec.snapshots],
+            "attrs": {k: (v.item() if hasattr(v, "item") else v) for k, v in rec.attrs.items()}}
+
+
+class SubsystemSlave(Fmi2Slave):
+    """FMI 2.0 co-simulation slave around the :class:`Subsystem` of :meth:`build_subsystem`.
+
+    Value references: the inputs, the coupling outputs, the series, the snapshots, each a
+    contiguous block in the order of the subsystem's declarations.
+    """
+
+    description = "railcosim co-simulation subsystem"
+
+    def build_subsystem(self, spec: dict) -> Subsystem:  # pragma: no cover - in the module
+        raise NotImplementedError
+
+    def __init__(self, **kwargs):
+        super().__init__(**kwargs)
+        spec = json.loads((Path(self.resources) / SPEC).read_text())
+        self.modelName = spec["model_name"]
+        self.sub = sub = self.build_subsystem(spec)
+        series, snaps = recorded_sizes(sub.recording())
+        self._blocks: dict[str, dict[str, slice]] = {}
+        pos = 0
+        for kind, arrays in (("in", sub.inputs), ("out", sub.outputs), ("series", series),
+                             ("snap", snaps)):
+            self._blocks[kind] = {}
+            for name, n in arrays.items():
+                self._blocks[kind][name] = slice(pos, pos + n)
+                pos += n
+        self._v = np.zeros(pos)
+        self._n_in = sum(sub.inputs.values())
+        self._fresh: set[str] = set()
+        self._t0, self._mode, self._dirty, self._initialized = 0.0, "init", False, False
+        self._reading = False
+        deps = sub.feedthrough
+        for kind, arrays in self._blocks.items():
+            for name, block in arrays.items():
+                names = fmi_names(name, block.stop - block.start, RECORDED_PREFIX.get(kind, ""))
+                for i, label in enumerate(names):
+                    self._register(label, block.start + i, kind, name in deps)
+
+    def _register(self, label: str, index: int, kind: str, feedthrough: bool) -> None:
+        causality = Fmi2Causality.input if kind == "in" else Fmi2Causality.output
+        var = Real(label, causality=causality, variability=Fmi2Variability.continuous,
+                   getter=lambda: self._v[index],
+                   setter=(lambda v: self._set(index, v)) if kind == "in" else None)
+        var.feedthrough = feedthrough
+        self.register_variable(var, nested=False)
+
+    # -- FMI calls -------------------------------------------------------------------------
+    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+        self._t0 = float(start_time)
+
+    def exit_initialization_mode(self):
+        self._sync()
+        self._mode = "step"
+
+    def _set(self, index: int, value: float) -> None:
+        if index >= self._n_in:
+            raise ValueError(f"{self.modelName}: value reference {index} is no input")
+        self._v[index] = value
+        self._dirty = True
+        self._fresh.clear()
+
+    def set_real(self, vrs, values):
+        for vr, value in zip(vrs, values):
+            self._set(int(vr), float(value))
+
+    def _sync(self) -> None:
+        """Hand the inputs set since the last call to the subsystem (initialization mode: its
+        static equilibrium under them, the first time or while outputs are read)."""
+        if not (self._dirty or not self._initialized):
+            return
+        inputs = {k: self._v[s].copy() for k, s in self._blocks["in"].items()}
+        if self._mode == "init" and (not self._initialized or self._reading):
+            self.sub.initialize(self._t0, inputs)
+            self._initialized = True
+        else:
+            self.sub.set_inputs(inputs)
+        self._dirty = False
+
+    def get_real(self, vrs):
+        self._reading = True
+        try:
+            self._sync()
+        finally:
+            self._reading = False
+        kinds = {kind for vr in vrs for kind, arrays in self._blocks.items()
+                 for s in arrays.values() if s.start <= vr < s.stop}
+        for kind, values in (("out", self.sub.get_outputs), ("series", self.sub.record),
+                             ("snap", self.sub.snapshot)):
+            if kind in kinds and kind not in self._fresh:
+                got = values()
+                for name, s in self._blocks[kind].items():
+                    self._v[s] = np.ravel(got[name])
+                self._fresh.add(kind)
+        return [float(self._v[vr]) for vr in vrs]
+
+    def do_step(self, current_time, step_size):
+        self._sync()
+        self._fresh.clear()
+        try:
+            self.sub.do_step(float(current_time), float(step_size))
+        except SubsystemDiverged as exc:
+            self.log(str(exc), Fmi2Status.error)
+            return False
+        return True
+
+    def terminate(self):
+        self.sub.terminate()
+
+    def _get_fmu_state(self):
+        self._sync()
+        return {"sub": np.asarray(self.sub.save_state(), float).tolist(),
+                "inputs": self._v[:self._n_in].tolist(), "mode": self._mode}
+
+    def _set_fmu_state(self, state):
+        self.sub.restore_state(np.array(state["sub"], float))
+        self._v[:self._n_in] = state["inputs"]
+        self._mode, self._dirty, self._initialized = state["mode"], False, True
+        self._fresh.clear()
+
+    # -- model description ---------------------------------------------------------------------
+    def to_xml(self, model_options=dict()):
+        """pythonfmu's description with the feed-through in ``ModelStructure`` (``Outputs`` and
+        the ``InitialUnknowns`` FMI requires for calculated outputs)."""
+        root = super().to_xml(model_options)
+        structure = root.find("ModelStructure")
+        inputs = " ".join(str(vr + 1) for vr, v in self.vars.items()
+                          if v.causality == Fmi2Causality.input)
+        outputs = structure.find("Outputs")
+        if outputs is None:
+            return root
+        initial = type(structure)("InitialUnknowns")
+        for unknown in outputs:
+            var = self.vars[int(unknown.get("index")) - 1]
+            unknown.set("dependencies", inputs if var.feedthrough else "")
+            initial.append(type(structure)("Unknown", dict(unknown.attrib)))
+        structure.append(initial)
+        return root
+
+
+def export_fmu(case_json: dict, side: str, sub: Subsystem, out: str | Path,
+               overwrite: bool = False) -> Path:
+    """Write the FMU of ``side`` of the case ``case_json`` (``Case.model_dump(mode="json")``
+    with no FMU sides) to ``out``, atomically; ``sub`` is that side built here (for the
+    recording's declaration)."""
+    from pythonfmu.builder import FmuBuilder
+
+    out = Path(out)
+    if out.exists() and not overwrite:
+        raise FileExistsError(f"{out} exists (--overwrite to replace it)")
+    with tempfile.TemporaryDirectory(prefix="railcosim_fmu_") as tmp:
+        tmp = Path(tmp)
+        script = tmp / "railcosim_side.py"
+        script.write_text(SLAVE_MODULE)
+        spec, rec = tmp / SPEC, tmp / RECORDING
+        spec.write_text(json.dumps({"case": case_json, "side": side,
+                                    "model_name": f"railcosim_{side}"}))
+        rec.write_text(json.dumps(recording_json(sub.recording())))
+        part = out.parent / f".{out.name}.{os.getpid()}.part.fmu"
+        try:
+            FmuBuilder.build_FMU(script, dest=part, project_files=[spec, rec],
+                                 canGetAndSetFMUstate=True, canSerializeFMUstate=True,
+                                 needsExecutionTool=True,
+                                 canHandleVariableCommunicationStepSize=True)
+            os.replace(part, out)
+        finally:
+            part.unlink(missing_ok=True)
+    return out
