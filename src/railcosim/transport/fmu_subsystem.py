@@ -21,6 +21,7 @@ import shutil
 import zipfile
 from ctypes import byref
 from pathlib import Path
+from xml.etree import ElementTree
 
 import numpy as np
 
@@ -49,12 +50,16 @@ def open_fmu(path: str | Path):
     if not zipfile.is_zipfile(path):
         raise FmuInvalid(f"{path}: not an FMU (no zip archive)")
     try:
+        with zipfile.ZipFile(path) as z:
+            version = ElementTree.fromstring(z.read("modelDescription.xml")).get("fmiVersion")
+        if version != "2.0":
+            raise FmuInvalid(f"{path}: FMI version {version}; railcosim couples FMI 2.0 FMUs")
         md = read_model_description(str(path), validate=False)
-    except Exception as exc:  # FMPy raises many kinds for a broken archive or XML
-        raise FmuInvalid(f"{path}: unreadable modelDescription.xml "
+    except FmuInvalid:
+        raise
+    except Exception as exc:  # zipfile, XML and FMPy raise many kinds for a broken FMU
+        raise FmuInvalid(f"{path}: unreadable FMU or modelDescription.xml "
                          f"({type(exc).__name__}: {str(exc).splitlines()[0]})") from None
-    if md.fmiVersion != "2.0":
-        raise FmuInvalid(f"{path}: FMI version {md.fmiVersion}; railcosim couples FMI 2.0 FMUs")
     if md.coSimulation is None:
         raise FmuInvalid(f"{path}: model exchange only; railcosim couples co-simulation FMUs")
     try:
