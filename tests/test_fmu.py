@@ -7,7 +7,7 @@ import pytest
 
 from railcosim.io.results import open_result
 from railcosim.runs import simulate
-from railcosim.runs.sides import build_side
+from railcosim.runs.sides import build_side, static_inputs
 from railcosim.transport.fmu_export import export_fmu
 
 from helpers import case
@@ -32,7 +32,8 @@ def fmus(tmp_path_factory):
         if (split, side) not in built:
             c = case(*SHORT, *SPLITS[split])
             built[split, side] = export_fmu(c.model_dump(mode="json"), side, build_side(c, side),
-                                            folder / f"{split}_{side}.fmu")
+                                            folder / f"{split}_{side}.fmu",
+                                            start=static_inputs(c))
         return built[split, side]
     return get
 
@@ -70,9 +71,16 @@ def test_exported_fmu_validates_and_runs_alone_in_fmpy(fmus):
     md_up = read_model_description(str(fmus("WR", "upper")))
     assert [v.name for v in {u.variable.name: u for u in md_up.outputs}[
         "contact_force[1]"].dependencies] == ["contact_b_x[1]"]  # the force: feed-through
+    c = case(*SHORT, *SPLITS["WR"])
+    start = static_inputs(c)
+    assert start["contact.force"][0] == pytest.approx(c.static_wheel_load, rel=1e-9)
+    up = simulate_fmu(str(fmus("WR", "upper")), stop_time=1e-3, step_size=1e-4,
+                      output_interval=1e-4)
+    # the wheel alone on its static rail position: at rest under its weight (no transient)
+    np.testing.assert_allclose(up["contact_force[1]"], c.static_wheel_load, rtol=1e-6)
     r = simulate_fmu(str(fmus("WR", "lower")), stop_time=1e-3, step_size=1e-4,
-                     output_interval=1e-4)
-    sub = build_side(case(*SHORT, *SPLITS["WR"]), "lower")
+                     output_interval=1e-4, start_values={"contact_force[1]": 0.0})
+    sub = build_side(c, "lower")
     sub.initialize(0.0, {"contact.force": np.zeros(1)})
     expected = [sub.get_outputs()["contact.b.x"][0]]
     for k in range(10):

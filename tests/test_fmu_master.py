@@ -10,7 +10,7 @@ import pytest
 
 from railcosim.io.results import open_result
 from railcosim.runs import simulate
-from railcosim.runs.sides import build_side
+from railcosim.runs.sides import build_side, static_inputs
 from railcosim.transport.fmu_export import export_fmu
 
 from helpers import case
@@ -42,8 +42,9 @@ def test_fmpy_container_reproduces_railcosim_jacobi(tmp_path, split, coupling, p
     from fmpy.validation import validate_fmu
 
     c = case(*SHORT, f"cosim.split='{split}'", f"cosim.coupling='{coupling}'")
+    start = static_inputs(c)
     fmus = {side: export_fmu(c.model_dump(mode="json"), side, build_side(c, side),
-                             tmp_path / f"{side}.fmu") for side in ("upper", "lower")}
+                             tmp_path / f"{side}.fmu", start=start) for side in ("upper", "lower")}
     H = c.cosim.macro_step
     side, fmu_name, series, index = probe
     cont = example().container(fmus, tmp_path / "container.fmu", H, ((side, fmu_name),))

@@ -167,7 +167,7 @@ def fmu(case: str = typer.Argument(..., help="case file"),
         overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing OUT")):
     """Write an FMI 2.0 co-simulation FMU of one side of a case's split (pythonfmu; it runs
     in a Python with railcosim installed)."""
-    from .runs.sides import SIDES, build_side, in_process
+    from .runs.sides import SIDES, build_side, in_process, static_inputs
     from .transport.fmu_export import export_fmu
     c = _load(case, set_)
     problem = (f"--side: unknown {side!r}; one of {', '.join(SIDES)}" if side not in SIDES else
@@ -179,7 +179,8 @@ def fmu(case: str = typer.Argument(..., help="case file"),
         raise typer.Exit(2)
     own = in_process(c)
     sub = build_side(own, side)
-    export_fmu(own.model_dump(mode="json"), side, sub, out, overwrite=overwrite)
+    export_fmu(own.model_dump(mode="json"), side, sub, out, overwrite=overwrite,
+               start=static_inputs(own))
     console.print(escape(f"wrote {out}: FMI 2.0 co-simulation FMU of the {side} side; inputs "
                          f"{dict(sub.inputs)}, outputs {dict(sub.outputs)}"), highlight=False)
 

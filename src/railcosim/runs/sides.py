@@ -176,6 +176,23 @@ def start_guess(case) -> list[dict[str, np.ndarray]] | None:
     return [{"ballast.b.x": np.zeros(n), "ballast.b.v": np.zeros(n)}, {"ballast.force": forces}]
 
 
+def static_inputs(case) -> dict[str, np.ndarray]:
+    """The coupling variables the sides hold at the start of ``case``'s in-process
+    co-simulation (the master's static fixed point), by name: an exported side's input start
+    values, so that it starts in equilibrium in any master."""
+    from ..cosim.master import Master
+
+    own = in_process(case)
+    upper, lower = build_sides(own)
+    order = integration_order(own, upper, lower)
+    guess = start_guess(own)
+    master = Master(order, own.cosim.scheme, own.cosim.feedthrough)
+    master.initialize(0.0, guess if guess is None or order[0] is upper else guess[::-1])
+    for sub in (upper, lower):
+        sub.terminate()
+    return master.coupling_values()
+
+
 def integration_order(case, upper, lower) -> list:
     """The two subsystems in the master's order: Gauss–Seidel may integrate the lower first."""
     c = case.cosim

@@ -12,6 +12,8 @@ followed by the side's recorded series and snapshots as further outputs
 ``railcosim_recording.json``).  ``ModelStructure``
 lists the direct feed-through: a force output depends on every input, the other outputs on none.
 
+The inputs start at the coupling values of the case's static start (``railcosim fmu``), so a
+side alone starts in equilibrium.
 Initialization mode: reading outputs gives the static equilibrium under the inputs set so far
 (``Subsystem.initialize``); inputs set after the last read (or before exit, if none) are held
 from the start time.  Capabilities: ``canGetAndSetFMUstate`` and ``canSerializeFMUstate`` from
@@ -103,6 +105,8 @@ class SubsystemSlave(Fmi2Slave):
                 self._blocks[kind][name] = slice(pos, pos + n)
                 pos += n
         self._v = np.zeros(pos)
+        for k, s in self._blocks["in"].items():
+            self._v[s] = spec["start"][k]
         self._n_in = sum(sub.inputs.values())
         self._fresh: set[str] = set()
         self._t0, self._mode, self._dirty, self._initialized = 0.0, "init", False, False
@@ -216,10 +220,10 @@ class SubsystemSlave(Fmi2Slave):
 
 
 def export_fmu(case_json: dict, side: str, sub: Subsystem, out: str | Path,
-               overwrite: bool = False) -> Path:
+               overwrite: bool = False, start: dict[str, np.ndarray] | None = None) -> Path:
     """Write the FMU of ``side`` of the case ``case_json`` (``Case.model_dump(mode="json")``
     with no FMU sides) to ``out``, atomically; ``sub`` is that side built here (for the
-    recording's declaration)."""
+    recording's declaration); ``start``: the inputs' start values (default zeros)."""
     from pythonfmu.builder import FmuBuilder
 
     out = Path(out)
@@ -230,7 +234,9 @@ def export_fmu(case_json: dict, side: str, sub: Subsystem, out: str | Path,
         script = tmp / "railcosim_side.py"
         script.write_text(SLAVE_MODULE)
         spec, rec = tmp / SPEC, tmp / RECORDING
-        spec.write_text(json.dumps({"case": case_json, "side": side,
+        start_inputs = {k: np.asarray((start or {}).get(k, np.zeros(n)), float).tolist()
+                        for k, n in sub.inputs.items()}
+        spec.write_text(json.dumps({"case": case_json, "side": side, "start": start_inputs,
                                     "model_name": f"railcosim_{side}"}))
         rec.write_text(json.dumps(recording_json(sub.recording())))
         part = out.parent / f".{out.name}.{os.getpid()}.part.fmu"

@@ -164,7 +164,7 @@ class FmuSubsystem(Subsystem):
         cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
         addLoggerProxy(byref(cb))
         self._dir = extract(str(path))
-        self.t, self._mode, self._state_checked = 0.0, "new", False
+        self.t, self._mode, self._state_checked, self._H = 0.0, "new", False, None
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=self._dir, instanceName=name,
                              modelIdentifier=cs.modelIdentifier)
         self._call("fmi2Instantiate", self.fmu.instantiate, callbacks=cb, loggingOn=True)
@@ -238,6 +238,11 @@ class FmuSubsystem(Subsystem):
         self._running()
         if abs(self.t - t) > 1e-9 * max(H, 1e-300) + 1e-15:
             raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {self.t} s")
+        self._H = H if self._H is None else self._H
+        if H != self._H and not self.variable_step:
+            raise FmuCallFailed(self.name, t, f"{self.path.name}: cannot change its step from "
+                                f"{self._H:g} s to {H:g} s (canHandleVariableCommunicationStepSize"
+                                " = false)")
         self._call(f"fmi2DoStep(t = {t:.9g} s, H = {H:.6g} s)", self.fmu.doStep,
                    currentCommunicationPoint=t, communicationStepSize=H)
         self.t = t + H

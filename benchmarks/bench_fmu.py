@@ -1,0 +1,74 @@
+"""Benchmark: one macro step through the FMI interface against in-process (W/R X-T, H = 1e-4 s).
+
+The default wheel case co-simulated (Jacobi, micro-step 1e-6 s and, to expose the interface
+cost, H = dt = 1e-4 s with one micro-step), with railcosim's sides in-process, with the lower
+(rail + sleepers) or the upper (wheel) side as its exported FMU, or both: wall time per macro
+step of ``Master.step`` (best and median of 3 repeats of N steps, after a warm-up).
+Run:  python benchmarks/bench_fmu.py [--quick]
+"""
+from __future__ import annotations
+
+import platform
+import statistics
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+
+def per_step(case, n: int, repeats: int = 3) -> tuple[float, float]:
+    from railcosim.cosim.master import Master
+    from railcosim.runs.sides import build_sides
+
+    subs = build_sides(case)
+    master = Master(subs, "jacobi", case.cosim.feedthrough)
+    master.initialize(0.0)
+    H = case.cosim.macro_step
+    for _ in range(20):  # warm-up (compiled kernels, first factorisations)
+        master.step(H)
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        for _ in range(n):
+            master.step(H)
+        times.append((time.perf_counter() - t0) / n)
+    for s in subs:
+        s.terminate()
+    return min(times), statistics.median(times)
+
+
+def main(quick: bool = False) -> None:
+    import fmpy
+    import numpy
+    import pythonfmu
+
+    from railcosim.io.case import load_case
+    from railcosim.runs.sides import build_side
+    from railcosim.transport.fmu_export import export_fmu
+
+    print(f"python {platform.python_version()}, numpy {numpy.__version__}, FMPy "
+          f"{fmpy.__version__}, pythonfmu {pythonfmu.__version__}, {platform.processor() or platform.machine()}")
+    n = 50 if quick else 300
+    for dt in (1e-6, 1e-4):
+        sets = ["solver.method='cosim'", "cosim.split='wheel_rail'", "cosim.coupling='X-T'",
+                "cosim.macro_step=1e-4", f"solver.dt={dt}", "solver.t_end=0.25",
+                "output.checkpoint_interval=0", "output.snapshot_times=[]"]
+        base = load_case(None, sets)
+        with tempfile.TemporaryDirectory() as tmp:
+            fmus = {s: export_fmu(base.model_dump(mode="json"), s, build_side(base, s),
+                                  Path(tmp) / f"{s}.fmu") for s in ("upper", "lower")}
+            rows = []
+            for label, sides in (("in-process", ()), ("lower as FMU", ("lower",)),
+                                 ("upper as FMU", ("upper",)), ("both as FMUs", ("upper", "lower"))):
+                c = load_case(None, sets + [f"cosim.{s}.fmu='{fmus[s]}'" for s in sides])
+                rows.append((label, *per_step(c, n)))
+        ref = rows[0][1]
+        print(f"\nmicro-step {dt:g} s, H = 1e-4 s, {n} macro steps x 3")
+        print("| sides | best µs/macro step | median | overhead vs in-process (best) |")
+        print("|---|---|---|---|")
+        for label, best, med in rows:
+            print(f"| {label} | {best * 1e6:.1f} | {med * 1e6:.1f} | {(best - ref) * 1e6:+.1f} µs |")
+
+
+if __name__ == "__main__":
+    main("--quick" in sys.argv)
