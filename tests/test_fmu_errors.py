@@ -77,6 +77,8 @@ def bad_fmu(kind: str, good: Path, tmp: Path) -> Path:
         edited(good, p, edit=xml_edit(b"<CoSimulation ", b"<ModelExchange "))
     elif kind == "fmi_version":
         edited(good, p, edit=xml_edit(b'fmiVersion="2.0"', b'fmiVersion="1.0"'))
+    elif kind == "no_instance":  # its slave cannot start (here: the case it carries is gone)
+        edited(good, p, edit=lambda n, d: b"{}" if n == "resources/railcosim_side.json" else d)
     return p
 
 
@@ -87,6 +89,7 @@ def bad_fmu(kind: str, good: Path, tmp: Path) -> Path:
     ("other_platform", ("no binary for this platform", "darwin64")),
     ("model_exchange_only", ("model exchange only",)),
     ("fmi_version", ("FMI version 1.0",)),
+    ("no_instance", ("fmi2Instantiate failed", "FMU log")),
 ])
 def test_bad_fmu_is_one_line_before_the_run(good, tmp_path, kind, words):
     p = bad_fmu(kind, good, tmp_path) if kind != "missing" else tmp_path / "none.fmu"

@@ -101,9 +101,9 @@ def in_process(case):
         "upper": c.upper.model_copy(update=none), "lower": c.lower.model_copy(update=none)})})
 
 
-def _fmu_interface(case, side: str):
-    """The FMU of ``side``, checked: (model description, inputs, outputs as value references
-    per coupling variable, the map used); raises ``FmuInvalid``."""
+def _fmu_interface(case, side: str) -> dict[str, str]:
+    """The variable map of the FMU of ``side``, checked against the coupling variables the
+    other side expects; raises ``FmuInvalid``."""
     from ..transport.fmu_export import fmi_names
     from ..transport.fmu_subsystem import FmuInvalid, coupling_map, open_fmu
 
@@ -124,13 +124,13 @@ def _fmu_interface(case, side: str):
         if extra:
             raise FmuInvalid(f"{cfg.fmu}: input '{sorted(extra)[0]}' is no output of the "
                              f"other side ({', '.join(sorted(own.inputs))})")
-    return md, var_map
+    return var_map
 
 
 def fmu_errors(case) -> list[str]:
-    """``cosim.<side>.fmu: ...`` lines for every unusable FMU side of ``case`` (the FMU opened,
-    its map checked against the coupling variables; nothing instantiated)."""
-    from ..transport.fmu_subsystem import FmuInvalid
+    """``cosim.<side>.fmu: ...`` lines for every unusable FMU side of ``case``: the FMU opened,
+    its map checked against the coupling variables, one instance made and freed."""
+    from ..transport.fmu_subsystem import FmuCallFailed, FmuInvalid
 
     errors = []
     for side in SIDES:
@@ -142,13 +142,15 @@ def fmu_errors(case) -> list[str]:
             errors.append(f"{field}: an FMU side needs solver.method = 'cosim'")
             continue
         try:
-            md, _ = _fmu_interface(case, side)
+            sub = fmu_side(case, side)
         except FmuInvalid as exc:
             errors.append(f"{field}: {exc}")
             continue
-        cs = md.coSimulation
-        if case.output.checkpoint_interval > 0 and not (
-                cs.canGetAndSetFMUstate and cs.canSerializeFMUstate):
+        except FmuCallFailed as exc:
+            errors.append(f"{field}: {exc.quantity}")
+            continue
+        sub.terminate()
+        if case.output.checkpoint_interval > 0 and not sub.can_state:
             errors.append(f"{field}: {cfg.fmu} cannot get, set and serialize its state, which "
                           "checkpoints need; set output.checkpoint_interval = 0")
     return errors
@@ -159,7 +161,7 @@ def fmu_side(case, side: str) -> Subsystem:
     validation: :func:`fmu_errors`)."""
     from ..transport.fmu_subsystem import FmuSubsystem
 
-    _, var_map = _fmu_interface(case, side)
+    var_map = _fmu_interface(case, side)
     return FmuSubsystem(getattr(case.cosim, side).fmu, side, var_map, case.cosim.macro_step)
 
 

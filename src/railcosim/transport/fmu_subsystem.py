@@ -174,9 +174,12 @@ class FmuSubsystem(Subsystem):
             self._log.append(message.decode("utf-8", "replace").strip())
 
     def _call(self, what: str, fn, *args, **kwargs):
+        """``fn(*args, **kwargs)``; a failure is :class:`FmuCallFailed` naming ``what`` (an FMI
+        call; ``{}`` fields are filled with ``args`` only then: no formatting per call)."""
         try:
             return fn(*args, **kwargs)
         except Exception as exc:
+            what = what.format(*args, **kwargs)
             last = f"; FMU log: {self._log[-1].splitlines()[-1]}" if self._log else ""
             raise FmuCallFailed(self.name, self.t,
                                 f"{self.path.name}: {what} failed ({exc}){last}") from None
@@ -205,7 +208,7 @@ class FmuSubsystem(Subsystem):
             if v.shape != (len(refs),):
                 raise ValueError(f"{self.name}: input {k} has shape {v.shape}, "
                                  f"expected ({len(refs)},)")
-            self._call(f"fmi2SetReal({k})", self.fmu.setReal, refs, v.tolist())
+            self._call("fmi2SetReal(" + k + ")", self.fmu.setReal, refs, v.tolist())
 
     def initialize(self, t0: float, inputs) -> None:
         if self._mode != "init":
@@ -231,7 +234,8 @@ class FmuSubsystem(Subsystem):
                 raise ValueError(f"{self.name}: {self.path.name} cannot interpolate inputs "
                                  "(canInterpolateInputs = false): no input rates")
             for k, refs in self._in.items():
-                self._call(f"fmi2SetRealInputDerivatives({k})", self.fmu.setRealInputDerivatives,
+                self._call("fmi2SetRealInputDerivatives(" + k + ")",
+                           self.fmu.setRealInputDerivatives,
                            refs, [1] * len(refs), np.asarray(rates[k], float).tolist())
 
     def do_step(self, t: float, H: float) -> StepReport:
@@ -243,13 +247,14 @@ class FmuSubsystem(Subsystem):
             raise FmuCallFailed(self.name, t, f"{self.path.name}: cannot change its step from "
                                 f"{self._H:g} s to {H:g} s (canHandleVariableCommunicationStepSize"
                                 " = false)")
-        self._call(f"fmi2DoStep(t = {t:.9g} s, H = {H:.6g} s)", self.fmu.doStep,
+        self._call("fmi2DoStep(t = {currentCommunicationPoint:.9g} s, "
+                   "H = {communicationStepSize:.6g} s)", self.fmu.doStep,
                    currentCommunicationPoint=t, communicationStepSize=H)
         self.t = t + H
         return StepReport()
 
     def _get(self, refs: dict[str, list[int]]) -> dict[str, np.ndarray]:
-        return {k: np.array(self._call(f"fmi2GetReal({k})", self.fmu.getReal, r), float)
+        return {k: np.array(self._call("fmi2GetReal(" + k + ")", self.fmu.getReal, r), float)
                 for k, r in refs.items()}
 
     def get_outputs(self) -> dict[str, np.ndarray]:
