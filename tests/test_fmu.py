@@ -123,3 +123,43 @@ def test_fmu_side_save_restore_round_trip(fmus):
             np.testing.assert_array_equal(v, first[k])
     finally:
         sub.terminate()
+
+
+def test_fmi3_export_validates_runs_and_restores_its_state(tmp_path):
+    """FMI 3.0 (pythonfmu3): valid, FMPy's run of the lower side is the in-process side's, and
+    a state got, serialized and set again repeats a step exactly."""
+    pytest.importorskip("pythonfmu3")
+    from fmpy import extract, read_model_description, simulate_fmu
+    from fmpy.fmi3 import FMU3Slave
+    from fmpy.validation import validate_fmu
+
+    c = case(*SHORT, *SPLITS["RS"])
+    start = static_inputs(c)
+    sub = build_side(c, "lower")
+    path = export_fmu(c.model_dump(mode="json"), "lower", sub, tmp_path / "lower3.fmu",
+                      start=start, fmi=3)
+    assert validate_fmu(str(path)) == []
+    md = read_model_description(str(path))
+    assert md.fmiVersion == "3.0" and md.coSimulation.canGetAndSetFMUstate
+    r = simulate_fmu(str(path), stop_time=1e-3, step_size=1e-4, output_interval=1e-4)
+    sub.initialize(0.0, {k: start[k] for k in sub.inputs})
+    expected = [sub.get_outputs()["railpad.b.x"][40]]
+    for k in range(10):
+        sub.do_step(k * 1e-4, 1e-4)
+        expected.append(sub.get_outputs()["railpad.b.x"][40])
+    np.testing.assert_allclose(r["railpad_b_x[41]"], expected, rtol=1e-12, atol=0)
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    fmu = FMU3Slave(guid=md.guid, unzipDirectory=extract(str(path)),
+                    modelIdentifier=md.coSimulation.modelIdentifier, instanceName="x")
+    fmu.instantiate()
+    fmu.enterInitializationMode(startTime=0.0)
+    fmu.exitInitializationMode()
+    fmu.doStep(0.0, 1e-4)
+    state = fmu.deserializeFMUState(fmu.serializeFMUState(fmu.getFMUState()))
+    fmu.doStep(1e-4, 1e-4)
+    first = fmu.getFloat64([vr["railpad_b_x[41]"]])
+    fmu.setFMUState(state)
+    fmu.doStep(1e-4, 1e-4)
+    assert fmu.getFloat64([vr["railpad_b_x[41]"]]) == first
+    fmu.terminate()
+    fmu.freeInstance()

@@ -164,13 +164,15 @@ def fmu(case: str = typer.Argument(..., help="case file"),
         side: str = typer.Option(..., "--side", help="upper | lower side of the case's split"),
         out: Path = typer.Option(..., "-o", "--out", help="FMU file to write"),
         set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE"),
-        overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing OUT")):
-    """Write an FMI 2.0 co-simulation FMU of one side of a case's split (pythonfmu; it runs
-    in a Python with railcosim installed)."""
+        overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing OUT"),
+        fmi: int = typer.Option(2, "--fmi", help="FMI version: 2 (pythonfmu) or 3 (pythonfmu3)")):
+    """Write an FMI co-simulation FMU of one side of a case's split (pythonfmu; it runs in a
+    Python with railcosim installed)."""
     from .runs.sides import SIDES, build_side, in_process, static_inputs
     from .transport.fmu_export import export_fmu
     c = _load(case, set_)
     problem = (f"--side: unknown {side!r}; one of {', '.join(SIDES)}" if side not in SIDES else
+               f"--fmi: {fmi}; allowed: 2 or 3" if fmi not in (2, 3) else
                f"--out: {out} exists (--overwrite to replace it)" if out.exists() and not overwrite
                else f"--out: {out} must be a file in an existing folder"
                if out.is_dir() or not out.parent.is_dir() else None)
@@ -180,8 +182,8 @@ def fmu(case: str = typer.Argument(..., help="case file"),
     own = in_process(c)
     sub = build_side(own, side)
     export_fmu(own.model_dump(mode="json"), side, sub, out, overwrite=overwrite,
-               start=static_inputs(own))
-    console.print(escape(f"wrote {out}: FMI 2.0 co-simulation FMU of the {side} side; inputs "
+               start=static_inputs(own), fmi=fmi)
+    console.print(escape(f"wrote {out}: FMI {fmi}.0 co-simulation FMU of the {side} side; inputs "
                          f"{dict(sub.inputs)}, outputs {dict(sub.outputs)}"), highlight=False)
 
 

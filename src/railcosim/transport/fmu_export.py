@@ -1,4 +1,4 @@
-"""A railcosim subsystem as an FMI 2.0 co-simulation FMU (pythonfmu).
+"""A railcosim subsystem as an FMI 2.0 co-simulation FMU (pythonfmu; FMI 3.0: :mod:`.fmu_export3`).
 
 The FMU holds, as resources, a small slave module and ``railcosim_side.json`` (the case as JSON
 and the side's name); when instantiated it rebuilds the side from the case
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 
@@ -38,15 +39,24 @@ SPEC = "railcosim_side.json"
 RECORDING = "railcosim_recording.json"
 RECORDED_PREFIX = {"series": "record.", "snap": "snapshot."}  # beside the coupling names
 SLAVE_MODULE = '''"""railcosim: one side of a case's split (railcosim_side.json) as an FMU slave."""
-from railcosim.transport import fmu_export
+{imports}
 
 
-class RailcosimSide(fmu_export.SubsystemSlave):
+class RailcosimSide({bases}):
     def build_subsystem(self, spec):
         from railcosim.io.case import case_from_dict
         from railcosim.runs.sides import build_side
         return build_side(case_from_dict(spec["case"]), spec["side"])
 '''
+FLAVOURS = {  # FMI version: (library, imports, bases, module file, capability options)
+    # pythonfmu's loader takes the module's one slave class; pythonfmu3 finds it by a regular
+    # expression on the text: its bases must name Fmi3Slave
+    2: ("pythonfmu", "from railcosim.transport import fmu_export", "fmu_export.SubsystemSlave",
+        "railcosim_side", {"canGetAndSetFMUstate": True, "canSerializeFMUstate": True}),
+    3: ("pythonfmu3", "from pythonfmu3 import Fmi3Slave\nfrom railcosim.transport import "
+        "fmu_export3", "fmu_export3.SubsystemSlave3, Fmi3Slave", "railcosim_side3",
+        {"canGetAndSetFMUState": True, "canSerializeFMUState": True}),
+}
 
 
 def fmi_names(name: str, n: int, prefix: str = "") -> list[str]:
@@ -78,8 +88,9 @@ def recording_json(rec: Recording) -> dict:
             "attrs": {k: (v.item() if hasattr(v, "item") else v) for k, v in rec.attrs.items()}}
 
 
-class SubsystemSlave(Fmi2Slave):
-    """FMI 2.0 co-simulation slave around the :class:`Subsystem` of :meth:`build_subsystem`.
+class SideSlave:
+    """The FMI slave logic around the :class:`Subsystem` of :meth:`build_subsystem`, for
+    pythonfmu's FMI 2.0 (:class:`SubsystemSlave`) and pythonfmu3's FMI 3.0 slaves.
 
     Value references: the inputs, the coupling outputs, the series, the snapshots, each a
     contiguous block in the order of the subsystem's declarations.
@@ -90,8 +101,18 @@ class SubsystemSlave(Fmi2Slave):
     def build_subsystem(self, spec: dict) -> Subsystem:  # pragma: no cover - in the module
         raise NotImplementedError
 
-    def __init__(self, **kwargs):
-        super().__init__(**kwargs)
+    # the FMI flavour's variable class and enumerations (pythonfmu's or pythonfmu3's)
+    _real, _causality, _variability = Real, Fmi2Causality, Fmi2Variability
+
+    def _register(self, label: str, index: int, kind: str, feedthrough: bool) -> None:
+        causality = self._causality.input if kind == "in" else self._causality.output
+        var = self._real(label, causality=causality, variability=self._variability.continuous,
+                         getter=lambda: self._v[index],
+                         setter=(lambda v: self._set(index, v)) if kind == "in" else None)
+        var.feedthrough = feedthrough
+        self.register_variable(var, nested=False)
+
+    def _setup(self) -> None:
         spec = json.loads((Path(self.resources) / SPEC).read_text())
         self.modelName = spec["model_name"]
         self.sub = sub = self.build_subsystem(spec)
@@ -118,16 +139,8 @@ class SubsystemSlave(Fmi2Slave):
                 for i, label in enumerate(names):
                     self._register(label, block.start + i, kind, name in deps)
 
-    def _register(self, label: str, index: int, kind: str, feedthrough: bool) -> None:
-        causality = Fmi2Causality.input if kind == "in" else Fmi2Causality.output
-        var = Real(label, causality=causality, variability=Fmi2Variability.continuous,
-                   getter=lambda: self._v[index],
-                   setter=(lambda v: self._set(index, v)) if kind == "in" else None)
-        var.feedthrough = feedthrough
-        self.register_variable(var, nested=False)
-
     # -- FMI calls -------------------------------------------------------------------------
-    def setup_experiment(self, start_time, stop_time=None, tolerance=None):
+    def setup_experiment(self, start_time, *args, **kwargs):
         self._t0 = float(start_time)
 
     def exit_initialization_mode(self):
@@ -141,7 +154,7 @@ class SubsystemSlave(Fmi2Slave):
         self._dirty = True
         self._fresh.clear()
 
-    def set_real(self, vrs, values):
+    def _set_values(self, vrs, values):
         for vr, value in zip(vrs, values):
             self._set(int(vr), float(value))
 
@@ -158,7 +171,7 @@ class SubsystemSlave(Fmi2Slave):
             self.sub.set_inputs(inputs)
         self._dirty = False
 
-    def get_real(self, vrs):
+    def _get_values(self, vrs):
         self._reading = True
         try:
             self._sync()
@@ -175,13 +188,13 @@ class SubsystemSlave(Fmi2Slave):
                 self._fresh.add(kind)
         return [float(self._v[vr]) for vr in vrs]
 
-    def do_step(self, current_time, step_size):
+    def _step(self, current_time, step_size, error_status) -> bool:
         self._sync()
         self._fresh.clear()
         try:
             self.sub.do_step(float(current_time), float(step_size))
         except SubsystemDiverged as exc:
-            self.log(str(exc), Fmi2Status.error)
+            self.log(str(exc), error_status)
             return False
         return True
 
@@ -198,6 +211,23 @@ class SubsystemSlave(Fmi2Slave):
         self._v[:self._n_in] = state["inputs"]
         self._mode, self._dirty, self._initialized = state["mode"], False, True
         self._fresh.clear()
+
+
+class SubsystemSlave(SideSlave, Fmi2Slave):
+    """FMI 2.0 co-simulation slave (pythonfmu) of a railcosim subsystem."""
+
+    def __init__(self, **kwargs):
+        Fmi2Slave.__init__(self, **kwargs)
+        self._setup()
+
+    def set_real(self, vrs, values):
+        self._set_values(vrs, values)
+
+    def get_real(self, vrs):
+        return self._get_values(vrs)
+
+    def do_step(self, current_time, step_size):
+        return self._step(current_time, step_size, Fmi2Status.error)
 
     # -- model description ---------------------------------------------------------------------
     def to_xml(self, model_options=dict()):
@@ -220,31 +250,36 @@ class SubsystemSlave(Fmi2Slave):
 
 
 def export_fmu(case_json: dict, side: str, sub: Subsystem, out: str | Path,
-               overwrite: bool = False, start: dict[str, np.ndarray] | None = None) -> Path:
-    """Write the FMU of ``side`` of the case ``case_json`` (``Case.model_dump(mode="json")``
-    with no FMU sides) to ``out``, atomically; ``sub`` is that side built here (for the
-    recording's declaration); ``start``: the inputs' start values (default zeros)."""
-    from pythonfmu.builder import FmuBuilder
+               overwrite: bool = False, start: dict[str, np.ndarray] | None = None,
+               fmi: int = 2) -> Path:
+    """Write the FMI ``fmi`` (2 or 3) FMU of ``side`` of the case ``case_json``
+    (``Case.model_dump(mode="json")`` with no FMU sides) to ``out``, atomically; ``sub`` is
+    that side built here (for the recording's declaration); ``start``: the inputs' start
+    values (default zeros)."""
+    import importlib
+
+    library, imports, bases, script_name, state = FLAVOURS[fmi]
+    FmuBuilder = importlib.import_module(f"{library}.builder").FmuBuilder
 
     out = Path(out)
     if out.exists() and not overwrite:
         raise FileExistsError(f"{out} exists (--overwrite to replace it)")
     with tempfile.TemporaryDirectory(prefix="railcosim_fmu_") as tmp:
         tmp = Path(tmp)
-        script = tmp / "railcosim_side.py"
-        script.write_text(SLAVE_MODULE)
+        script = tmp / f"{script_name}.py"
+        script.write_text(SLAVE_MODULE.format(imports=imports, bases=bases))
         spec, rec = tmp / SPEC, tmp / RECORDING
         start_inputs = {k: np.asarray((start or {}).get(k, np.zeros(n)), float).tolist()
                         for k, n in sub.inputs.items()}
         spec.write_text(json.dumps({"case": case_json, "side": side, "start": start_inputs,
                                     "model_name": f"railcosim_{side}"}))
         rec.write_text(json.dumps(recording_json(sub.recording())))
-        part = out.parent / f".{out.name}.{os.getpid()}.part.fmu"
+        built = FmuBuilder.build_FMU(script, dest=tmp / "build", project_files=[spec, rec],
+                                     **state, needsExecutionTool=True,
+                                     canHandleVariableCommunicationStepSize=True)
+        part = out.parent / f".{out.name}.{os.getpid()}.part"
         try:
-            FmuBuilder.build_FMU(script, dest=part, project_files=[spec, rec],
-                                 canGetAndSetFMUstate=True, canSerializeFMUstate=True,
-                                 needsExecutionTool=True,
-                                 canHandleVariableCommunicationStepSize=True)
+            shutil.copyfile(built, part)
             os.replace(part, out)
         finally:
             part.unlink(missing_ok=True)
