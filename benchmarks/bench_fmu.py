@@ -3,7 +3,7 @@
 The default wheel case co-simulated (Jacobi, micro-step 1e-6 s and, to expose the interface
 cost, H = dt = 1e-4 s with one micro-step), with railcosim's sides in-process, with the lower
 (rail + sleepers) or the upper (wheel) side as its exported FMU, or both: wall time per macro
-step of ``Master.step`` (best and median of 3 repeats of N steps, after a warm-up); then each
+step of ``Master.step`` (best and median of 5 repeats of N steps, after a warm-up); then each
 side alone, the cost of each call of a macro step in-process and through the FMU.
 Run:  python benchmarks/bench_fmu.py [--quick]
 """
@@ -17,7 +17,7 @@ import time
 from pathlib import Path
 
 
-def per_step(case, n: int, repeats: int = 3) -> tuple[float, float]:
+def per_step(case, n: int, repeats: int = 5) -> tuple[float, float]:
     from railcosim.cosim.master import Master
     from railcosim.runs.sides import build_sides
 
@@ -101,7 +101,7 @@ def main(quick: bool = False) -> None:
                     [f"cosim.{s}.fmu='{fmus[s]}'"] if how == "FMU" else [])), s, n)
                     for s in ("upper", "lower") for how in ("in-process", "FMU")}
         ref = rows[0][1]
-        print(f"\nmicro-step {dt:g} s, H = 1e-4 s, {n} macro steps x 3")
+        print(f"\nmicro-step {dt:g} s, H = 1e-4 s, {n} macro steps x 5")
         print("| sides | best µs/macro step | median | overhead vs in-process (best) |")
         print("|---|---|---|---|")
         for label, best, med in rows:
