@@ -151,3 +151,16 @@ def test_fmu_error_status_mid_run_keeps_the_partial_result(good, tmp_path):
         assert ds.attrs["status"] == "diverged"
         t = ds["time"].values
     assert 0.0009 <= t[-1] < 0.001 + 1e-9 and len(t) >= 10
+
+
+def test_fmu_command_keeps_an_existing_file(good, tmp_path):
+    out = tmp_path / "side.fmu"
+    out.write_bytes(b"user data")
+    args = ("fmu", "paper/wheel_rigid_monolithic", "--side", "upper", "-o", str(out))
+    one_error_line(cli(*args), "--out", "exists", "--overwrite")
+    assert out.read_bytes() == b"user data"
+    one_error_line(cli("fmu", "paper/wheel_rigid_monolithic", "--side", "middle", "-o",
+                       str(tmp_path / "x.fmu")), "--side: unknown 'middle'")
+    r = cli(*args, "--overwrite")
+    assert r.exit_code == 0, r.output
+    assert zipfile.is_zipfile(out) and not list(tmp_path.glob(".*part*"))
