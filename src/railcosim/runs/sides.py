@@ -9,6 +9,8 @@ with the same case builds exactly the subsystem the master would have built in-p
 * Soil: the upper side is the whole vehicle/track holding the ballast (role X), the lower the FE
   soil receiving the ballast forces; the start is the static fixed point from the
   rigid-foundation ballast forces (:func:`start_guess`).
+* FMU: ``cosim.<side>.fmu`` puts an FMI 2.0 co-simulation FMU in place of that side
+  (:func:`fmu_side`; checked by the case's validation, :func:`fmu_errors`).
 """
 from __future__ import annotations
 
