@@ -90,14 +90,16 @@ def test_exported_fmu_validates_and_runs_alone_in_fmpy(fmus):
     np.testing.assert_allclose(r["contact_b_x[1]"], expected, rtol=1e-12, atol=0)
 
 
-@pytest.mark.parametrize("split,scheme,fmu_sides", [
-    ("WR", "jacobi", ("lower",)), ("WR", "gauss_seidel", ("upper",)),
-    ("RS", "jacobi", ("upper",)), ("RS", "gauss_seidel", ("lower",)),
-    ("WR", "jacobi", ("upper", "lower")),
+@pytest.mark.parametrize("split,scheme,fmu_sides,feedthrough", [
+    ("WR", "jacobi", ("lower",), "exchange"), ("WR", "gauss_seidel", ("upper",), "exchange"),
+    ("RS", "jacobi", ("upper",), "exchange"), ("RS", "gauss_seidel", ("lower",), "exchange"),
+    ("WR", "jacobi", ("upper", "lower"), "exchange"), ("WR", "jacobi", ("upper",), "held"),
 ])
-def test_round_trip_own_fmu_reproduces_in_process_run(fmus, tmp_path, split, scheme, fmu_sides):
+def test_round_trip_own_fmu_reproduces_in_process_run(fmus, tmp_path, split, scheme, fmu_sides,
+                                                      feedthrough):
     """A case whose side is railcosim's own exported FMU reproduces the in-process run."""
-    sets = (*SHORT, *SPLITS[split], f"cosim.scheme='{scheme}'")
+    sets = (*SHORT, *SPLITS[split], f"cosim.scheme='{scheme}'",
+            f"cosim.feedthrough='{feedthrough}'")
     ref = simulate(case(*sets), tmp_path / "ref.nc")
     c = case(*sets, *(f"cosim.{s}.fmu='{fmus(split, s)}'" for s in fmu_sides))
     out = simulate(c, tmp_path / "fmu.nc")

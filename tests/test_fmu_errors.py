@@ -164,3 +164,16 @@ def test_fmu_command_keeps_an_existing_file(good, tmp_path):
     r = cli(*args, "--overwrite")
     assert r.exit_code == 0, r.output
     assert zipfile.is_zipfile(out) and not list(tmp_path.glob(".*part*"))
+
+
+def test_case_file_names_its_fmu_relative_to_itself(good, tmp_path, monkeypatch):
+    folder = tmp_path / "project"
+    folder.mkdir()
+    (folder / "lower.fmu").write_bytes(good.read_bytes())
+    (folder / "case.toml").write_text('[cosim.lower]\nfmu = "lower.fmu"\n')
+    monkeypatch.chdir(tmp_path)  # elsewhere: the path is the case file's
+    r = cli("check", str(folder / "case.toml"))
+    assert r.exit_code == 0 and r.output.startswith("ok"), r.output
+    (folder / "lower.fmu").unlink()
+    one_error_line(cli("check", str(folder / "case.toml")), str(folder / "lower.fmu"),
+                   "no such FMU file")
