@@ -43,13 +43,13 @@ def results(path):
         return {k: v.values for k, v in ds.data_vars.items()}, dict(ds.attrs)
 
 
-def assert_same_run(ref, other, rtol, skip=()):
+def assert_same_run(ref, other, rtol):
     """Every recorded variable of ``other`` equals ``ref``'s within ``rtol`` of its range."""
     a, _ = results(ref)
     b, attrs = results(other)
     assert attrs["status"] == "completed"
     assert set(a) == set(b)
-    for k in sorted(set(a) - set(skip)):
+    for k in sorted(a):
         scale = max(np.nanmax(np.abs(a[k])), 1e-300)
         err = np.nanmax(np.abs(b[k] - a[k])) / scale
         assert err <= rtol, f"{k}: relative error {err:.3g}"
@@ -103,9 +103,7 @@ def test_round_trip_own_fmu_reproduces_in_process_run(fmus, tmp_path, split, sch
     ref = simulate(case(*sets), tmp_path / "ref.nc")
     c = case(*sets, *(f"cosim.{s}.fmu='{fmus(split, s)}'" for s in fmu_sides))
     out = simulate(c, tmp_path / "fmu.nc")
-    # micro-step and Newton counts stay inside an FMU (FMI has no such report)
-    skip = [f"{q}_{s}" for s in fmu_sides for q in ("micro_steps", "newton_iterations")]
-    assert_same_run(ref, out, ROUND_TRIP_RTOL, skip)
+    assert_same_run(ref, out, ROUND_TRIP_RTOL)  # micro-step counts too (the FMU's report)
 
 
 def test_fmu_side_save_restore_round_trip(fmus):

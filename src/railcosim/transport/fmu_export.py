@@ -9,7 +9,7 @@ Variables (FMI structured names, 1-based indices): every coupling array ``g.a.x`
 entries is ``g_a_x[1]`` .. ``g_a_x[n]`` (inputs: causality ``input``; outputs: ``output``),
 followed by the side's recorded series and snapshots as further outputs
 (``record.contact_force[1]``, ``snapshot.rail_deflection[40]``; their declaration in
-``railcosim_recording.json``).  ``ModelStructure``
+``railcosim_recording.json``) and the last step's report (``report.micro_steps``, ...).  ``ModelStructure``
 lists the direct feed-through: a force output depends on every input, the other outputs on none.
 
 The inputs start at the coupling values of the case's static start (``railcosim fmu``), so a
@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import json
 import os
+from dataclasses import astuple, fields
 import shutil
 import tempfile
 from pathlib import Path
@@ -33,11 +34,12 @@ from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
 from ..errors import SubsystemDiverged
-from ..cosim.subsystem import Recording, Subsystem
+from ..cosim.subsystem import Recording, StepReport, Subsystem
 
 SPEC = "railcosim_side.json"
 RECORDING = "railcosim_recording.json"
 RECORDED_PREFIX = {"series": "record.", "snap": "snapshot."}  # beside the coupling names
+REPORT = tuple(f"report.{f.name}" for f in fields(StepReport))  # the last step's counts
 SLAVE_MODULE = '''"""railcosim: one side of a case's split (railcosim_side.json) as an FMU slave."""
 {imports}
 
@@ -120,7 +122,7 @@ class SideSlave:
         self._blocks: dict[str, dict[str, slice]] = {}
         pos = 0
         for kind, arrays in (("in", sub.inputs), ("out", sub.outputs), ("series", series),
-                             ("snap", snaps)):
+                             ("snap", snaps), ("report", {"report": len(REPORT)})):
             self._blocks[kind] = {}
             for name, n in arrays.items():
                 self._blocks[kind][name] = slice(pos, pos + n)
@@ -135,7 +137,8 @@ class SideSlave:
         deps = sub.feedthrough
         for kind, arrays in self._blocks.items():
             for name, block in arrays.items():
-                names = fmi_names(name, block.stop - block.start, RECORDED_PREFIX.get(kind, ""))
+                names = REPORT if kind == "report" else fmi_names(
+                    name, block.stop - block.start, RECORDED_PREFIX.get(kind, ""))
                 for i, label in enumerate(names):
                     self._register(label, block.start + i, kind, name in deps)
 
@@ -192,10 +195,11 @@ class SideSlave:
         self._sync()
         self._fresh.clear()
         try:
-            self.sub.do_step(float(current_time), float(step_size))
+            report = self.sub.do_step(float(current_time), float(step_size))
         except SubsystemDiverged as exc:
             self.log(str(exc), error_status)
             return False
+        self._v[self._blocks["report"]["report"]] = astuple(report)
         return True
 
     def terminate(self):

@@ -27,7 +27,7 @@ import numpy as np
 
 from ..cosim.subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
 from ..errors import SubsystemDiverged
-from .fmu_export import RECORDED_PREFIX, RECORDING, fmi_names, recorded_sizes
+from .fmu_export import RECORDED_PREFIX, RECORDING, REPORT, fmi_names, recorded_sizes
 
 INDEXED = re.compile(r"^(.*)\[(\d+)\]$")
 
@@ -156,7 +156,10 @@ class FmuSubsystem(Subsystem):
         self.can_state = bool(cs.canGetAndSetFMUstate and cs.canSerializeFMUstate)
         self.can_rates = bool(cs.canInterpolateInputs)
         self.variable_step = bool(cs.canHandleVariableCommunicationStepSize)
-        self._declare(_recording(path), {v.name: v.valueReference for v in by_ref.values()})
+        refs = {v.name: v.valueReference for v in by_ref.values()}
+        self._declare(_recording(path), refs)
+        # a railcosim FMU reports its micro-steps and iterations (others: zeros)
+        self._report = [refs[n] for n in REPORT] if all(n in refs for n in REPORT) else None
         self._log: list[str] = []
         self._callbacks = cb = fmi2CallbackFunctions()
         cb.logger = fmi2CallbackLoggerTYPE(self._logger)
@@ -251,7 +254,10 @@ class FmuSubsystem(Subsystem):
                    "H = {communicationStepSize:.6g} s)", self.fmu.doStep,
                    currentCommunicationPoint=t, communicationStepSize=H)
         self.t = t + H
-        return StepReport()
+        if self._report is None:
+            return StepReport()
+        return StepReport(*(int(v) for v in self._call("fmi2GetReal(report)",
+                                                        self.fmu.getReal, self._report)))
 
     def _get(self, refs: dict[str, list[int]]) -> dict[str, np.ndarray]:
         return {k: np.array(self._call("fmi2GetReal(" + k + ")", self.fmu.getReal, r), float)
