@@ -65,8 +65,11 @@ def load_case(name_or_path: str | Path | None = None,
     railcosim.errors.CaseError
         With one line per problem in ``errors``, naming the field and the allowed range.
     """
+    from .runs import check_runnable
     overrides = [f"{k}={_toml_value(v)}" for k, v in (set or {}).items()]
-    return _load_case(resolve_case(name_or_path), overrides)
+    case = _load_case(resolve_case(name_or_path), overrides)
+    check_runnable(case)
+    return case
 
 
 def simulate(case: Case, out: str | Path | None = None,

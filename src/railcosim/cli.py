@@ -1,4 +1,4 @@
-"""Command line: ``railcosim run | check | plot | compare | reproduce | serve | keygen``.
+"""Command line: ``railcosim run | check | plot | compare | reproduce | serve | keygen | fmu``.
 
 Exit codes: 0 success, 2 invalid case, arguments or output path (one message per problem, no
 traceback, nothing computed), 3 numerical divergence, 4 an I/O error while writing (e.g. disk
@@ -30,7 +30,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 from .errors import CaseError, SubsystemDiverged
 from .io.case import Case, load_case, resolve_case
 from .io.results import RESULT_SUFFIX, OutputError, check_folder, check_output
-from .runs import simulate
+from .runs import check_runnable, simulate
 from .transport.client import TransportError
 
 EXIT_TRANSPORT = 5  # a remote side or worker process failed or fell silent
@@ -50,7 +50,9 @@ def _fail(message: str, code: int = 2):
 
 def _load(case: Optional[str], overrides: list[str]) -> Case:
     try:
-        return load_case(resolve_case(case), overrides)
+        c = load_case(resolve_case(case), overrides)
+        check_runnable(c)
+        return c
     except CaseError as exc:
         for line in exc.errors:
             err_console.print(f"[red]error[/red] {escape(line)}", highlight=False)
@@ -354,6 +356,34 @@ def keygen(folder: Path = typer.Argument(..., help="folder for the key files"),
         err_console.print(f"[red]error[/red] {escape(str(exc))}", highlight=False)
         raise typer.Exit(2) from None
     console.print(f"wrote {public} (public) and {secret} (secret)", highlight=False)
+
+
+@app.command()
+def fmu(case: str = typer.Argument(..., help="case file"),
+        side: str = typer.Option(..., "--side", help="upper | lower side of the case's split"),
+        out: Path = typer.Option(..., "-o", "--out", help="FMU file to write"),
+        set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE"),
+        overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing OUT"),
+        fmi: int = typer.Option(2, "--fmi", help="FMI version: 2 (pythonfmu) or 3 (pythonfmu3)")):
+    """Write an FMI co-simulation FMU of one side of a case's split (pythonfmu; it runs in a
+    Python with railcosim installed)."""
+    from .runs.sides import SIDES, build_side, in_process, static_inputs
+    from .transport.fmu_export import export_fmu
+    c = _load(case, set_)
+    problem = (f"--side: unknown {side!r}; one of {', '.join(SIDES)}" if side not in SIDES else
+               f"--fmi: {fmi}; allowed: 2 or 3" if fmi not in (2, 3) else
+               f"--out: {out} exists (--overwrite to replace it)" if out.exists() and not overwrite
+               else f"--out: {out} must be a file in an existing folder"
+               if out.is_dir() or not out.parent.is_dir() else None)
+    if problem:
+        err_console.print(f"[red]error[/red] {escape(problem)}", highlight=False)
+        raise typer.Exit(2)
+    own = in_process(c)
+    sub = build_side(own, side)
+    export_fmu(own.model_dump(mode="json"), side, sub, out, overwrite=overwrite,
+               start=static_inputs(own), fmi=fmi)
+    console.print(escape(f"wrote {out}: FMI {fmi}.0 co-simulation FMU of the {side} side; inputs "
+                         f"{dict(sub.inputs)}, outputs {dict(sub.outputs)}"), highlight=False)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -150,6 +150,11 @@ class SubsystemSolver(Params):
     adaptive: bool | None = Field(None, description="adaptive micro-step; none: solver.adaptive")
     address: str | None = Field(None, description="served by `railcosim serve` at tcp://HOST:PORT "
                                 "or ipc://PATH; none: in this process")
+    fmu: str | None = Field(None, description="an FMI 2.0 co-simulation FMU as this side (path; "
+                            "relative to the case file); none: railcosim's own subsystem")
+    fmu_map: dict[str, str] = Field(default_factory=dict, description="FMU variable -> coupling "
+                                    "variable (`F = \"contact.force[1]\"`, `contact_force = "
+                                    "\"contact.force\"`); empty: railcosim's names (`contact_force[1]`)")
 
     @field_validator("address")
     @classmethod
@@ -519,6 +524,10 @@ def load_case(path: str | Path | None = None, overrides: list[str] | None = None
         if not p.is_file():
             raise CaseError([f"{printable(str(p))}: no such case file"])
         data = _read_toml(p)
+        for side in ("upper", "lower"):  # FMU paths relative to the case file
+            sub = data.get("cosim", {}).get(side, {})
+            if isinstance(sub, dict) and isinstance(sub.get("fmu"), str):
+                sub["fmu"] = str(p.parent / Path(sub["fmu"]).expanduser())
     changed = []
     for item in overrides or []:
         if any(ch in item for ch in "\n\r"):

@@ -3,6 +3,19 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from ..errors import CaseError
+
+
+def check_runnable(case) -> None:
+    """What a run checks beyond the case file: its FMU sides opened, their variable maps
+    checked, one instance made and freed (:func:`~railcosim.runs.sides.fmu_errors`); raises
+    :class:`CaseError` with one line per problem."""
+    if case.cosim.upper.fmu or case.cosim.lower.fmu:
+        from .sides import fmu_errors
+        errors = fmu_errors(case)
+        if errors:
+            raise CaseError(errors)
+
 
 def simulate(case, out: str | Path, progress=None, overwrite: bool = False,
              resume=None) -> Path:
