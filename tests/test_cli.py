@@ -20,7 +20,12 @@ def check(tmp_path, text: str, *sets: str):
 
 
 @pytest.mark.parametrize("text, sets, expected", [
-    ("[track]\nsleepers = 81\n", (), "track.sleepers: unknown key"),
+    ("[track]\nsleepers = 81\n", (), "track.sleepers: unknown key; did you mean 'n_sleepers'?"),
+    ("[solvr]\n", (), "solvr: unknown key; did you mean 'solver'?"),
+    ("[vehicle]\ntype = 'wheel'\nmas = 1.0\n", (), "vehicle.mas: unknown key; did you mean 'mass'"),
+    ("", ("output.sleepers=[1, 1]",), "output.sleepers: [1, 1] (allowed: 'all' or distinct"),
+    ("", ("output.sleepers=[81]",), "indices 0 .. 80 = track.n_sleepers - 1"),
+    ("", ("output.significant_digits=2",), "output.significant_digits: Input should be greater"),
     ("[solver]\ndt = 'fast'\n", (), "solver.dt: Input should be a valid number"),
     ("[vehicle]\ntype = 'wheel'\nmass = -10.0\n", (), "vehicle.mass: Input should be greater than 0"),
     ("[track]\nrailpad_stiffness = -1.0\n", (), "track.railpad_stiffness: Input should be greater than 0"),
@@ -163,3 +168,45 @@ def test_check_reports_the_soil_size():
     assert res.exit_code == 0, res.output
     n = int(res.output.split("soil about ")[1].split(" DOFs")[0].replace(",", ""))
     assert 90_000 < n < 130_000  # the mesh has 110 073 reduced DOFs
+
+
+def test_version_cases_and_new(tmp_path):
+    import railcosim
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.output.strip() == f"railcosim {railcosim.__version__}"
+    res = runner.invoke(app, ["cases"])
+    assert res.exit_code == 0
+    listed = dict(line.split(None, 1) for line in res.output.splitlines())
+    assert listed["paper/wheel_rigid_monolithic"].startswith("Single wheel, rigid foundation")
+    assert len(listed) == len(list(Path(railcosim.__file__).parent.glob("cases/**/*.toml")))
+    new = tmp_path / "mine.toml"
+    res = runner.invoke(app, ["new", str(new), "--from", "paper/wheel_soft_GS"])
+    assert res.exit_code == 0, res.output
+    from railcosim.io.case import load_case
+    assert load_case(new) == load_case("paper/wheel_soft_GS")
+    new.write_text("# mine")
+    res = runner.invoke(app, ["new", str(new), "--from", "paper/wheel_soft_GS"])
+    assert res.exit_code == 2 and new.read_text() == "# mine"  # never overwritten unasked
+    res = runner.invoke(app, ["new", str(new), "--from", "paper/wheel_soft_GS", "--overwrite"])
+    assert res.exit_code == 0 and new.read_text() != "# mine"
+    res = runner.invoke(app, ["new", str(tmp_path / "x.toml"), "--from", "paper/nope"])
+    assert res.exit_code == 2 and "railcosim cases" in res.output
+
+
+@pytest.mark.parametrize("command", ["run", "check", "plot", "compare", "reproduce", "cases",
+                                     "new"])
+def test_help_is_readable(command):
+    res = runner.invoke(app, [command, "--help"], env={"COLUMNS": "100"})
+    assert res.exit_code == 0
+    assert "<bool>" not in res.output and "<list" not in res.output
+    if command == "reproduce":
+        from railcosim.reproduce import FIGURES
+        assert all(name in res.output for name in FIGURES)
+
+
+def test_quick_and_fine_rejected(tmp_path):
+    res = runner.invoke(app, ["reproduce", "fig12", "--quick", "--fine", "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    assert [ln for ln in res.output.splitlines() if ln.strip()] == [
+        "error --quick and --fine exclude each other (coarser vs the paper's soil size); give one"]
+    assert not any(tmp_path.iterdir())

@@ -71,8 +71,10 @@ def test_static_start_factorises_once(model, monkeypatch):
 
 def test_probes(model):
     soil = make(model)
-    names = soil.recording().coordinates[0].values.tolist()
-    assert names == ["centre", "side"]
+    coords = {c.name: c for c in soil.recording().coordinates}
+    assert coords["probe"].values.tolist() == ["centre", "side"]
+    assert coords["probe_x"].dim == coords["probe_y"].dim == "probe"
+    assert coords["probe_y"].values.tolist() == [p[2] for p in PROBES]
     w = soil.record()["soil_displacement"]
     assert w[0] == pytest.approx(soil.get_outputs()["footing_displacement"][2])
     assert 0 < w[1] < w[0]

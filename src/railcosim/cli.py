@@ -1,4 +1,4 @@
-"""Command line: ``railcosim run | check | plot | compare | reproduce``.
+"""Command line: ``railcosim run | check | plot | compare | reproduce | cases | new``.
 
 Exit codes: 0 success, 2 invalid case, arguments or output path (one message per problem, no
 traceback, nothing computed), 3 numerical divergence, 4 an I/O error while writing (e.g. disk
@@ -26,15 +26,18 @@ from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
 from .errors import CaseError, SubsystemDiverged
-from .io.case import Case, load_case, resolve_case
-from .io.results import RESULT_SUFFIX, OutputError, check_folder, check_output
+from . import __version__
+from .io.case import Case, load_case, resolve_case, shipped_cases
+from .io.results import RESULT_SUFFIX, OutputError, check_folder, check_output, written
+from .reproduce import FIGURES
 from .runs import simulate
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="Co-simulation of railway vehicle / track / soil dynamics.")
 console = Console(soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
 OVERWRITE = typer.Option(False, "--overwrite", help="replace existing output files")
+SET = typer.Option([], "--set", metavar="KEY=VALUE", help="override a case field (repeatable)")
 EXIT_IO = 4
 
 
@@ -117,13 +120,13 @@ def describe(case: Case) -> str:
 @app.command()
 def run(
     case: Optional[str] = typer.Argument(None, help="case file (default: the built-in paper case)"),
-    out: Optional[Path] = typer.Option(None, "-o", "--out",
-                                       help="result file (.nc) [default: railcosim_result.nc]"),
-    set_: list[str] = typer.Option([], "--set", help="override a case field: KEY=VALUE"),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", metavar="FILE.nc",
+                                       help="result file [default: railcosim_result.nc]"),
+    set_: list[str] = SET,
     plot: bool = typer.Option(True, help="also write OUT.png"),
     overwrite: bool = OVERWRITE,
     resume: Optional[Path] = typer.Option(
-        None, "--resume", help="continue the interrupted or failed co-simulation RESULT.nc "
+        None, "--resume", metavar="RESULT.nc", help="continue the interrupted or failed co-simulation RESULT.nc "
         "from its last checkpoint (into RESULT.nc unless -o)"),
 ):
     """Run a case and write the netCDF result (and a PNG plot)."""
@@ -205,7 +208,7 @@ def _plot(fn, *args):
 
 @app.command()
 def check(case: str = typer.Argument(..., help="case file"),
-          set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE")):
+          set_: list[str] = SET):
     """Validate a case file without running it."""
     c = _load(case, set_)
     soil = ""
@@ -290,17 +293,56 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
 
 
 @app.command()
-def reproduce(figure: str = typer.Argument(..., help="fig8 | fig9 | fig10 | fig11 | ..."),
-              out: Path = typer.Option(Path("reproduce"), "--out", help="output folder"),
+def reproduce(figure: str = typer.Argument(..., metavar="FIGURE",
+                                            help=" | ".join(FIGURES)),
+              out: Path = typer.Option(Path("reproduce"), "--out", metavar="FOLDER",
+                                       help="output folder"),
               quick: bool = typer.Option(False, "--quick", help="coarser, faster version"),
               fine: bool = typer.Option(False, "--fine", help="soil figures: the paper's size")):
     """Regenerate a figure of the paper (PNG + the netCDF data behind it)."""
-    from .reproduce import FIGURES, reproduce_figure
+    from .reproduce import reproduce_figure
     if figure not in FIGURES:
-        err_console.print(f"[red]error[/red] figure: unknown {figure!r}; one of {sorted(FIGURES)}")
-        raise typer.Exit(2)
+        _fail(f"figure: unknown {figure!r}; one of {' | '.join(FIGURES)}")
+    if quick and fine:
+        _fail("--quick and --fine exclude each other (coarser vs the paper's soil size); "
+              "give one")
     for line in reproduce_figure(figure, out, quick=quick, log=console.print, fine=fine):
         console.print(line, highlight=False)
+
+
+def _version(value: bool) -> None:
+    if value:
+        console.print(f"railcosim {__version__}", highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                      help="print the version and exit")):
+    """Co-simulation of railway vehicle / track / soil dynamics."""
+
+
+@app.command()
+def cases():
+    """List the shipped cases (name and title), to run by name or copy with ``new``."""
+    for name, title in shipped_cases():
+        console.print(f"{name:40s} {escape(title)}", highlight=False)
+
+
+@app.command()
+def new(file: Path = typer.Argument(..., metavar="FILE.toml", help="case file to write"),
+        from_: str = typer.Option(..., "--from", metavar="CASE",
+                                  help="shipped case to start from (see 'railcosim cases')"),
+        overwrite: bool = OVERWRITE):
+    """Write a new case file FILE.toml, a copy of a shipped case to edit."""
+    source = resolve_case(from_)
+    if not source.is_file():
+        _fail(f"--from: no shipped case {from_!r}; 'railcosim cases' lists them")
+    target = _output(file, ".toml", overwrite, protect=(source,))
+    with written(target, overwrite) as tmp:
+        tmp.write_text(source.read_text())
+    console.print(f"wrote {target} (from {from_}); run it with: railcosim run {target}",
+                  highlight=False)
 
 
 if __name__ == "__main__":  # pragma: no cover

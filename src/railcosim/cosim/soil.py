@@ -53,7 +53,8 @@ class SoilSubsystem(Subsystem):
         self.load_factor = params.load_factor
         probes = default_probes(self.sleeper_x) if probes is None else probes
         self.probe_names = [p[0] for p in probes]
-        self._P = self.model.probe_matrix(np.array([p[1:] for p in probes], float))
+        self._probe_xy = [p[1:] for p in probes]
+        self._P = self.model.probe_matrix(np.array(self._probe_xy, float))
         self._integrators: dict[float, object] = {}
         self._static_solve = None  # factor of K_r + K_b,r, kept while the start iterates
         self._state = np.zeros(1 + 4 * self.model.n_dofs)  # [t, q, q', q'', f]
@@ -126,11 +127,18 @@ class SoilSubsystem(Subsystem):
         return {"footing_displacement": -self._part(0)[i], "footing_velocity": -self._part(1)[i]}
 
     def recording(self) -> Recording:
-        """``soil_displacement(probe)`` (m, down) at the surface probes; the DOF count."""
+        """``soil_displacement(probe)`` (m, down) at the surface probes, their coordinates
+        ``probe_x``, ``probe_y`` (m, soil frame); the DOF count."""
+        xy = np.array(self._probe_xy, float).reshape(-1, 2)
         return Recording(
-            (Coordinate("probe", np.array(self.probe_names), "1", "soil surface point"),),
+            (Coordinate("probe", np.array(self.probe_names), "1", "soil surface point"),
+             Coordinate("probe_x", xy[:, 0], "m", "probe position along the track, from the "
+                        "middle of the rail", "probe"),
+             Coordinate("probe_y", xy[:, 1], "m", "probe distance from the track axis",
+                        "probe")),
             (Variable("soil_displacement", ("probe",), "m",
-                      "vertical soil displacement at the probe points", {"positive": "down"}),),
+                      "vertical soil displacement at the probe points",
+                      {"positive": "down", "coordinates": "probe_x probe_y"}),),
             attrs={"soil_dofs": self.model.n_dofs, "soil_linear_solver": sparse_backend()})
 
     def record(self) -> dict[str, np.ndarray]:

@@ -56,29 +56,51 @@ class TipMatrix:
         return _csr_matvec(*self._vt, np.ascontiguousarray(x, dtype=float))
 
 
+_QUANTITIES = (("displacement", "m", "rad"), ("velocity", "m/s", "rad/s"),
+               ("acceleration", "m/s^2", "rad/s^2"))
+
+
 class StructureRecording:
     """The standard variables of a vehicle/track structure ``s`` (parts of ``system``).
 
     Series: ``contact_force`` (N, compression positive) and ``contact_compression`` (m) where
-    the structure evaluates the Hertz contacts (``contacts``), ``wheel_displacement`` and
-    ``vehicle_displacement`` (m, rad for the pitch), ``sleeper_displacement`` (m); snapshots:
-    ``rail_deflection`` at the rail nodes and ``sleeper_deflection`` (m).  Displacements are
-    positive downward from the unloaded geometry.  The series need the DOFs :attr:`dofs` only,
-    so the monolithic run's compiled loop records just those.
+    the structure evaluates the Hertz contacts (``contacts``), ``wheel_position`` (m along the
+    rail), ``wheel_displacement`` and ``vehicle_displacement`` (m, rad for the pitch),
+    ``sleeper_displacement`` (m) of the ``sleepers`` (indices; None: all) along
+    ``recorded_sleeper``, and with ``velocities`` / ``accelerations`` the same as
+    ``*_velocity`` (m/s) / ``*_acceleration`` (m/s^2); snapshots: ``rail_deflection`` at the
+    rail nodes and ``sleeper_deflection`` (m).  Displacements are positive downward from the
+    unloaded geometry.  The series need the entries :attr:`dofs` of the stacked state
+    ``[x, v, a]`` only, so the monolithic run's compiled loop records just those.
     """
 
-    def __init__(self, system: System, s, contacts: bool):
+    def __init__(self, system: System, s, contacts: bool, sleepers=None,
+                 velocities: bool = False, accelerations: bool = False):
         coords, series, snaps = [], [], []
         self.contacts = contacts and len(s.contacts) > 0
-        parts = [p for p in ("vehicle", "sleepers") if s.has(p)]
-        self.dofs = np.concatenate([s.dofs(p) for p in parts]) if parts else np.zeros(0, int)
-        pos = np.cumsum([0] + [len(s.dofs(p)) for p in parts])
-        self._slices = {p: slice(pos[i], pos[i + 1]) for i, p in enumerate(parts)}
+        sel = {}
+        if s.has("vehicle"):
+            sel["vehicle"] = s.dofs("vehicle")
+        if s.has("sleepers"):
+            every = np.arange(system.parts["sleepers"].n)
+            self._sleeper_index = every if sleepers is None else np.asarray(sleepers, int)
+            sel["sleepers"] = s.dofs("sleepers")[self._sleeper_index]
+        quantities = [q for q, on in zip(_QUANTITIES, (True, velocities, accelerations)) if on]
+        blocks = [(q, p, s.n * k + sel[p]) for k, q in enumerate(_QUANTITIES)
+                  if q in quantities for p in sel]
+        self.dofs = np.concatenate([d for *_, d in blocks]) if blocks else np.zeros(0, int)
+        pos = np.cumsum([0] + [len(d) for *_, d in blocks])
+        self._slices = {(q[0], p): slice(pos[i], pos[i + 1]) for i, (q, p, _) in enumerate(blocks)}
         self._rail = s.dofs("rail")[0::2] if s.has("rail") else None
         self._sleepers = s.dofs("sleepers") if s.has("sleepers") else None
-        if self.contacts or s.has("vehicle"):
+        self._x0 = np.array([c.x0 for c in system.contacts])
+        self._speed = np.array([c.speed for c in system.contacts])
+        self.positions = self.contacts or s.has("vehicle")
+        if self.positions:
             coords.append(Coordinate("contact", np.arange(len(system.contacts)), "1",
                                      "wheel/contact index"))
+            series.append(Variable("wheel_position", ("contact",), "m",
+                                   "position of the wheel (contact point) along the rail"))
         if self.contacts:
             series += [Variable("contact_force", ("contact",), "N", "wheel/rail contact force",
                                 {"positive": "compression"}),
@@ -89,15 +111,18 @@ class StructureRecording:
             self._wheels = np.array([c.wheel.dofs[0] for c in system.contacts], int)
             coords.append(Coordinate("vehicle_dof", np.array(veh.labels), "1",
                                      "vehicle degree of freedom"))
-            series += [Variable("wheel_displacement", ("contact",), "m",
-                                "wheel vertical displacement", {"positive": "down"}),
-                        Variable("vehicle_displacement", ("vehicle_dof",), "m (rad for pitch)",
-                                 "vehicle DOFs", {"positive": "down (pitch: nose down)"})]
+            for q, unit, rot in quantities:
+                series += [Variable(f"wheel_{q}", ("contact",), unit, f"wheel vertical {q}",
+                                    {"positive": "down"}),
+                           Variable(f"vehicle_{q}", ("vehicle_dof",), f"{unit} ({rot} for pitch)",
+                                    f"vehicle DOFs: {q}",
+                                    {"positive": "down (pitch: nose down)"})]
         if s.has("sleepers"):
-            coords.append(Coordinate("sleeper", np.arange(system.parts["sleepers"].n), "1",
-                                     "sleeper index"))
-            series.append(Variable("sleeper_displacement", ("sleeper",), "m",
-                                   "sleeper displacement", {"positive": "down"}))
+            coords += [Coordinate("sleeper", every, "1", "sleeper index"),
+                       Coordinate("recorded_sleeper", self._sleeper_index, "1",
+                                  "index of a recorded sleeper (output.sleepers)")]
+            series += [Variable(f"sleeper_{q}", ("recorded_sleeper",), unit, f"sleeper {q}",
+                                {"positive": "down"}) for q, unit, _ in quantities]
             snaps.append(Variable("sleeper_deflection", ("sleeper",), "m",
                                   "sleeper deflections", {"positive": "down"}))
         if s.has("rail"):
@@ -107,17 +132,22 @@ class StructureRecording:
                                   "rail deflection along the track", {"positive": "down"}))
         self.declaration = Recording(tuple(coords), tuple(series), tuple(snaps))
 
-    def series(self, xd: np.ndarray, force: np.ndarray, compression: np.ndarray) -> dict:
-        """Series values from the recorded DOFs ``xd = x[..., dofs]`` (one row or a block of
-        rows) and the contact forces and compressions."""
+    def series(self, t, xd: np.ndarray, force: np.ndarray, compression: np.ndarray) -> dict:
+        """Series values at the times ``t`` (a number or an array) from the recorded entries
+        ``xd = [x, v, a][..., dofs]`` (one row or a block of rows) and the contact forces and
+        compressions."""
         out = {}
+        if self.positions:
+            t = np.asarray(t, float)
+            out["wheel_position"] = self._x0 + self._speed * (t if t.ndim == 0 else t[:, None])
         if self.contacts:
             out["contact_force"], out["contact_compression"] = force, compression
-        if "vehicle" in self._slices:
-            veh = xd[..., self._slices["vehicle"]]
-            out["vehicle_displacement"], out["wheel_displacement"] = veh, veh[..., self._wheels]
-        if "sleepers" in self._slices:
-            out["sleeper_displacement"] = xd[..., self._slices["sleepers"]]
+        for (q, part), sl in self._slices.items():
+            if part == "vehicle":
+                out[f"vehicle_{q}"] = xd[..., sl]
+                out[f"wheel_{q}"] = xd[..., sl][..., self._wheels]
+            else:
+                out[f"sleeper_{q}"] = xd[..., sl]
         return out
 
     def snapshot(self, x: np.ndarray) -> dict:
@@ -141,12 +171,15 @@ class StructuralSubsystem(Subsystem):
         Static displacement field (own DOF order, :meth:`labels`) that :meth:`initialize`
         starts from whatever the inputs (a part of the monolithic static state); None: the
         static equilibrium under the inputs.
+    record : dict
+        Keyword arguments of :class:`StructureRecording` (``sleepers``, ``velocities``, ...).
     integrator : dict
         Keyword arguments of :class:`~railcosim.integrate.newmark.Newmark` (``dt_max``, ...).
     """
 
     def __init__(self, name: str, system: System, parts: tuple[str, ...], group: str,
-                 role: str, partner_role: str, start: np.ndarray | None = None, **integrator):
+                 role: str, partner_role: str, start: np.ndarray | None = None,
+                 record: dict | None = None, **integrator):
         if role == "T" and partner_role == "T":
             raise ValueError("coupling: both sides cannot receive forces (T-T)")
         self.name = name
@@ -188,7 +221,8 @@ class StructuralSubsystem(Subsystem):
         self._calls = 0
         self.start = None if start is None else np.array(start, float)
         # X-T: the contact force of the X side (the T side receives it), both sides in X-X
-        self._recording = StructureRecording(system, s, bool(np.all(self.integ.c_mode == 0)))
+        self._recording = StructureRecording(system, s, bool(np.all(self.integ.c_mode == 0)),
+                                             **(record or {}))
 
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None) -> None:
@@ -332,7 +366,8 @@ class StructuralSubsystem(Subsystem):
     def record(self) -> dict[str, np.ndarray]:
         integ = self.integ
         return {k: np.array(v) for k, v in self._recording.series(
-            integ.x[self._recording.dofs], integ.c_force, integ.c_delta).items()}
+            integ.t, integ.vec[2:].ravel()[self._recording.dofs], integ.c_force,
+            integ.c_delta).items()}
 
     def snapshot(self) -> dict[str, np.ndarray]:
         return {k: np.array(v) for k, v in self._recording.snapshot(self.integ.x).items()}

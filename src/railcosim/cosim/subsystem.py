@@ -50,23 +50,27 @@ class StepReport:
 
 @dataclass(frozen=True)
 class Coordinate:
-    """A fixed dimension of the result file and its coordinate values (numbers or labels)."""
+    """A fixed dimension of the result file and its coordinate values (numbers or labels); with
+    ``dim``, an auxiliary coordinate along that (declared) dimension instead."""
 
     name: str
     values: np.ndarray
     units: str
     long_name: str
+    dim: str | None = None
 
 
 @dataclass(frozen=True)
 class Variable:
-    """A recorded variable over ``time`` (series) or ``snapshot_time`` (snapshot) and ``dims``."""
+    """A recorded variable over ``time`` (series) or ``snapshot_time`` (snapshot) and ``dims``;
+    ``dtype`` ``"f8"`` or an integer type (``"i4"`` for counters, series only)."""
 
     name: str
     dims: tuple[str, ...]
     units: str
     long_name: str
     attrs: dict = field(default_factory=dict)
+    dtype: str = "f8"
 
 
 @dataclass(frozen=True)

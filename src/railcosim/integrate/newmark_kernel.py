@@ -317,7 +317,7 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
       ``ctl = [ticks, ticks_stop, level, n_levels, adaptive, good_steps, rec_every_ticks,
       steps_since_finite_check]``;
     * ``sc = [beta, rail_x0, rail_L, t_start, tick, atol, rtol, force_limit]``;
-    * records: DOFs ``rec_idx`` into ``rec_x``, ``[t, forces, compressions]`` into ``rec_tfy``;
+    * records: entries ``rec_idx`` of the stacked state ``[x, v, a]`` into ``rec_x``, ``[t, forces, compressions]`` into ``rec_tfy``;
     * ``work``: a ``(5, n + 2w)`` zeroed scratch array (rows: r, x_new, p, q, unit).
     """
     f0, f1, x, v, a = vec[0], vec[1], vec[2], vec[3], vec[4]
@@ -500,8 +500,8 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
         if rec_every > 0 and ctl[0] % rec_every == 0:
             k = rec_count[0]
             rec_t[k] = t_new
-            for j in range(rec_idx.shape[0]):
-                rec_x[k, j] = x[rec_idx[j]]
+            for j in range(rec_idx.shape[0]):  # entries of the stacked state [x, v, a]
+                rec_x[k, j] = vec[2 + rec_idx[j] // n, rec_idx[j] % n]
             for c in range(m):
                 rec_f[k, c] = c_force[c]
                 rec_y[k, c] = c_delta[c]

@@ -11,13 +11,14 @@ the value is read as a TOML value (number, boolean, string, array), else as a pl
 """
 from __future__ import annotations
 
+import difflib
 import math
 import tomllib
 from importlib import resources
 from pathlib import Path
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any, Literal, get_args
 
-from pydantic import Field, ValidationError, model_validator
+from pydantic import BaseModel, Field, ValidationError, model_validator
 
 from ..errors import CaseError
 from ..model.parameters import (
@@ -116,12 +117,26 @@ class Solver(Params):
 class Output(Params):
     """What is recorded: time series every ``dt``, rail deflection at ``snapshot_times``."""
 
+    sleepers: Literal["all"] | list[int] = Field(
+        "all", description="sleepers whose motion is recorded: 'all' or a list of indices")
+    velocities: bool = Field(False, description="also record wheel, vehicle and sleeper "
+                             "velocities")
+    accelerations: bool = Field(False, description="also record their accelerations")
+    significant_digits: int | None = Field(
+        8, ge=3, le=15, description="float results rounded to this many significant digits "
+        "before compression (none: lossless)")
+
     dt: float = Field(1e-5, gt=0, description="recording interval [s] (at least one step)")
     snapshot_times: list[float] = Field([0.2], description="times of the rail snapshots [s]")
     flush_rows: int = Field(2000, ge=1, description="rows buffered before writing to disk")
     checkpoint_interval: float = Field(
         60.0, ge=0, description="co-simulation: wall-clock seconds between checkpoints for "
         "--resume (0: none)")
+
+    def recording_options(self) -> dict:
+        """Keyword arguments of :class:`~railcosim.cosim.structural.StructureRecording`."""
+        return {"sleepers": None if self.sleepers == "all" else self.sleepers,
+                "velocities": self.velocities, "accelerations": self.accelerations}
 
 
 class SubsystemSolver(Params):
@@ -240,6 +255,12 @@ class Case(Params):
         if self.output.dt > s.t_end:
             errors.append(f"output.dt: {self.output.dt:g} s is larger than solver.t_end = "
                           f"{s.t_end:g} s (allowed: 0 < output.dt <= t_end)")
+        n_sl = self.track.n_sleepers
+        if self.output.sleepers != "all" and (
+                not self.output.sleepers or len(set(self.output.sleepers)) < len(
+                    self.output.sleepers) or not all(0 <= i < n_sl for i in self.output.sleepers)):
+            errors.append(f"output.sleepers: {self.output.sleepers} (allowed: 'all' or distinct "
+                          f"indices 0 .. {n_sl - 1} = track.n_sleepers - 1)")
         for t in self.output.snapshot_times:
             if not 0 <= t <= s.t_end:
                 errors.append(f"output.snapshot_times: {t:g} s outside [0, solver.t_end = "
@@ -305,12 +326,35 @@ def parse_value(text: str) -> Any:
         return text
 
 
+def _model_in(annotation):
+    """The pydantic model an annotation holds (``X``, ``X | None``, ``list[X]``), or None."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    return next((m for m in map(_model_in, get_args(annotation)) if m is not None), None)
+
+
+def _did_you_mean(loc: tuple) -> str:
+    """``"; did you mean 'x'?"`` for the unknown key at ``loc`` (a close known key), or ``""``."""
+    model = Case
+    for part in loc[:-1]:
+        tags = {"wheel": WheelParams, "halfcar": HalfCarParams}
+        if part in tags or isinstance(part, int):
+            model = tags.get(part, model)
+            continue
+        field = model.model_fields.get(str(part)) if model is not None else None
+        model = _model_in(field.annotation) if field is not None else None
+    if model is None:
+        return ""
+    close = difflib.get_close_matches(str(loc[-1]), list(model.model_fields), n=1, cutoff=0.6)
+    return f"; did you mean '{close[0]}'?" if close else ""
+
+
 def _format(err: dict) -> str:
     loc = ".".join(str(p) for p in err["loc"] if p not in ("wheel", "halfcar")
                    and not str(p).startswith(("float", "literal[", "function-")))
     msg = err["msg"].removeprefix("Value error, ")
     if err["type"] == "extra_forbidden":
-        msg = "unknown key"
+        msg = "unknown key" + _did_you_mean(tuple(err["loc"]))
     ctx = err.get("ctx") or {}
     bounds = {k: ctx[k] for k in ("gt", "ge", "lt", "le") if k in ctx}
     if bounds:
@@ -337,6 +381,16 @@ DEFAULT_CASE = "paper/wheel_rigid_monolithic.toml"
 def shipped_case(name: str) -> Path:
     """Path of a case shipped with railcosim (``cases/<name>``, e.g. ``paper/wheel_soft_GS``)."""
     return Path(str(resources.files("railcosim") / "cases" / name))
+
+
+def shipped_cases() -> list[tuple[str, str]]:
+    """``(name, title)`` of every shipped case, sorted by name (``paper/wheel_soft_GS``)."""
+    root = shipped_case("")
+    out = []
+    for path in sorted(root.rglob("*.toml")):
+        title = tomllib.loads(path.read_text()).get("title", "")
+        out.append((path.relative_to(root).with_suffix("").as_posix(), title))
+    return out
 
 
 def resolve_case(name_or_path: str | Path | None) -> Path:

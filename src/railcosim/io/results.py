@@ -15,6 +15,12 @@ before the first flush) and ``completed_rows`` the number of rows written comple
 Non-scalar attribute values (dict, list, bool, None) are stored as JSON strings
 and decoded back by :func:`open_result`.
 
+Variables are compressed per chunk (zlib with byte shuffle, which every netCDF-4 reader
+decodes); series chunks hold ``flush_rows`` rows (at most 4 MB), snapshot chunks one row.
+``significant_digits`` (optional) rounds the float variables to that many significant decimal
+digits before compression (netCDF-4.9 granular bit rounding: the values stay plain float64,
+the relative error is below ``10**(1 - digits)``); the time axes are never rounded.
+
 Output files are never overwritten unless asked (``overwrite=True``) and are written
 atomically (:func:`check_output`, :func:`partial_path`, :func:`commit`): the data goes to
 ``STEM.partial-PID.SUFFIX`` in the target folder, renamed onto the target when closed.  A
@@ -57,12 +63,14 @@ SIGN_CONVENTION = (
     "displacements measured from the unloaded geometry"
 )
 _RESERVED_ATTRS = (
-    "status", "status_message", "completed_until", "completed_rows", "sign_convention",
+    "Conventions", "status", "status_message", "completed_until", "completed_rows", "sign_convention",
     "railcosim_version", "date_created", "json_attrs",
 )
 _JSON_LIST_ATTR = "json_attrs"
 RESULT_SUFFIX = ".nc"
 _MAX_CHUNK_BYTES = 4 * 2**20
+_COMPRESSION = {"zlib": True, "complevel": 4, "shuffle": True}
+CONVENTIONS = "CF-1.10"
 _DISK_MARGIN = 64 * 1024  # free bytes kept beyond a write's chunks (HDF5 metadata)
 
 
@@ -195,7 +203,7 @@ class ResultWriter:
     """
 
     def __init__(self, path, attrs: dict, flush_rows: int = 2000, flush_seconds: float = 5.0,
-                 overwrite: bool = False):
+                 overwrite: bool = False, significant_digits: int | None = None):
         if flush_rows < 1:
             raise ValueError("flush_rows must be >= 1")
         clash = set(attrs) & set(_RESERVED_ATTRS)
@@ -210,6 +218,9 @@ class ResultWriter:
         self.final_path: Path | None = None
         self.flush_rows = int(flush_rows)
         self.flush_seconds = float(flush_seconds)
+        self._quantize = ({} if significant_digits is None else
+                          {"significant_digits": int(significant_digits),
+                           "quantize_mode": "GranularBitRound"})
         self._time_buf = np.empty(self.flush_rows)
         self._buffers: dict[str, np.ndarray] = {}
         self._snapshots: dict[str, tuple[int, ...]] = {}
@@ -235,10 +246,12 @@ class ResultWriter:
         self._nc.createDimension("time", None)
         self._nc.createDimension("snapshot_time", None)
         for dim, name in (("time", "time"), ("snapshot_time", "snapshot time")):
-            var = self._nc.createVariable(dim, "f8", (dim,))
-            var.units, var.long_name = "s", name
+            var = self._nc.createVariable(dim, "f8", (dim,), chunksizes=(
+                self.flush_rows if dim == "time" else 64,), **_COMPRESSION)
+            var.units, var.long_name, var.axis = "s", name, "T"
         self._nc.setncatts(_encode_attrs(attrs))
         self._nc.setncatts({
+            "Conventions": CONVENTIONS,
             "sign_convention": SIGN_CONVENTION,
             "railcosim_version": __version__,
             "date_created": _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="seconds"),
@@ -248,19 +261,26 @@ class ResultWriter:
         self._nc.sync()
 
     # -- declarations -------------------------------------------------------
-    def add_coordinate(self, name, values, units, long_name) -> None:
-        """Fixed dimension ``name`` with coordinate values (numbers or string labels)."""
+    def add_coordinate(self, name, values, units, long_name, dim: str | None = None) -> None:
+        """Fixed dimension ``name`` with coordinate values (numbers or string labels); with
+        ``dim`` (an existing dimension), an auxiliary coordinate along it (e.g. ``probe_x``
+        along ``probe``: name it in the data variable's ``coordinates`` attribute)."""
         values = np.asarray(values)
         if values.ndim != 1:
             raise ValueError(f"coordinate {name!r} must be 1-D")
+        dim = dim or name
         with self._io():
-            self._nc.createDimension(name, values.size)
+            if dim == name:
+                self._nc.createDimension(name, values.size)
+            elif len(self._nc.dimensions[dim]) != values.size:
+                raise ValueError(f"coordinate {name!r}: {values.size} values along {dim!r} of "
+                                 f"length {len(self._nc.dimensions[dim])}")
             if values.dtype.kind in "USO":
-                var = self._nc.createVariable(name, str, (name,))
+                var = self._nc.createVariable(name, str, (dim,))
                 var[:] = values.astype(str).astype(object)
             else:
                 kind = values.dtype if values.dtype.kind in "iu" else "f8"
-                var = self._nc.createVariable(name, kind, (name,))
+                var = self._nc.createVariable(name, kind, (dim,))
                 var[:] = values
             var.units, var.long_name = units, long_name
 
@@ -291,32 +311,39 @@ class ResultWriter:
         except RuntimeError as exc:
             raise OSError(f"writing {self.partial}: {exc}") from exc
 
-    def _create(self, name, dims, shape, units, long_name, attrs) -> int:
-        """Create the variable; returns its chunk size in bytes (allocated whole by HDF5)."""
-        chunk_rows = max(1, min(self.flush_rows, _MAX_CHUNK_BYTES // (8 * math.prod(shape))))
+    def _create(self, name, dims, shape, units, long_name, attrs, chunk_rows: int,
+                dtype: str = "f8") -> int:
+        """Create the compressed variable (float64 with NaN fill, or an integer type without
+        fill value); returns its uncompressed chunk size in bytes (the most a write adds)."""
+        size = np.dtype(dtype).itemsize
+        chunk_rows = max(1, min(chunk_rows, _MAX_CHUNK_BYTES // (size * math.prod(shape))))
+        floats = np.dtype(dtype).kind == "f"
         with self._io():
-            var = self._nc.createVariable(name, "f8", dims, fill_value=np.nan,
-                                          chunksizes=(chunk_rows, *shape))
+            var = self._nc.createVariable(name, dtype, dims, fill_value=np.nan if floats else None,
+                                          chunksizes=(chunk_rows, *shape), **_COMPRESSION,
+                                          **(self._quantize if floats else {}))
             var.units, var.long_name = units, long_name
             var.setncatts(_encode_attrs(attrs))
-        return 8 * chunk_rows * math.prod(shape)
+        return size * chunk_rows * math.prod(shape)
 
-    def add_series(self, name, dims: tuple[str, ...], units, long_name, **attrs) -> None:
-        """Float64 variable ``(time, *dims)``; must be declared before the first append."""
+    def add_series(self, name, dims: tuple[str, ...], units, long_name, dtype: str = "f8",
+                   **attrs) -> None:
+        """Variable ``(time, *dims)`` of ``dtype`` (float64, or an integer type such as
+        ``"i4"`` for counters); must be declared before the first append."""
         if self._n_written or self._n_buffered:
             raise RuntimeError("series must be declared before the first append")
         dims = tuple(dims)
         shape = self._dims_shape(name, dims)
         self._row_chunk_bytes += self._create(name, ("time", *dims), shape, units, long_name,
-                                              attrs)
+                                              attrs, self.flush_rows, dtype)
         self._buffers[name] = np.full((self.flush_rows, *shape), np.nan)
 
-    def add_snapshot(self, name, dims: tuple[str, ...], units, long_name) -> None:
+    def add_snapshot(self, name, dims: tuple[str, ...], units, long_name, **attrs) -> None:
         """Float64 variable ``(snapshot_time, *dims)``, written by :meth:`write_snapshot`."""
         dims = tuple(dims)
         shape = self._dims_shape(name, dims)
         self._snapshot_bytes += self._create(name, ("snapshot_time", *dims), shape, units,
-                                             long_name, {})
+                                             long_name, attrs, 1)
         self._snapshots[name] = shape
 
     # -- data ---------------------------------------------------------------
@@ -396,7 +423,11 @@ class ResultWriter:
         if n:
             self._check_space(self._row_chunk_bytes)
             for name, value in values.items():
-                self._nc.variables[name][k:k + n] = value
+                var = self._nc.variables[name]
+                if var.dtype.kind in "iu":  # a missing count: the type's fill value
+                    value = np.where(np.isnan(value), netCDF4.default_fillvals[var.dtype.str[1:]],
+                                     value)
+                var[k:k + n] = value
             self._nc.variables["time"][k:k + n] = times
             self._nc.sync()  # the rows first, then the attributes that vouch for them
             self._nc.setncatts({"completed_until": float(times[-1]), "completed_rows": k + n})

@@ -13,7 +13,8 @@ from ..cosim.master import Master
 from ..cosim.subsystem import Recording, Variable
 from ..cosim.split import make_split
 from ..errors import CoSimulationDiverged
-from .monolithic import Progress, run_attrs
+from .monolithic import Progress, on_grid, run_attrs
+from .contact_watch import contact_warning, watch
 from .checkpoint import case_digest, checkpoint_path, write_checkpoint
 from .recorder import Recorder
 from .resume import Resume
@@ -56,9 +57,9 @@ def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]
                        f"coupling variable {k} (held input)") for k in sorted(values)]
     for who in [s.name for s in master.subs]:
         series += [Variable(f"micro_steps_{who}", (), "1",
-                            f"micro-steps of the {who} subsystem in the macro step"),
+                            f"micro-steps of the {who} subsystem in the macro step", dtype="i4"),
                    Variable(f"newton_iterations_{who}", (), "1",
-                            f"contact Newton iterations ({who})")]
+                            f"contact Newton iterations ({who})", dtype="i4")]
     return Recording(series=tuple(series)), {dim: len(next(iter(values.values())))}
 
 
@@ -88,13 +89,14 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
     flush_rows = case.output.flush_rows
     attrs = run_attrs(case, method=case.solver.method, cosim=label,
                       checkpoint=checkpoint_path(out).name, **attrs)
-    with ResultWriter(out, attrs, flush_rows, overwrite=overwrite) as w:
+    with ResultWriter(out, attrs, flush_rows, overwrite=overwrite,
+                      significant_digits=case.output.significant_digits) as w:
         rec = Recorder(w, [*recordings, coupling], dims)
         buf: dict[str, list] = {}
         clock = {"flush": time.monotonic(), "progress": 0.0}
 
         def sample(t: float, reports=None) -> None:
-            row = {"t": t}
+            row = {"t": on_grid(t, H, t_end)}
             for sub in reversed(subs):  # the first subsystem's value wins
                 row.update(sub.record())
             for k, v in master.coupling_values().items():
@@ -102,6 +104,8 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
             for who, r in zip(names, reports or [None] * len(names)):
                 row[f"micro_steps_{who}"] = r.micro_steps if r else 0
                 row[f"newton_iterations_{who}"] = r.newton_iterations if r else 0
+            if reports is not None and "contact_force" in row:
+                watch(counters, row["contact_force"], case.static_wheel_load)
             for k, v in row.items():
                 buf.setdefault(k, []).append(v)
             if len(buf["t"]) >= flush_rows or time.monotonic() - clock["flush"] >= FLUSH_SECONDS:
@@ -119,7 +123,7 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
             values = {}
             for sub in reversed(subs):
                 values.update(sub.snapshot())
-            rec.snapshot(t, values)
+            rec.snapshot(on_grid(t, H, t_end), values)
 
         counters = {"above_tolerance": 0}
         k0, ckpt = 0, checkpoint_path(out)
@@ -151,8 +155,10 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
             raise
         finally:  # whatever stops the run, what was computed reaches the file
             flush()
+        warnings = (tolerance_warning(counters["above_tolerance"], case.solver.dt,
+                                      case.solver.levels),
+                    contact_warning(counters, case.static_wheel_load))
         w.set_status("completed", f"{label}; {n_macro} macro steps",
-                     tolerance_warning(counters["above_tolerance"], case.solver.dt,
-                                       case.solver.levels))
+                     "; ".join(m for m in warnings if m))
     ckpt.unlink(missing_ok=True)  # the run is complete: nothing left to resume
     return w.final_path

@@ -34,6 +34,18 @@ def output_steps(case) -> int:
     return max(round(case.output.dt / case.solver.dt), 1)
 
 
+def on_grid(t, dt: float, t_end: float):
+    """Times ``t`` (s) snapped to the nearest multiple of ``dt`` (or ``t_end``) within 1e-6 dt,
+    to 12 significant digits (``0.25``, not ``0.24999999999999997``)."""
+    t = np.asarray(t, float)
+    k = np.round(t / dt)
+    snapped = np.where(np.abs(t - k * dt) <= 1e-6 * dt, k * dt, t)
+    snapped = np.where(np.abs(t - t_end) <= 1e-6 * dt, t_end, snapped)
+    digits = 12 - int(np.floor(np.log10(max(t_end, 1e-300))))
+    out = np.round(snapped, digits)
+    return float(out) if out.ndim == 0 else out
+
+
 def output_segments(snaps, n_end: float, k: int) -> list[tuple[float, float, float]]:
     """Integration segments ``(a, b, record_every)`` in steps, from 0 to ``n_end``.
 
@@ -60,7 +72,7 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
     integ = Newmark(s, **case.integrator_options())
     integ.set_state(0.0, x0, np.zeros(s.n), np.zeros(s.n), f0)
     integ.c_delta[:] = (f0 / integ.c_K) ** (2 / 3)
-    sr = StructureRecording(system, s, contacts=True)
+    sr = StructureRecording(system, s, contacts=True, **case.output.recording_options())
     rec = Record.allocate(sr.dofs, m, case.output.flush_rows)
     e_limit = s.energy_limit
     dt, t_end = case.solver.dt, case.solver.t_end
@@ -68,18 +80,21 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
     n_end = round(n_end) if abs(n_end - round(n_end)) < 1e-9 else n_end
     # snapshots on the step grid, in steps of dt (a segment ends at each), at most t_end
     snaps = {min(round(t / dt), n_end) for t in case.output.snapshot_times}
+    grid = output_steps(case) * dt
     with ResultWriter(out, run_attrs(case, method="monolithic"), len(rec.t),  # bounded
-                      overwrite=overwrite) as w:
+                      overwrite=overwrite,
+                      significant_digits=case.output.significant_digits) as w:
         recorder = Recorder(w, [sr.declaration])
-        recorder.rows(np.zeros(1), sr.series(x0[sr.dofs][None], f0[None],
-                                             integ.c_delta[None].copy()))
+        recorder.rows(np.zeros(1), sr.series(np.zeros(1), integ.vec[2:].ravel()[sr.dofs][None],
+                                             f0[None], integ.c_delta[None].copy()))
         if 0 in snaps:
             recorder.snapshot(0.0, sr.snapshot(x0))
 
         def flush() -> None:
             k = int(rec.count[0])
             if k:
-                recorder.rows(rec.t[:k], sr.series(rec.x[:k], rec.f[:k], rec.delta[:k]))
+                t = on_grid(rec.t[:k], grid, t_end)
+                recorder.rows(t, sr.series(t, rec.x[:k], rec.f[:k], rec.delta[:k]))
                 rec.count[0] = 0
             if progress:
                 progress(integ.t)
@@ -94,7 +109,7 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
                     if not ke <= e_limit:
                         raise SubsystemDiverged("monolithic", integ.t, "kinetic energy [J]", ke)
                 if b in snaps:
-                    recorder.snapshot(te, sr.snapshot(integ.x))
+                    recorder.snapshot(on_grid(te, dt, t_end), sr.snapshot(integ.x))
         except IntegrationError as exc:
             w.set_status("diverged", f"monolithic: {exc}")
             raise SubsystemDiverged("monolithic", exc.time, exc.quantity) from exc

@@ -37,15 +37,15 @@ class Recorder:
                 series.setdefault(v.name, v)
             for v in rec.snapshots:
                 snaps.setdefault(v.name, v)
-        for c in coords.values():
-            writer.add_coordinate(c.name, c.values, c.units, c.long_name)
+        for c in sorted(coords.values(), key=lambda c: c.dim is not None):  # dimensions first
+            writer.add_coordinate(c.name, c.values, c.units, c.long_name, c.dim)
         for d, n in (dim_sizes or {}).items():
             if d not in coords:
                 writer.add_coordinate(d, np.arange(n), "1", f"{d} index")
         for v in series.values():
-            writer.add_series(v.name, v.dims, v.units, v.long_name, **v.attrs)
+            writer.add_series(v.name, v.dims, v.units, v.long_name, v.dtype, **v.attrs)
         for v in snaps.values():
-            writer.add_snapshot(v.name, v.dims, v.units, v.long_name)
+            writer.add_snapshot(v.name, v.dims, v.units, v.long_name, **v.attrs)
         self.series, self.snapshots = list(series), list(snaps)
 
     def rows(self, t: np.ndarray, values: dict) -> None:
