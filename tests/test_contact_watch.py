@@ -31,3 +31,4 @@ def test_unstable_jacobi_warns_stable_gauss_seidel_does_not(tmp_path, scheme, wa
         assert ds.attrs["status"] == "completed"
         warning = ds.attrs.get("warning", "")
     assert ("possibly unstable" in warning) == warns, warning
+    assert ("UNSTABLE" in case.title) == warns  # the shipped case says what it shows
