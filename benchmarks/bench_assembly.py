@@ -54,7 +54,7 @@ def one(n_sleepers: int, repeats: int, steps: int) -> dict:
         integ = Newmark(s, **case.integrator_options())
         integ._factor(DT)
         t.append(time.perf_counter())
-        for phase, dt in zip(PHASES, np.diff(t)):
+        for phase, dt in zip(PHASES, np.diff(t), strict=True):
             best[phase] = min(best[phase], dt)
     out = {"n_sleepers": n_sleepers, "dofs": s.n, **best, "setup": sum(best.values())}
     if steps:

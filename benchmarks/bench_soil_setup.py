@@ -41,7 +41,8 @@ def main() -> None:
           f"load average {load[0]:.2f} / {load[1]:.2f} / {load[2]:.2f}")
     print("| soil set-up (medium soil, about 64k DOFs; one macro step) | cold cache | warm cache |")
     print("|---|---|---|")
-    print(f"| wall time of the command, best of {REPEATS} | {min(cold):.1f} s | {min(warm):.1f} s |")
+    print(f"| wall time of the command, best of {REPEATS} | {min(cold):.1f} s | "
+          f"{min(warm):.1f} s |")
 
 
 if __name__ == "__main__":

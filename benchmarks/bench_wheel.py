@@ -22,11 +22,11 @@ def main(quick: bool = False) -> None:
     import numpy as np
 
     from railcosim.cosim.master import Master
-    from railcosim.runs.sides import build_sides
     from railcosim.integrate.newmark import Newmark, static_equilibrium
     from railcosim.io.case import load_case
     from railcosim.model.assembly import assemble
     from railcosim.model.build import build_system
+    from railcosim.runs.sides import build_sides
     t_import = time.perf_counter() - t0
     t_end = 0.025 if quick else 0.25
     case = load_case(None, [f"solver.t_end={max(t_end, 0.25)}"])

@@ -29,8 +29,7 @@ from scipy.integrate import quad
 
 from railcosim.integrate.hht import HHTAlpha
 from railcosim.model.soil import SOIL_PRESETS, SoilModel, build_model, hemisphere_mesh
-from railcosim.verification.analytic import (boussinesq_surface, pekeris_vertical_step,
-                                             wave_speeds)
+from railcosim.verification.analytic import boussinesq_surface, pekeris_vertical_step, wave_speeds
 
 SOIL = SOIL_PRESETS["medium"].with_(rayleigh_beta=0.0)
 LOAD = 100e3          # P [N], downward, on the whole half-space
@@ -180,7 +179,8 @@ def run_case(name: str) -> dict:
     for row in rows:
         print(f"  r = {row['r']:.0f} m: peak error {100 * row['peak_error']:.1f} %, rms error "
               f"{100 * row['rms_error']:.1f} %, late level "
-              f"{100 * row['late_level_error']:+.1f} % (ref {100 * row['ref_late_level_error']:+.1f}"
+              f"{100 * row['late_level_error']:+.1f} % "
+              f"(ref {100 * row['ref_late_level_error']:+.1f}"
               f" %), trough {1e3 * row['trough_time_s']:.2f} ms (ref "
               f"{1e3 * row['ref_trough_time_s']:.2f} ms), half-level front "
               f"{1e3 * row['front_time_s']:.2f} ms (ref {1e3 * row['ref_front_time_s']:.2f} ms)",

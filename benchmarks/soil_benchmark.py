@@ -26,9 +26,9 @@ import time
 
 import numpy as np
 
+from railcosim.cosim.soil import SoilSubsystem
 from railcosim.integrate.explicit import stable_time_step
 from railcosim.model.soil import SOIL_PRESETS, build_model, soil_mesh, soil_model
-from railcosim.cosim.soil import SoilSubsystem
 
 # (target_frequency [Hz], track_element_size [m], size_growth, element_order) per nominal size
 SIZES = {"50k": (25.0, 0.2, 0.3, 1), "100k": (35.0, 0.2, 0.25, 1), "200k": (45.0, 0.125, 0.2, 1),

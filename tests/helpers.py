@@ -1,7 +1,6 @@
 """Small builders shared by the tests (public API only)."""
 from __future__ import annotations
 
-
 from railcosim.io.case import load_case
 from railcosim.model.assembly import assemble
 from railcosim.model.build import build_system

@@ -146,7 +146,7 @@ def test_rigid_footing_from_boussinesq_superposition():
     # off-centre points, polar coordinates (s, φ) centred on the point:
     # a² - r'² = (s₊ - s)(s - s₋), s± = -ρ cos φ ± √(a² - ρ² sin² φ)
     for rho in (0.3 * a, 0.8 * a):
-        def inner(phi):
+        def inner(phi, rho=rho):
             root = np.sqrt(a**2 - rho**2 * np.sin(phi) ** 2)
             sp_, sm = -rho * np.cos(phi) + root, -rho * np.cos(phi) - root
             g = lambda s: sw(s) * P / (2 * np.pi * a * np.sqrt(s - sm))
@@ -172,24 +172,30 @@ def rayleigh_x(nu):
     return x[0]
 
 
-def speeds(E, nu, rho):
-    G = E / (2 * (1 + nu))
-    cs = np.sqrt(G / rho)
-    cp = np.sqrt(G * 2 * (1 - nu) / (1 - 2 * nu) / rho)
-    return cp, cs, cs * np.sqrt(rayleigh_x(nu))
-
-
 def test_wave_speeds():
-    assert np.allclose(wave_speeds(E_S, 0.25, 1900.0), speeds(E_S, 0.25, 1900.0), rtol=1e-12)
+    """Against hand values: E = 2.6e8 Pa, rho = 2000 kg/m^3, nu = 0.3 -> G = 1e8 Pa,
+    c_s = sqrt(5e4) m/s, c_p / c_s = sqrt(2 (1 - nu) / (1 - 2 nu)) = sqrt(3.5); c_R / c_s
+    tabulated (Achenbach, Wave Propagation in Elastic Solids, Fig. 5.2: 0.9274 at nu = 0.3),
+    exactly sqrt(2 - 2 / sqrt(3)) at nu = 0.25 (Pekeris); and the Rayleigh equation."""
+    cp, cs, cR = wave_speeds(2.6e8, 0.3, 2000.0)
+    assert cs == pytest.approx(223.60680, rel=1e-7)
+    assert cp / cs == pytest.approx(1.8708287, rel=1e-7)
+    assert cR / cs == pytest.approx(0.9274, abs=1e-4)
     assert np.sqrt(rayleigh_x(0.25)) == pytest.approx(np.sqrt(2 - 2 / np.sqrt(3)), rel=1e-12)
-    assert np.sqrt(rayleigh_x(0.25)) == pytest.approx(0.9194, abs=5e-5)
     for nu in (0.0, 0.2, 0.35, 0.49):
-        assert np.allclose(wave_speeds(E_S, nu, 1900.0), speeds(E_S, nu, 1900.0), rtol=1e-12)
+        x, k2 = rayleigh_x(nu), 2 * (1 - nu) / (1 - 2 * nu)  # x = (c_R / c_s)^2, k2 = (c_p/c_s)^2
+        assert 0 < x < 1
+        assert x**3 - 8 * x**2 + (24 - 16 / k2) * x - 16 * (1 - 1 / k2) == pytest.approx(
+            0, abs=1e-10)
+        # Viktorov's approximation c_R / c_s = (0.862 + 1.14 nu) / (1 + nu), within 1.5 %
+        assert np.sqrt(x) == pytest.approx((0.862 + 1.14 * nu) / (1 + nu), rel=1.5e-2)
+    assert np.sqrt(rayleigh_x(0.0)) == pytest.approx(0.8740, abs=1e-4)  # tabulated, nu = 0
 
 
 def test_pekeris_equals_general_nu_closed_form():
     E, rho, r = 1e8, 2000.0, 7.0
-    cp, cs, cR = speeds(E, 0.25, rho)
+    cs = np.sqrt(E / 2.5 / rho)  # G = E / (2 (1 + nu)), nu = 0.25
+    cR = cs * np.sqrt(2 - 2 / np.sqrt(3))
     t = np.linspace(0, 3 * r / cs, 3001)
     t = t[np.abs(t - r / cR) > 1e-6 * r / cs]
     wp = pekeris_vertical_step(t, r, P, E, rho)
@@ -200,7 +206,7 @@ def test_pekeris_equals_general_nu_closed_form():
 @pytest.mark.parametrize("nu", [0.0, 0.15, 0.25, 0.3, 0.45])
 def test_lamb_arrivals_and_static_limit(nu):
     E, rho, r = 1e8, 2000.0, 5.0
-    cp, cs, cR = speeds(E, nu, rho)
+    cp, cs, cR = wave_speeds(E, nu, rho)  # checked in test_wave_speeds
     tp, ts, tR = r / cp, r / cs, r / cR
     fn = pekeris_vertical_step if nu == 0.25 else (
         lambda t, r, P, E, rho: lamb_vertical_step(t, r, P, E, nu, rho))
@@ -274,8 +280,8 @@ def test_lamb_laplace_transform_against_hankel_solution(nu):
     w_static = (1 - nu) / (2 * np.pi)
     for s in (0.3, 1.0, 3.0):
         W_hankel = (C / s + np.sum(wq * f * j0(s * p))) / (2 * np.pi)
-        W_time = (quad(lambda t: w(t) * np.exp(-s * t), tp, ts, limit=200)[0]
-                  + quad(lambda t: w(t) * np.exp(-s * t), ts, tR, limit=200)[0]
+        W_time = (quad(lambda t, s=s: w(t) * np.exp(-s * t), tp, ts, limit=200)[0]
+                  + quad(lambda t, s=s: w(t) * np.exp(-s * t), ts, tR, limit=200)[0]
                   + w_static * np.exp(-s * tR) / s)
         assert abs(W_time - W_hankel) < 1e-6 * w_static / s
 

@@ -6,8 +6,8 @@ import time
 import numpy as np
 import pytest
 import scipy.sparse as sp
-from helpers import case
 
+from helpers import case
 from railcosim.cosim.split import SPLITS
 from railcosim.integrate import newmark
 from railcosim.integrate.newmark import Newmark, Record, static_equilibrium
@@ -23,7 +23,8 @@ def dense_reference(system, parts, roles):
     """M, C, K, load and labels of ``parts`` by dense outer products, in the order of the
     parts' ``order_key`` (stable sort): the documented contract, assembled naively."""
     ordered = [p for p in system.parts if p in parts]
-    start = dict(zip(ordered, np.cumsum([0] + [system.parts[p].n for p in ordered])))
+    sizes = [system.parts[p].n for p in ordered]
+    start = dict(zip(ordered, np.cumsum([0] + sizes[:-1]), strict=True))
     n = sum(system.parts[p].n for p in ordered)
     M, C, K = (np.zeros((n, n)) for _ in range(3))
     for p in ordered:
@@ -34,7 +35,7 @@ def dense_reference(system, parts, roles):
     def vector(tip):
         v = np.zeros(n)
         if tip.part in start:
-            for q, c in zip(tip.dofs, tip.coef):
+            for q, c in zip(tip.dofs, tip.coef, strict=True):
                 v[start[tip.part] + q] += c
         return v
 
@@ -70,7 +71,7 @@ def assert_matches_reference(system, parts, roles):
         got = got.toarray()
         assert np.max(np.abs(got - ref), initial=0.0) <= 1e-14 * np.max(np.abs(ref), initial=0.0)
     assert len(s.cut_springs) == len(own)
-    for cs, v in zip(s.cut_springs, own):
+    for cs, v in zip(s.cut_springs, own, strict=True):
         assert np.array_equal(cs.vector, v)
     return s, (M, C, K)
 

@@ -27,9 +27,12 @@ def check(tmp_path, text: str, *sets: str):
     ("", ("output.sleepers=[81]",), "indices 0 .. 80 = track.n_sleepers - 1"),
     ("", ("output.significant_digits=2",), "output.significant_digits: Input should be greater"),
     ("[solver]\ndt = 'fast'\n", (), "solver.dt: Input should be a valid number"),
-    ("[vehicle]\ntype = 'wheel'\nmass = -10.0\n", (), "vehicle.mass: Input should be greater than 0"),
-    ("[track]\nrailpad_stiffness = -1.0\n", (), "track.railpad_stiffness: Input should be greater than 0"),
-    ("[track.rail]\nyoung_modulus = 0\n", (), "track.rail.young_modulus: Input should be greater than 0"),
+    ("[vehicle]\ntype = 'wheel'\nmass = -10.0\n", (),
+     "vehicle.mass: Input should be greater than 0"),
+    ("[track]\nrailpad_stiffness = -1.0\n", (),
+     "track.railpad_stiffness: Input should be greater than 0"),
+    ("[track.rail]\nyoung_modulus = 0\n", (),
+     "track.rail.young_modulus: Input should be greater than 0"),
     ("[solver]\ndt = 0.5\nt_end = 0.25\n", (), "solver.dt: 0.5 s is larger than solver.t_end"),
     ("", ("solver.t_end=1.0",), "motion: the vehicle runs from"),
     ("", ("output.snapshot_times=[0.3]",), "output.snapshot_times: 0.3 s outside"),
@@ -93,8 +96,9 @@ def test_cosim_run_and_compare(tmp_path):
               "--no-plot"]
     mono, co = tmp_path / "m.nc", tmp_path / "c.nc"
     assert runner.invoke(app, ["run", "-o", str(mono), *common]).exit_code == 0
-    res = runner.invoke(app, ["run", "paper/wheel_rigid_cosim_WR_XT_GS.toml", "-o", str(co), *common,
-                              "--set", "cosim.upper.dt_max=1e-5", "--set", "cosim.lower.dt_max=1e-5"])
+    res = runner.invoke(app, ["run", "paper/wheel_rigid_cosim_WR_XT_GS.toml", "-o", str(co),
+                              *common, "--set", "cosim.upper.dt_max=1e-5",
+                              "--set", "cosim.lower.dt_max=1e-5"])
     assert res.exit_code == 0, res.output
     with open_result(co) as ds:
         assert "coupling_contact_force" in ds and "micro_steps_upper" in ds
@@ -153,8 +157,7 @@ def test_interrupted_run_keeps_rows(tmp_path):
 
 
 def test_set_overrides_are_named_in_the_title():
-    from railcosim.io.case import shipped_case
-    from railcosim.io.case import load_case
+    from railcosim.io.case import load_case, shipped_case
 
     path = shipped_case("paper/wheel_rigid_cosim_WR_XT_J.toml")
     plain = load_case(path)

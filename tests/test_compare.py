@@ -36,7 +36,8 @@ def pair(tmp_path):
                sleeper_hist=lambda t: np.array([1, 2, 3]) * 1e-3 * t)
     # B: run stopped at t = 3 s, finer time and x grids, an extra contact c2
     x_b = np.arange(0, 4.01, 0.5)
-    rail_b = np.interp(x_b, np.arange(5.0), (np.array([0, 1, 2, 1, 0]) + [0, 0, 0.1, -0.2, 0]) * 1e-3)
+    rail_b = np.interp(x_b, np.arange(5.0),
+                       (np.array([0, 1, 2, 1, 0]) + [0, 0, 0.1, -0.2, 0]) * 1e-3)
     b = _write(tmp_path / "b.nc", np.arange(0, 3.01, 0.5), ["c0", "c1", "c2"],
                lambda t: np.array([10 * t + 2, 5 + t, 0.0]), x_b,
                {0.5 + 1e-9: (rail_b, np.array([1, 2, 5]) * 1e-3), 2.5: (np.zeros(9), np.zeros(3))},
@@ -67,7 +68,8 @@ def test_metrics_hand_computed(pair):
     assert rail["max_rel"] == pytest.approx(0.1) and rail["rms_rel"] == pytest.approx(0.05)
 
     (sl,) = m["sleeper_deflection"]["snapshots"]
-    assert sl["max_abs"] == pytest.approx(1e-3) and sl["rms_abs"] == pytest.approx(1e-3 / np.sqrt(3))
+    assert sl["max_abs"] == pytest.approx(1e-3)
+    assert sl["rms_abs"] == pytest.approx(1e-3 / np.sqrt(3))
     assert sl["max_rel"] == pytest.approx(0.25)
     assert "wheel_displacement" not in m
 

@@ -1,13 +1,13 @@
 """Co-simulation approaches the monolithic solution; zero-order-hold coupling is first order."""
 import numpy as np
 import pytest
-from helpers import case
 
+from helpers import case
 from railcosim.cosim.master import Master
-from railcosim.runs.sides import build_sides, integration_order
 from railcosim.integrate.newmark import Newmark
 from railcosim.model.build import build_system
 from railcosim.runs.monolithic import monolithic_static
+from railcosim.runs.sides import build_sides, integration_order
 
 T, DT = 0.01, 1e-6
 
@@ -64,6 +64,6 @@ def test_error_first_order_in_macro_step(reference, sets):
 def test_halfcar_cosim_approaches_monolithic(split):
     """Two wheels (two contacts, suspension in the upper subsystem): at H = micro-step the
     co-simulated rail deflection is within 1e-3 of the monolithic one."""
-    err = rail_error(monolithic_rail("vehicle.type='halfcar'"), DT, "vehicle.type='halfcar'", f"cosim.split='{split}'",
-                     "cosim.coupling='X-T'")
+    err = rail_error(monolithic_rail("vehicle.type='halfcar'"), DT, "vehicle.type='halfcar'",
+                     f"cosim.split='{split}'", "cosim.coupling='X-T'")
     assert err < 1e-3

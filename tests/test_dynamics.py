@@ -2,19 +2,19 @@
 import re
 
 import numpy as np
-import scipy.sparse.linalg as spla
 import pytest
-from helpers import case, energy, rail_w, track_with_force
+import scipy.sparse.linalg as spla
 
-from railcosim.runs.cosim import run_cosim
+from helpers import case, energy, rail_w, track_with_force
 from railcosim.errors import SubsystemDiverged
 from railcosim.integrate.newmark import Newmark, static_equilibrium
+from railcosim.io.results import open_result
 from railcosim.model.assembly import assemble
 from railcosim.model.build import build_system
 from railcosim.model.system import System
 from railcosim.model.track import add_track
+from railcosim.runs.cosim import run_cosim
 from railcosim.runs.monolithic import run_monolithic
-from railcosim.io.results import open_result
 from railcosim.verification.analytic import critical_speed, moving_load_steady_state
 
 

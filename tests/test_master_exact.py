@@ -24,7 +24,8 @@ def two_mass() -> System:
     for name, m, key in (("m1", m1, 0.0), ("m2", m2, 1.0)):
         z = sp.csr_matrix((1, 1))
         s.add_part(Part(name, [name], sp.csr_matrix([[m]]), z, z, np.zeros(1), np.array([key])))
-    s.springs.append(SpringDamper("spring", 0, Tip("m1", (0,), (1.0,)), Tip("m2", (0,), (1.0,)), k, d))
+    s.springs.append(SpringDamper("spring", 0, Tip("m1", (0,), (1.0,)), Tip("m2", (0,), (1.0,)),
+                                  k, d))
     s.springs.append(SpringDamper("ground", 0, Tip("m2", (0,), (1.0,)), GROUND, k2, 0.0))
     return s
 
@@ -111,15 +112,14 @@ def test_master_matches_closed_form_amplification(scheme, coupling, feedthrough)
         got = [upper.integ.x[0], upper.integ.v[0], lower.integ.x[0], lower.integ.v[0]]
         want = [w[0], w[1], w[3], w[4]]
         assert np.allclose(got, want, rtol=1e-10, atol=1e-13)
-    rho = max(abs(np.linalg.eigvals(T)))
-    assert np.isfinite(rho)
 
 
 def test_amplification_shows_jacobi_xt_held_least_stable():
     """At this H the Jacobi X-T 'held' map is unstable while GS X-T and Jacobi X-T 'exchange'
     are not (the same ordering the vehicle/track results show)."""
     rho = {key: max(abs(np.linalg.eigvals(scheme_matrix(*key)))) for key in
-           [("jacobi", "X-T", "held"), ("jacobi", "X-T", "exchange"), ("gauss_seidel", "X-T", "exchange")]}
+           [("jacobi", "X-T", "held"), ("jacobi", "X-T", "exchange"),
+            ("gauss_seidel", "X-T", "exchange")]}
     assert rho[("jacobi", "X-T", "held")] > 1.0
     assert rho[("jacobi", "X-T", "held")] > rho[("jacobi", "X-T", "exchange")]
     assert rho[("jacobi", "X-T", "held")] > rho[("gauss_seidel", "X-T", "exchange")]

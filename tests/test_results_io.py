@@ -211,9 +211,13 @@ def test_sigkill_keeps_flushed_rows(tmp_path):
 
 
 def _png_ok(path):
+    """A PNG image that is not blank: several distinct colours drawn on it."""
+    import matplotlib.image
     path = Path(path)
-    assert path.stat().st_size > 1000
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    img = matplotlib.image.imread(path)
+    assert img.shape[0] > 300 and img.shape[1] > 300
+    assert len(np.unique(img.reshape(-1, img.shape[-1]).round(2), axis=0)) > 10
 
 
 def test_plots(tmp_path):

@@ -5,13 +5,12 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from helpers import case
 from railcosim.errors import CaseError
 from railcosim.io.results import open_result
 from railcosim.runs import simulate
 from railcosim.runs.checkpoint import checkpoint_path
 from railcosim.runs.resume import load_resume
-
-from helpers import case
 
 COSIM = ("solver.method='cosim'", "solver.dt=1e-5", "solver.t_end=0.004", "output.dt=1e-4",
          "output.snapshot_times=[0.001, 0.003]", "cosim.macro_step=1e-4",

@@ -10,8 +10,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from railcosim.model.soil import SOIL_PRESETS, soil_model
 from railcosim.cosim.soil import SoilSubsystem
+from railcosim.model.soil import SOIL_PRESETS, soil_model
 
 PARAMS = SOIL_PRESETS["medium"].with_(radius=8.0, target_frequency=50.0, rayleigh_beta=0.0,
                                       footing_width=0.5, footing_length=1.0, size_growth=0.3)

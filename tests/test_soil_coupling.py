@@ -7,15 +7,16 @@ dt = 0.2 ms, so that the difference comes from the coupling alone.
 """
 import numpy as np
 import pytest
-from helpers import case
 
+from helpers import case
 from railcosim.cosim.master import Master, OneWay
 from railcosim.cosim.rename import Renamed
-from railcosim.runs.sides import SOIL_NAMES, start_guess as _start, track_subsystem
+from railcosim.cosim.soil import SoilSubsystem
 from railcosim.model.build import build_system
 from railcosim.model.soil import soil_model
-from railcosim.cosim.soil import SoilSubsystem
 from railcosim.reference.monolithic_soil import run_track_soil
+from railcosim.runs.sides import SOIL_NAMES, track_subsystem
+from railcosim.runs.sides import start_guess as _start
 
 DT, T = 2e-4, 0.04
 BASE = ("track.n_sleepers=21", "motion.reference_time=0", "motion.reference_position=4.0",
@@ -107,8 +108,8 @@ def test_run_soil_case_writes_probes_and_paraview_snapshots(tmp_path, method):
 def test_case_file_probes(tmp_path):
     """Probes named in the case (x along the rail): the one at sleeper 10's position records
     the footing's displacement that the soil returns to the track."""
-    from railcosim.runs.soil import run_soil_cosim
     from railcosim.io.results import open_result
+    from railcosim.runs.soil import run_soil_cosim
 
     spacing = case(*BASE).track.sleeper_spacing
     c = case(*BASE, "cosim.scheme='gauss_seidel'", "cosim.macro_step=1e-3", "solver.t_end=0.01",

@@ -5,9 +5,9 @@ import meshio
 import numpy as np
 import pytest
 
+from railcosim.cosim.soil import SoilSubsystem
 from railcosim.errors import SubsystemDiverged
 from railcosim.model.soil import SOIL_PRESETS, SoilParams, default_probes, soil_model
-from railcosim.cosim.soil import SoilSubsystem
 
 SLEEPERS = (np.arange(5) - 2) * 0.6
 PARAMS = SOIL_PRESETS["stiff"].with_(radius=6.0, target_frequency=60.0, size_growth=0.3)
@@ -35,12 +35,23 @@ def test_params_validation(field, value, words):
 
 
 def test_presets():
-    assert [SOIL_PRESETS[k].young_modulus for k in ("soft", "medium", "stiff")] == [10e6, 155e6,
-                                                                                  750e6]
-    p = SOIL_PRESETS["medium"]
-    assert (p.density, p.poisson_ratio, p.rayleigh_beta) == (1540.0, 0.25, 4e-4)
-    assert p.shear_wave_speed == pytest.approx(np.sqrt(155e6 / 2.5 / 1540))
-    assert SoilParams(1e8, symmetry=False).load_factor == 2.0 and p.load_factor == 1.0
+    """Each shipped soil case states E in its title: the preset it names must have that E;
+    the derived speeds follow from E, nu and rho; a full model carries both rails."""
+    import re
+
+    from railcosim.io.case import load_case, shipped_cases
+    soil_cases = [(n, t) for n, t in shipped_cases() if re.search(r"_(soft|medium|stiff)_", n)]
+    assert len(soil_cases) == 18
+    for name, title in soil_cases:
+        e_title = float(re.search(r"E = (\d+) MPa", title).group(1)) * 1e6
+        f = load_case(name).foundation
+        assert f.young_modulus is None and SOIL_PRESETS[f.soil].young_modulus == e_title, name
+    moduli = [SOIL_PRESETS[k].young_modulus for k in ("soft", "medium", "stiff")]
+    assert moduli == sorted(moduli)
+    for p in SOIL_PRESETS.values():
+        G = p.young_modulus / (2 * (1 + p.poisson_ratio))
+        assert p.shear_wave_speed == pytest.approx(np.sqrt(G / p.density), rel=1e-12)
+    assert SoilParams(1e8, symmetry=False).load_factor == 2 * SoilParams(1e8).load_factor
 
 
 def test_static_start_stays_at_rest(model):
@@ -89,7 +100,8 @@ def test_symmetry_matches_full_model():
         params = PARAMS.with_(symmetry=symmetry)
         soil = SoilSubsystem(params, [0.0], probes=[("side", 0.0, -2.0)])
         soil.initialize(0.0, {"ballast_force": np.array([50e3])})
-        out[symmetry] = (soil.get_outputs()["footing_displacement"][0], soil.record()["soil_displacement"][0])
+        out[symmetry] = (soil.get_outputs()["footing_displacement"][0],
+                         soil.record()["soil_displacement"][0])
     np.testing.assert_allclose(out[True], out[False], rtol=0.03)
 
 

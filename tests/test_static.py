@@ -1,14 +1,13 @@
 """Static equilibrium: exact load balance, independent transfer-matrix solution, Winkler."""
 import numpy as np
 import pytest
-from helpers import case, rail_w, track_with_force
 
+from helpers import case, rail_w, track_with_force
 from railcosim.integrate.newmark import contact_vector, static_equilibrium
 from railcosim.model.assembly import assemble
 from railcosim.model.build import build_system
 from railcosim.model.parameters import GRAVITY
 from railcosim.verification.analytic import winkler_point_load
-
 
 STATIC = ("motion.reference_time=0", "solver.t_end=1e-4", "output.snapshot_times=[]")
 

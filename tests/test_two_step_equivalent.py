@@ -6,8 +6,13 @@ import pytest
 
 from helpers import case
 from railcosim.cosim.master import Master
-from railcosim.runs.sides import (equivalent_foundation, equivalent_track_subsystem,
-                                  soil_subsystem, start_guess, track_subsystem)
+from railcosim.runs.sides import (
+    equivalent_foundation,
+    equivalent_track_subsystem,
+    soil_subsystem,
+    start_guess,
+    track_subsystem,
+)
 
 SOFT = ("solver.method='two_step'", "foundation.type='soil'", "foundation.soil='soft'",
         "foundation.target_frequency=8.0", "foundation.radius=13.0",

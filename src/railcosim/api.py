@@ -18,9 +18,8 @@ from pathlib import Path
 
 import xarray as xr
 
-from .io.case import Case
+from .io.case import Case, resolve_case
 from .io.case import load_case as _load_case
-from .io.case import resolve_case
 from .io.results import open_result as _open_result
 
 __all__ = ["load_case", "open_result", "simulate"]

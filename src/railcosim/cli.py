@@ -25,9 +25,10 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
-from .errors import CaseError, SubsystemDiverged
 from . import __version__
+from .errors import CaseError, SubsystemDiverged
 from .io.case import Case, load_case, resolve_case, shipped_cases
+from .io.progress import ProgressReport
 from .io.results import RESULT_SUFFIX, OutputError, check_folder, check_output, written
 from .reproduce import FIGURES
 from .runs import simulate
@@ -114,7 +115,8 @@ def describe(case: Case) -> str:
     if s.method == "cosim":
         c = case.cosim
         how += f" ({c.scheme}, split {c.split}, {c.coupling}, H = {c.macro_step:g} s)"
-    return f"{what}; {how}; dt = {s.dt:g} s{' adaptive' if s.adaptive else ''}; t_end = {s.t_end:g} s"
+    adaptive = " adaptive" if s.adaptive else ""
+    return f"{what}; {how}; dt = {s.dt:g} s{adaptive}; t_end = {s.t_end:g} s"
 
 
 @app.command()
@@ -126,8 +128,9 @@ def run(
     plot: bool = typer.Option(True, help="also write OUT.png"),
     overwrite: bool = OVERWRITE,
     resume: Optional[Path] = typer.Option(
-        None, "--resume", metavar="RESULT.nc", help="continue the interrupted or failed co-simulation RESULT.nc "
-        "from its last checkpoint (into RESULT.nc unless -o)"),
+        None, "--resume", metavar="RESULT.nc", help="continue the interrupted or failed "
+        "co-simulation RESULT.nc from its last checkpoint (into RESULT.nc unless -o)"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="print only errors and warnings"),
 ):
     """Run a case and write the netCDF result (and a PNG plot)."""
     from .runs.soil import snapshot_dir
@@ -144,16 +147,16 @@ def run(
         _output(out.with_suffix(".png"), ".png", overwrite, protect=(case_file,))
     if c.foundation.type == "soil":
         _snapshot_folder(snapshot_dir(c, out), overwrite)
-    console.print(f"[bold]railcosim[/bold] {escape(describe(c))}")
+    say = _say(quiet)
+    say(f"[bold]railcosim[/bold] {escape(describe(c))}")
     t0 = time.perf_counter()
-    with Progress(TextColumn("simulated"), BarColumn(), TextColumn("{task.fields[t]:.4f} s"),
-                  TimeRemainingColumn(), console=console, transient=True) as bar, \
-            _terminate_as_interrupt():
-        task = bar.add_task("run", total=c.solver.t_end, t=0.0)
-
-        def progress(t: float) -> None:
-            bar.update(task, completed=t, t=t)
-
+    bar = (Progress(TextColumn("simulated"), BarColumn(), TextColumn("{task.fields[t]:.4f} s"),
+                    TimeRemainingColumn(), console=console, transient=True)
+           if console.is_terminal and not quiet else None)
+    with bar or contextlib.nullcontext(), _terminate_as_interrupt():
+        progress = None if quiet else ProgressReport(
+            lambda line: say(escape(line), highlight=False), c.solver.t_end,
+            _bar_updater(bar, c.solver.t_end) if bar else None)
         try:
             result = simulate(c, out, progress, overwrite, state)
         except SubsystemDiverged as exc:
@@ -174,13 +177,23 @@ def run(
         msg = ds.attrs.get("status_message", "")
         warning = ds.attrs.get("warning")
     moved = "" if result == out else f" (not {out}: it appeared during the run)"
-    console.print(f"wrote {result}{moved} in {wall:.2f} s wall; contact force "
-                  f"{f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; {escape(msg)}", highlight=False)
+    say(f"wrote {result}{moved} in {wall:.2f} s wall; contact force "
+        f"{f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; {escape(msg)}", highlight=False)
     if warning:
         err_console.print("warning: " + escape(warning), highlight=False)
     if plot:
         from .io.plots import plot_result
-        console.print(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
+        say(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
+
+
+def _say(quiet: bool):
+    """``console.print``, or nothing with ``--quiet`` (errors and warnings go to stderr)."""
+    return (lambda *args, **kwargs: None) if quiet else console.print
+
+
+def _bar_updater(bar: Progress, t_end: float):
+    task = bar.add_task("run", total=t_end, t=0.0)
+    return lambda t: bar.update(task, completed=t, t=t)
 
 
 def _resumed(result: Path, case: Optional[str], overrides: list[str]):
@@ -265,8 +278,13 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
                                        help="compare results of different geometry or speed"),
             overwrite: bool = OVERWRITE):
     """Error metrics of B against A (rail deflection, sleepers, contact force)."""
-    from .io.compare import (case_differences, compare_results, format_comparison,
-                             incomparable, plot_comparison)
+    from .io.compare import (
+        case_differences,
+        compare_results,
+        format_comparison,
+        incomparable,
+        plot_comparison,
+    )
     from .io.results import open_result
     for p in (reference, other):
         _readable(p)

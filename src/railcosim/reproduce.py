@@ -98,15 +98,19 @@ def run_jobs(jobs: list[Job], out: Path, log: Log, workers: int | None = None) -
     return results
 
 
+LEAN = ("output.sleepers=[20, 40]", "output.coupling=false")  # the figures use the snapshots
+
+
 def _base(quick: bool) -> tuple[str, ...]:
     dt = 1e-5 if quick else 1e-6
     return (f"solver.dt={dt}", "solver.t_end=0.2", "output.snapshot_times=[0.2]",
-            f"output.dt={max(dt, 1e-5)}")
+            f"output.dt={max(dt, 1e-5)}", *LEAN)
 
 
 def _cosim(split: str, coupling: str, scheme: str, H: float, feedthrough: str = "held") -> tuple:
     return ("solver.method='cosim'", f"cosim.split='{split}'", f"cosim.coupling='{coupling}'",
-            f"cosim.scheme='{scheme}'", f"cosim.macro_step={H}", f"cosim.feedthrough='{feedthrough}'")
+            f"cosim.scheme='{scheme}'", f"cosim.macro_step={H}",
+            f"cosim.feedthrough='{feedthrough}'")
 
 
 def _tag(split, coupling, scheme, H, feedthrough="held") -> str:
@@ -145,6 +149,17 @@ def _figure(rows: int, cols: int, size=(11, 4.2)):
     return fig, fig.subplots(rows, cols, squeeze=False)
 
 
+QUICK_MARK = "--quick: coarser steps than the paper (micro-step 1e-5 s), trends only"
+
+
+def _save(fig, path: Path, quick: bool) -> None:
+    """Write ``fig``; a ``--quick`` figure says so at its top (red)."""
+    if quick:
+        title = fig.get_suptitle()
+        fig.suptitle(f"{title}\n{QUICK_MARK}" if title else QUICK_MARK, color="firebrick")
+    fig.savefig(path, dpi=120)
+
+
 # -- figures ---------------------------------------------------------------------------------
 def fig8(out: Path, quick: bool, log: Log) -> list[str]:
     H = 1e-4
@@ -159,7 +174,7 @@ def fig8(out: Path, quick: bool, log: Log) -> list[str]:
     x, mono = _snapshot(res["monolithic"][0])
     fig, ax = _figure(1, 2)
     lines = []
-    for a, coupling in zip(ax[0], ("X-X", "X-T")):
+    for a, coupling in zip(ax[0], ("X-X", "X-T"), strict=False):
         a.plot(x, mono * 1e3, "k-", lw=2, label="monolithic")
         for name, (path, status) in res.items():
             if f"_{coupling.replace('-', '')}" not in name:
@@ -174,7 +189,7 @@ def fig8(out: Path, quick: bool, log: Log) -> list[str]:
               ylabel="rail deflection (mm, + down)", xlim=(14, 34))
         a.invert_yaxis()
         a.legend(fontsize=8)
-    fig.savefig(out / "fig8.png", dpi=120)
+    _save(fig, out / "fig8.png", quick)
     return lines + [f"wrote {out / 'fig8.png'}"]
 
 
@@ -199,7 +214,7 @@ def fig9(out: Path, quick: bool, log: Log) -> list[str]:
     ax[0, 0].set(title=f"Rail deflection error vs monolithic, t = 0.2 s, Jacobi, H = {H:g} s",
                  xlabel="x (m)", ylabel="error (um)", xlim=(14, 34))
     ax[0, 0].legend()
-    fig.savefig(out / "fig9.png", dpi=120)
+    _save(fig, out / "fig9.png", quick)
     return lines + [f"wrote {out / 'fig9.png'}"]
 
 
@@ -226,19 +241,31 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
                coords={"config": labels, "H": ("H", np.array(Hs), {"units": "s"})}
                ).to_netcdf(out / "fig10.nc")
     fig, ax = _figure(1, 2)
+    rows = {0: 0, 1: 0}  # curves with markers so far, per panel
     for k, lab in enumerate(labels):
-        a = ax[0, 0 if lab.startswith("J") else 1]
-        e = np.where(np.isfinite(err[k]), err[k], np.nan)
+        col = 0 if lab.startswith("J") else 1
+        a = ax[0, col]
+        e = np.where(np.isfinite(err[k]) & (err[k] <= 1), err[k], np.nan)
         line, = a.loglog(Hs, e, "o-" if "exchange" not in lab else "s:", label=lab)
         bad = ~np.isfinite(err[k]) | (err[k] > 1)
-        if bad.any():
-            a.loglog(np.array(Hs)[bad], np.full(bad.sum(), 1.0), "x", color=line.get_color(), ms=9)
-    for a, t in zip(ax[0], ("Jacobi", "Gauss-Seidel")):
-        a.set(title=f"{t} (x: error > 1 or diverged)",
+        if bad.any():  # its own row above 1, in its colour, joined to its last good point
+            y = 1.5 * 1.35 ** rows[col]
+            rows[col] += 1
+            hb = np.array(Hs)[bad]
+            a.loglog(hb, np.full(hb.size, y), "x", color=line.get_color(), ms=9, mew=2)
+            good = np.flatnonzero(~bad & (np.array(Hs) < hb[0]))
+            if good.size:
+                a.loglog([Hs[good[-1]], hb[0]], [err[k][good[-1]], y], ":",
+                         color=line.get_color())
+    for a, t in zip(ax[0], ("Jacobi", "Gauss-Seidel"), strict=False):
+        a.axhline(1.0, color="0.5", lw=0.8)
+        a.set(title=t,
               xlabel="H (s)", ylabel="max error / max deflection")
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=7)
-    fig.savefig(out / "fig10.png", dpi=120)
+    fig.suptitle("Rail deflection error at t = 0.2 s against the macro step; x above the line "
+                 "at 1, in the curve's colour: error > 1 or diverged")
+    _save(fig, out / "fig10.png", quick)
     text = conclusions(labels, np.array(Hs), err)
     (out / "conclusions.md").write_text(text)
     rows = [f"fig10 {lab}: " + " ".join("div" if not np.isfinite(e) else f"{e:.1e}" for e in err[k])
@@ -250,7 +277,8 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
 def fig11(out: Path, quick: bool, log: Log) -> list[str]:
     H = 1e-4
     jobs = [Job("monolithic", _base(quick))] + [
-        Job(_tag("rail_sleeper", c, "jacobi", H), _base(quick) + _cosim("rail_sleeper", c, "jacobi", H))
+        Job(_tag("rail_sleeper", c, "jacobi", H),
+            _base(quick) + _cosim("rail_sleeper", c, "jacobi", H))
         for c in ("X-X", "X-T")]
     res = run_jobs(jobs, out, log)
     ref = res["monolithic"][0]
@@ -258,7 +286,7 @@ def fig11(out: Path, quick: bool, log: Log) -> list[str]:
     _, mono_s = _snapshot(ref, "sleeper_deflection")
     fig, ax = _figure(1, 2)
     lines = []
-    for a, c in zip(ax[0], ("X-X", "X-T")):
+    for a, c in zip(ax[0], ("X-X", "X-T"), strict=False):
         name = _tag("rail_sleeper", c, "jacobi", H)
         path = res[name][0]
         _, w = _snapshot(path)
@@ -275,7 +303,7 @@ def fig11(out: Path, quick: bool, log: Log) -> list[str]:
         a.set(title=f"R/S split, Jacobi, {c}, H = {H:g} s, t = 0.2 s", xlabel="x (m)",
               ylabel="deflection error (um)", xlim=(14, 34))
         a.legend()
-    fig.savefig(out / "fig11.png", dpi=120)
+    _save(fig, out / "fig11.png", quick)
     return lines + [f"wrote {out / 'fig11.png'}"]
 
 
@@ -311,7 +339,8 @@ def conclusions(labels: list[str], Hs: np.ndarray, err: np.ndarray) -> str:
                 for sch in ("J", "GS") for c in ("X-X", "X-T")]
     wr_better = all(a < b for _, a, b in wr_pairs)
     wr_only_unstable = [f"{sch} {c} H = {h:.0e}" for sch in ("J", "GS") for c in ("X-X", "X-T")
-                        for h, bw, br in zip(Hs, bad[f"{sch} W/R {c}"], bad[f"{sch} R/S {c}"])
+                        for h, bw, br in zip(Hs, bad[f"{sch} W/R {c}"], bad[f"{sch} R/S {c}"],
+                                             strict=True)
                         if bw and not br]
     growth = {lab: (v[-1] if np.isfinite(v[-1]) else np.inf) / v[0] for lab, v in row.items()}
     rows = [
@@ -327,12 +356,14 @@ def conclusions(labels: list[str], Hs: np.ndarray, err: np.ndarray) -> str:
          f"{max_stable('J W/R X-T'):.0e} s",
          "yes" if xt_better and xt_less_stable else ("accuracy only" if xt_better else "no")),
         ("3. R/S split less accurate than W/R; W/R sometimes unstable where R/S is not",
-         f"error at H = {h0}: " + "; ".join(f"{n}: W/R {fmt(a)}, R/S {fmt(b)}" for n, a, b in wr_pairs)
+         f"error at H = {h0}: "
+         + "; ".join(f"{n}: W/R {fmt(a)}, R/S {fmt(b)}" for n, a, b in wr_pairs)
          + "; W/R unstable where R/S is stable: " + (", ".join(wr_only_unstable) or "never"),
          "yes" if wr_better and wr_only_unstable else ("accuracy only" if wr_better else "no")),
         ("4. The error grows with the macro step, whatever the configuration",
          "error(H max) / error(H min): " + ", ".join(
-             f"{lab} {'diverged' if not np.isfinite(g) else f'{g:.0f}x'}" for lab, g in growth.items()),
+             f"{lab} {'diverged' if not np.isfinite(g) else f'{g:.0f}x'}"
+             for lab, g in growth.items()),
          "yes" if all(g > 1 for g in growth.values()) else "no"),
     ]
     out = ["| paper's conclusion (§5) | measured here | shown |", "|---|---|---|"]
@@ -372,11 +403,11 @@ def _series(path: str, var: str, index: int = 0):
 
 
 def _soil_figure(out: Path, res: dict, names: list[list[str]], var: str, scale: float,
-                 ylabel: str, title: str, png: str) -> list[str]:
+                 ylabel: str, title: str, png: str, quick: bool) -> list[str]:
     """One panel per soil; the last name of each row is the reference of the differences."""
     fig, ax = _figure(1, len(names), size=(5.5 * len(names) / 3 + 5, 4))
     lines = []
-    for a, row in zip(ax[0], names):
+    for a, row in zip(ax[0], names, strict=False):
         ref_t, ref = _series(res[row[-1]][0], var)
         for name in row:
             t, y = _series(res[name][0], var)
@@ -394,15 +425,17 @@ def _soil_figure(out: Path, res: dict, names: list[list[str]], var: str, scale: 
         a.invert_yaxis()
         a.legend()
     fig.suptitle(title)
-    fig.savefig(out / png, dpi=120)
+    _save(fig, out / png, quick)
     return lines + [f"wrote {out / png}"]
 
 
 def fig12(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
     res = run_jobs(_soil_jobs("wheel", ("J", "GS", "two_step"), quick, fine), out, log, workers=1)
     names = [[f"wheel_{s}_{m}" for m in ("J", "GS", "two_step")] for s in SOILS]
-    lines = _soil_figure(out, res, names, "soil_displacement", 1e6, "soil displacement (um, + down)",
-                         "Soil surface under sleeper 20: Jacobi, Gauss-Seidel, two-step", "fig12.png")
+    lines = _soil_figure(out, res, names, "soil_displacement", 1e6,
+                         "soil displacement (um, + down)",
+                         "Soil surface under sleeper 20: Jacobi, Gauss-Seidel, two-step",
+                         "fig12.png", quick)
     return lines + [f"  {n}: {st}" for n, (_, st) in res.items() if "diverged" in st]
 
 
@@ -415,21 +448,25 @@ def _vehicle_jobs(quick: bool, log: Log, out: Path, fine: bool) -> dict:
 
 def fig13(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
     res = _vehicle_jobs(quick, log, out, fine)
-    names = [[f"{v}_{s}_{m}" for v in ("wheel", "halfcar") for m in ("GS", "two_step")] for s in SOILS]
+    names = [[f"{v}_{s}_{m}" for v in ("wheel", "halfcar") for m in ("GS", "two_step")]
+             for s in SOILS]
     return _soil_figure(out, res, [r[:2] for r in names], "soil_displacement", 1e6,
-                        "soil displacement (um, + down)", "Wheel: GS vs two-step", "fig13a.png") + \
+                        "soil displacement (um, + down)", "Wheel: GS vs two-step", "fig13a.png",
+                        quick) + \
         _soil_figure(out, res, [r[2:] for r in names], "soil_displacement", 1e6,
-                     "soil displacement (um, + down)", "Half-car: GS vs two-step", "fig13b.png")
+                     "soil displacement (um, + down)", "Half-car: GS vs two-step", "fig13b.png",
+                     quick)
 
 
 def fig14(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
     res = _vehicle_jobs(quick, log, out, fine)
-    names = [[f"{v}_{s}_{m}" for v in ("wheel", "halfcar") for m in ("GS", "two_step")] for s in SOILS]
+    names = [[f"{v}_{s}_{m}" for v in ("wheel", "halfcar") for m in ("GS", "two_step")]
+             for s in SOILS]
     label = "wheel displacement (mm, + down)"
     return _soil_figure(out, res, [r[:2] for r in names], "wheel_displacement", 1e3, label,
-                        "Wheel motion: single wheel", "fig14a.png") + \
+                        "Wheel motion: single wheel", "fig14a.png", quick) + \
         _soil_figure(out, res, [r[2:] for r in names], "wheel_displacement", 1e3, label,
-                     "Wheel motion: half-car (front wheel)", "fig14b.png")
+                     "Wheel motion: half-car (front wheel)", "fig14b.png", quick)
 
 
 FIGURES = {"fig8": fig8, "fig9": fig9, "fig10": fig10, "fig11": fig11, "fig12": fig12,

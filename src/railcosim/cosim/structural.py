@@ -18,10 +18,10 @@ import numba
 import numpy as np
 import scipy.sparse as sp
 
+from ..errors import SubsystemDiverged
 from ..integrate.newmark import IntegrationError, Newmark, contact_vector, static_equilibrium
 from ..model.assembly import assemble
 from ..model.system import System
-from ..errors import SubsystemDiverged
 from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
 
 ENERGY_CHECK_EVERY = 64  # macro steps between kinetic-energy checks
@@ -85,7 +85,8 @@ class StructureRecording:
             every = np.arange(system.parts["sleepers"].n)
             self._sleeper_index = every if sleepers is None else np.asarray(sleepers, int)
             sel["sleepers"] = s.dofs("sleepers")[self._sleeper_index]
-        quantities = [q for q, on in zip(_QUANTITIES, (True, velocities, accelerations)) if on]
+        wanted = (True, velocities, accelerations)
+        quantities = [q for q, on in zip(_QUANTITIES, wanted, strict=True) if on]
         blocks = [(q, p, s.n * k + sel[p]) for k, q in enumerate(_QUANTITIES)
                   if q in quantities for p in sel]
         self.dofs = np.concatenate([d for *_, d in blocks]) if blocks else np.zeros(0, int)

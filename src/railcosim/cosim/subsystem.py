@@ -160,5 +160,5 @@ class Subsystem(ABC):
         """Values of the declared snapshots at the current time (copies)."""
         return {}
 
-    def terminate(self) -> None:
+    def terminate(self) -> None:  # noqa: B027 (an optional hook: nothing to release by default)
         """Release resources (processes, files, factorisations); nothing by default."""

@@ -79,7 +79,8 @@ def cholesky_band(A: sp.spmatrix, b: int) -> tuple[np.ndarray, np.ndarray]:
 
 
 def diagonals(A: sp.spmatrix, w: int) -> np.ndarray:
-    """``2w + 1`` diagonals of ``A``: ``D[w + o, i] = A[i, i + o]`` for ``|o| <= w`` (zero-padded)."""
+    """``2w + 1`` diagonals of ``A``: ``D[w + o, i] = A[i, i + o]`` for ``|o| <= w``
+    (zero-padded)."""
     A = sp.coo_matrix(A)
     D = np.zeros((2 * w + 1, A.shape[0]))
     np.add.at(D, (A.col - A.row + w, A.row), A.data)

@@ -25,7 +25,6 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
 from ..errors import SubsystemDiverged
-
 from .hht import LinearIntegrator
 
 

@@ -32,7 +32,8 @@ class _PardisoCholesky:
 
         self._solver = PyPardisoSolver(mtype=2)
         # own settings (iparm[0] = 1): METIS ordering; iparm[24] = 0 (forward/backward
-        # substitution): threaded, 104 ms at 189k DOFs on 2 cores, where 1 takes 205 ms and 2 112 ms.
+        # substitution): threaded, 104 ms at 189k DOFs on 2 cores, where 1 takes 205 ms and
+        # 2 112 ms.
         # Threaded solves are not bitwise reproducible (last-bit differences in ~1 of 40 solves);
         # the CNR mode iparm[33] = n_threads is, at twice the substitution time (213 ms).
         self._solver.iparm[[0, 1, 24]] = (1, 2, 0)

@@ -17,7 +17,6 @@ from ..model.beam import hermite_shape
 from . import newmark_kernel as nk
 from .banded import cholesky_band, diagonals, half_bandwidth
 
-
 STATUS_TEXT = {
     nk.NEWTON_FAILED: "the contact Newton iteration did not converge at the smallest step",
     nk.NON_FINITE: "the state became non-finite (NaN or infinity)",

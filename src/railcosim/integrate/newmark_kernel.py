@@ -31,7 +31,6 @@ import math
 import numpy as np
 from numba import njit
 
-
 # status codes returned by ``advance``
 DONE, BUFFER_FULL, NEWTON_FAILED, NON_FINITE, FORCE_LIMIT, OFF_RAIL = 0, 1, -1, -2, -3, -4
 # fast-math without "nnan"/"ninf": the divergence checks must still see NaN and infinity
@@ -180,7 +179,8 @@ def subtract_columns(x, cols, w0, w1, w2, w3, w4):
 @njit(cache=True, fastmath=FAST)
 def newmark_update(x, v, a, xn, a0, a1, a2, a3, a4, a5, dt, gamma, p, q, b):
     """``a' = a0 (x' - x) - a2 v - a3 a``, ``v' = v + dt ((1 - gamma) a + gamma a')``, ``x = x'``;
-    also the next step's ``p = a0 x + a2 v + a3 a`` and ``q = a1 x + a4 v + a5 a`` (offset ``b``)."""
+    also the next step's ``p = a0 x + a2 v + a3 a`` and ``q = a1 x + a4 v + a5 a``
+    (offset ``b``)."""
     for i in range(x.shape[0]):
         xi = xn[i]
         ai = a0 * (xi - x[i]) - a2 * v[i] - a3 * a[i]
@@ -317,7 +317,8 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
       ``ctl = [ticks, ticks_stop, level, n_levels, adaptive, good_steps, rec_every_ticks,
       steps_since_finite_check]``;
     * ``sc = [beta, rail_x0, rail_L, t_start, tick, atol, rtol, force_limit]``;
-    * records: entries ``rec_idx`` of the stacked state ``[x, v, a]`` into ``rec_x``, ``[t, forces, compressions]`` into ``rec_tfy``;
+    * records: entries ``rec_idx`` of the stacked state ``[x, v, a]`` into ``rec_x``,
+      ``[t, forces, compressions]`` into ``rec_tfy``;
     * ``work``: a ``(5, n + 2w)`` zeroed scratch array (rows: r, x_new, p, q, unit).
     """
     f0, f1, x, v, a = vec[0], vec[1], vec[2], vec[3], vec[4]

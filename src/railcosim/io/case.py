@@ -37,7 +37,8 @@ Vehicle = Annotated[WheelParams | HalfCarParams, Field(discriminator="type")]
 
 
 class Motion(Params):
-    """Constant forward speed; the front wheel is at ``reference_position`` at ``reference_time``."""
+    """Constant forward speed; the front wheel is at ``reference_position`` at
+    ``reference_time``."""
 
     speed: float = Field(300 / 3.6, gt=0, le=400, description="forward speed [m/s]")
     reference_time: float = Field(0.2, ge=0, description="time of the reference position [s]")
@@ -89,7 +90,8 @@ class Foundation(Params):
         from ..model.soil import SOIL_PRESETS
         base = SOIL_PRESETS[self.soil]
         return base.with_(
-            young_modulus=self.young_modulus or base.young_modulus, poisson_ratio=self.poisson_ratio,
+            young_modulus=self.young_modulus or base.young_modulus,
+            poisson_ratio=self.poisson_ratio,
             density=self.density, rayleigh_beta=self.rayleigh_beta, radius=self.radius,
             target_frequency=self.target_frequency,
             elements_per_wavelength=self.elements_per_wavelength, element_order=self.element_order,
@@ -122,6 +124,8 @@ class Output(Params):
     velocities: bool = Field(False, description="also record wheel, vehicle and sleeper "
                              "velocities")
     accelerations: bool = Field(False, description="also record their accelerations")
+    coupling: bool = Field(True, description="co-simulation: record the coupling variables "
+                           "(coupling_*) at every row")
     significant_digits: int | None = Field(
         8, ge=3, le=15, description="float results rounded to this many significant digits "
         "before compression (none: lossless)")
@@ -237,7 +241,7 @@ class Case(Params):
         if len(set(names)) < len(names):
             errors.append(f"foundation.probes: names must be unique, got {names}")
         reach = PROBE_REACH * self.foundation.radius
-        for k, (p, (_, x, y)) in enumerate(zip(probes, self.soil_probes())):
+        for k, (p, (_, x, y)) in enumerate(zip(probes, self.soil_probes(), strict=False)):
             r = math.hypot(x, y)
             if not r < reach:
                 errors.append(f"foundation.probes.{k}: '{p.name}' at (x, y) = ({p.x:g}, {p.y:g}) m "

@@ -159,7 +159,8 @@ def _pct(x: float) -> str:
 
 def format_comparison(metrics: dict) -> str:
     """Compact terminal table of :func:`compare_results` output."""
-    lines = [f"B = {metrics.get('candidate', '?')}  vs  reference A = {metrics.get('reference', '?')}",
+    lines = [f"B = {metrics.get('candidate', '?')}  vs  reference A = "
+             f"{metrics.get('reference', '?')}",
              f"{'quantity':<22}{'time [s]':>12}{'units':>7}{'max|err|':>12}{'rms err':>12}"
              f"{'max rel':>12}{'rms rel':>12}"]
 
@@ -201,7 +202,7 @@ def plot_comparison(a, b, out_png, labels=("A (reference)", "B"),
                              "mm"))
         fig = Figure(figsize=(11, 2.8 * max(1, len(rows)) + 0.6), layout="constrained")
         axes = fig.subplots(max(1, len(rows)), 2, squeeze=False)
-        for (title, xlabel, x, av, bv, unit), (ax, ax_err) in zip(rows, axes):
+        for (title, xlabel, x, av, bv, unit), (ax, ax_err) in zip(rows, axes, strict=False):
             ax.plot(x, av, label=labels[0])
             ax.plot(x, bv, "--", label=labels[1])
             ax.set(title=title, xlabel=xlabel, ylabel=f"({unit})")

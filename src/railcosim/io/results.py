@@ -63,7 +63,8 @@ SIGN_CONVENTION = (
     "displacements measured from the unloaded geometry"
 )
 _RESERVED_ATTRS = (
-    "Conventions", "status", "status_message", "completed_until", "completed_rows", "sign_convention",
+    "Conventions", "status", "status_message", "completed_until", "completed_rows",
+    "sign_convention",
     "railcosim_version", "date_created", "json_attrs",
 )
 _JSON_LIST_ATTR = "json_attrs"

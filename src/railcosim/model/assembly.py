@@ -152,14 +152,14 @@ def assemble(system: System, parts: list[str], roles: dict[str, str] | None = No
     s = Structure([labels[i] for i in perm], P @ M @ P.T, P @ C @ P.T, P @ K @ P.T,
                   load[perm], offsets)
 
-    block_index = dict(zip(ordered, starts[:-1].tolist()))
+    block_index = dict(zip(ordered, starts[:-1].tolist(), strict=False))
     terms: list[tuple[int, int, float]] = []  # (element, DOF in block order, coefficient)
     k_el, d_el = [], []
 
     def add_tip(tip: Tip, sign: float) -> None:
         if tip.part in block_index:
             j, start = len(k_el), block_index[tip.part]
-            terms.extend((j, start + q, sign * c) for q, c in zip(tip.dofs, tip.coef))
+            terms.extend((j, start + q, sign * c) for q, c in zip(tip.dofs, tip.coef, strict=False))
 
     for el in system.springs:
         ina, inb = _tip_inside(el.a, pset), _tip_inside(el.b, pset)
@@ -168,7 +168,8 @@ def assemble(system: System, parts: list[str], roles: dict[str, str] | None = No
         if ina is False or inb is False:  # cut: exactly one tip inside
             role = roles.get(el.group)
             if role not in ROLES:
-                raise ValueError(f"element group '{el.group}' is cut: give its role, one of {ROLES}")
+                raise ValueError(f"element group '{el.group}' is cut: give its role, one of "
+                                 f"{ROLES}")
             own = "a" if ina else "b"
             tip = el.a if own == "a" else el.b
             start = block_index[tip.part]

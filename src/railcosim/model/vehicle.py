@@ -41,7 +41,8 @@ def add_vehicle(system: System, vehicle: WheelParams | HalfCarParams, contact: C
             vehicle.secondary_stiffness, vehicle.secondary_damping))
         for i, (arm, wheel_dof) in enumerate([(a, 3), (-a, 4)]):
             system.springs.append(SpringDamper(
-                "primary", i, Tip("vehicle", (1, 2), (1.0, arm)), Tip("vehicle", (wheel_dof,), (1.0,)),
+                "primary", i, Tip("vehicle", (1, 2), (1.0, arm)),
+                Tip("vehicle", (wheel_dof,), (1.0,)),
                 vehicle.primary_stiffness, vehicle.primary_damping))
         wheels = [(3, 0.0), (4, -vehicle.axle_spacing)]
     for i, (dof, dx) in enumerate(wheels):

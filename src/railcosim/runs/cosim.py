@@ -6,16 +6,16 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cosim.master import Master
+from ..cosim.split import make_split
+from ..cosim.subsystem import Recording, Variable
+from ..errors import CoSimulationDiverged
 from ..integrate.newmark import tolerance_warning
 from ..io.results import ResultWriter
 from ..model.build import build_system
-from ..cosim.master import Master
-from ..cosim.subsystem import Recording, Variable
-from ..cosim.split import make_split
-from ..errors import CoSimulationDiverged
-from .monolithic import Progress, on_grid, run_attrs
-from .contact_watch import contact_warning, watch
 from .checkpoint import case_digest, checkpoint_path, write_checkpoint
+from .contact_watch import contact_warning, watch
+from .monolithic import Progress, on_grid, run_attrs, stage
 from .recorder import Recorder
 from .resume import Resume
 from .sides import SIDES, integration_order, structural_side
@@ -36,10 +36,12 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None,
               overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
     c = case.cosim
+    stage(progress, "assembly and static equilibrium of the subsystems")
     system = build_system(case)
     upper, lower = (structural_side(case, side, system) for side in SIDES)
     master = Master(integration_order(case, upper, lower), c.scheme, c.feedthrough,
                     config_label(case))
+    stage(progress, "static start (coupling fixed point)")
     n_iter = master.initialize(0.0)
     return drive(case, out, master, [upper, lower], progress, overwrite, resume,
                  static_start_iterations=n_iter)
@@ -47,11 +49,11 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None,
 
 def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]:
     """The master's own series: the coupling variables it holds (``coupling_contact_force``,
-    ...) and each subsystem's micro-steps and Newton iterations per macro step; the lengths of
-    the coupling dimensions."""
+    ...; unless ``output.coupling = false``) and each subsystem's micro-steps and Newton
+    iterations per macro step; the lengths of the coupling dimensions."""
     c = case.cosim
     dim = GROUP_DIM[make_split(c.split, c.coupling).group]
-    values = master.coupling_values()
+    values = master.coupling_values() if case.output.coupling else {}
     series = [Variable(f"coupling_{k.replace('.', '_')}", (dim,),
                        "N" if k.endswith("force") else ("m/s" if k.endswith(".v") else "m"),
                        f"coupling variable {k} (held input)") for k in sorted(values)]
@@ -60,7 +62,8 @@ def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]
                             f"micro-steps of the {who} subsystem in the macro step", dtype="i4"),
                    Variable(f"newton_iterations_{who}", (), "1",
                             f"contact Newton iterations ({who})", dtype="i4")]
-    return Recording(series=tuple(series)), {dim: len(next(iter(values.values())))}
+    n = len(next(iter(master.coupling_values().values())))
+    return Recording(series=tuple(series)), {dim: n}
 
 
 def drive(case, out: str | Path, master: Master, subs: list, progress: Progress | None = None,
@@ -99,9 +102,9 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
             row = {"t": on_grid(t, H, t_end)}
             for sub in reversed(subs):  # the first subsystem's value wins
                 row.update(sub.record())
-            for k, v in master.coupling_values().items():
+            for k, v in (master.coupling_values() if case.output.coupling else {}).items():
                 row[f"coupling_{k.replace('.', '_')}"] = v
-            for who, r in zip(names, reports or [None] * len(names)):
+            for who, r in zip(names, reports or [None] * len(names), strict=False):
                 row[f"micro_steps_{who}"] = r.micro_steps if r else 0
                 row[f"newton_iterations_{who}"] = r.newton_iterations if r else 0
             if reports is not None and "contact_force" in row:
@@ -134,6 +137,7 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
         else:
             k0 = resume.restore(master, rec, counters)
         interval, digest = case.output.checkpoint_interval, case_digest(case)
+        stage(progress, "time stepping")
         clock["checkpoint"] = time.monotonic()
         try:
             for k, h in enumerate(steps[k0:], start=k0 + 1):

@@ -6,16 +6,28 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SubsystemDiverged
-from ..integrate.newmark import (IntegrationError, Newmark, Record, static_equilibrium,
-                                 tolerance_warning)
 from ..cosim.structural import StructureRecording
+from ..errors import SubsystemDiverged
+from ..integrate.newmark import (
+    IntegrationError,
+    Newmark,
+    Record,
+    static_equilibrium,
+    tolerance_warning,
+)
 from ..io.results import ResultWriter
 from ..model.assembly import Structure, assemble
 from ..model.build import build_system
 from .recorder import Recorder
 
-Progress = Callable[[float], None]
+Progress = Callable[[float], None]  # progress(t): simulated time reached [s]
+
+
+def stage(progress, name: str) -> None:
+    """Announce a set-up stage (``progress.stage(name)``) if ``progress`` has that method."""
+    report = getattr(progress, "stage", None)
+    if report is not None:
+        report(name)
 
 
 def run_attrs(case, **extra) -> dict:
@@ -57,7 +69,7 @@ def output_segments(snaps, n_end: float, k: int) -> list[tuple[float, float, flo
     inner |= {g for g in (-(-n // k) * k for n in inner) if g < n_end - 1e-9}
     points = [0, *sorted(inner), n_end]
     out = []
-    for a, b in zip(points, points[1:]):
+    for a, b in zip(points, points[1:], strict=False):
         every = k if a % k == 0 else (b - a if b % k == 0 else 0)
         out.append((a, b, every))
     return out
@@ -66,6 +78,7 @@ def output_segments(snaps, n_end: float, k: int) -> list[tuple[float, float, flo
 def run_monolithic(case, out: str | Path, progress: Progress | None = None,
                    overwrite: bool = False) -> Path:
     """Integrate ``case`` monolithically, writing results to ``out`` incrementally."""
+    stage(progress, "assembly and static equilibrium")
     system = build_system(case)
     s, x0, f0 = monolithic_static(system)
     m = len(s.contacts)
@@ -99,8 +112,9 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
             if progress:
                 progress(integ.t)
 
+        stage(progress, "time stepping")
         try:
-            for a, b, every in output_segments(snaps, n_end, output_steps(case)):
+            for _a, b, every in output_segments(snaps, n_end, output_steps(case)):
                 te = t_end if b == n_end else b * dt
                 while integ.t < te - 1e-12:
                     integ.advance(te - integ.t, rec if every else None, every * dt)

@@ -68,7 +68,8 @@ def track_subsystem(case, system=None) -> StructuralSubsystem:
                                **case.integrator_options(case.cosim.upper))
 
 
-def equivalent_foundation(case, tol: float = 1e-4, maxit: int = 20) -> tuple[np.ndarray, np.ndarray]:
+def equivalent_foundation(case, tol: float = 1e-4,
+                          maxit: int = 20) -> tuple[np.ndarray, np.ndarray]:
     """Stiffness k [N/m] and dashpot c [N s/m] of every footing of the two-step model's
     ``"equivalent"`` foundation, identified from the FE soil of ``case``.
 

@@ -12,22 +12,34 @@ from pathlib import Path
 
 from ..cosim.master import Master, OneWay
 from .cosim import config_label, drive
-from .monolithic import Progress
+from .monolithic import Progress, stage
 from .resume import Resume
-from .sides import (EQUIVALENT_NAMES, equivalent_track_subsystem, integration_order,
-                    snapshot_dir, soil_subsystem, start_guess, track_subsystem)
+from .sides import (
+    EQUIVALENT_NAMES,
+    equivalent_track_subsystem,
+    integration_order,
+    snapshot_dir,
+    soil_subsystem,
+    start_guess,
+    track_subsystem,
+)
 
 __all__ = ["run_soil_cosim", "run_two_step", "snapshot_dir"]
+SOIL_STAGE = "soil model (mesh and assembly, or the on-disk cache)"
 
 
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
                    overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
     c = case.cosim
-    upper, lower = track_subsystem(case), soil_subsystem(case, out)
+    stage(progress, "vehicle/track assembly")
+    upper = track_subsystem(case)
+    stage(progress, SOIL_STAGE)
+    lower = soil_subsystem(case, out)
     order = integration_order(case, upper, lower)
     guess = start_guess(case)  # [upper's inputs, lower's inputs]
     master = Master(order, c.scheme, c.feedthrough, config_label(case))
+    stage(progress, "static start (soil factorisation, coupling fixed point)")
     n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
     return drive(case, out, master, [upper, lower], progress, overwrite, resume,
                  static_start_iterations=n_iter)
@@ -37,6 +49,7 @@ def run_two_step(case, out: str | Path, progress: Progress | None = None,
                  overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Step 1: vehicle/track on the rigid (or ``"equivalent"`` spring–dashpot) foundation;
     step 2: the soil under the forces step 1 gives it."""
+    stage(progress, f"{SOIL_STAGE}; vehicle/track assembly")
     guess = start_guess(case)
     if case.solver.two_step_foundation == "equivalent":
         upper, lower = (equivalent_track_subsystem(case),
@@ -46,5 +59,6 @@ def run_two_step(case, out: str | Path, progress: Progress | None = None,
         upper, lower = track_subsystem(case), soil_subsystem(case, out)
     master = OneWay([upper, lower], f"two-step ({case.solver.two_step_foundation} foundation), "
                     f"H = {case.cosim.macro_step:g} s")
+    stage(progress, "static start (soil factorisation)")
     master.initialize(0.0, guess)
     return drive(case, out, master, [upper, lower], progress, overwrite, resume)

@@ -254,7 +254,7 @@ def lamb_vertical_step(t, r, P, E, nu, rho):
     with np.errstate(divide="ignore", invalid="ignore"):
         for A, N in parts:
             val = np.full(t.shape, N[0] / q[0], dtype=complex)
-            for u, d in zip(uj, dq):
+            for u, d in zip(uj, dq, strict=False):
                 val = val + np.polyval(N, u) / d / (np.sqrt(A - u) * np.sqrt(tau2 - u))
             total += np.where(tau2 > A, val.real, 0.0)
     return -P / (2.0 * np.pi * G * r) * total
