@@ -21,7 +21,8 @@ def mono(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("mono")
     return (run(tmp, "all", "output.significant_digits=15"),
             run(tmp, "some", "output.sleepers=[3, 40]", "output.velocities=true",
-                "output.accelerations=true", "output.significant_digits=15"))
+                "output.accelerations=true", "output.element_forces=true",
+                "output.significant_digits=15"))
 
 
 def test_sleeper_choice_and_rates(mono):
@@ -104,3 +105,18 @@ def test_auxiliary_coordinates(tmp_path):
     ds = open_result(tmp_path / "p.nc")
     assert "probe_x" in ds.soil_displacement.coords
     assert ds.soil_displacement.sel(probe="b").probe_x == 5.0
+
+
+def test_element_forces_balance_the_weights_at_rest(mono):
+    """Static start: the railpads carry the wheel and the rail, the ballast also the sleepers."""
+    full, some = mono
+    assert "railpad_force" not in full
+    c = load_case(None, SHORT)
+    t, r = c.track, c.track.rail
+    rail = r.area * r.density * (t.n_sleepers - 1) * t.sleeper_spacing * 9.81
+    wheel, sleepers = c.static_wheel_load, t.n_sleepers * t.sleeper_mass * 9.81
+    pads, ballast = some.railpad_force.values[0], some.ballast_force.values[0]
+    assert pads.sum() == pytest.approx(wheel + rail, rel=1e-9)
+    assert ballast.sum() == pytest.approx(wheel + rail + sleepers, rel=1e-9)
+    np.testing.assert_allclose(ballast - pads, t.sleeper_mass * 9.81, rtol=1e-9)
+    assert some.railpad_force.attrs["positive"] == "compression"

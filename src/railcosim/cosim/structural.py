@@ -60,6 +60,31 @@ _QUANTITIES = (("displacement", "m", "rad"), ("velocity", "m/s", "rad/s"),
                ("acceleration", "m/s^2", "rad/s^2"))
 
 
+def _element_forces(system: System, s) -> dict[str, tuple[np.ndarray, sp.csr_matrix]]:
+    """``group -> (entries of [x, v, a], B)`` for the railpads and the ballast held whole by
+    ``s`` (every element's tips inside or on the ground): the forces are ``B @ state[entries]``."""
+    out = {}
+    for group in ("railpad", "ballast"):
+        els = sorted(system.spring_group(group), key=lambda e: e.index)
+        tips = [(t, sign) for e in els for t, sign in ((e.a, 1.0), (e.b, -1.0))]
+        if not els or not all(t.part is None or s.has(t.part) for t, _ in tips):
+            continue
+        rows, cols, vals = [], [], []
+        for i, e in enumerate(els):
+            for tip, sign in ((e.a, 1.0), (e.b, -1.0)):
+                if tip.part is None:
+                    continue
+                for q, c in zip(tip.dofs, tip.coef, strict=True):
+                    dof = int(s.dofs(tip.part)[q])
+                    rows += [i, i]
+                    cols += [dof, s.n + dof]  # x and v entries of the stacked state
+                    vals += [sign * c * e.stiffness, sign * c * e.damping]
+        entries, inverse = np.unique(cols, return_inverse=True)
+        out[group] = (entries, sp.csr_matrix((vals, (rows, inverse)),
+                                             shape=(len(els), len(entries))))
+    return out
+
+
 class StructureRecording:
     """The standard variables of a vehicle/track structure ``s`` (parts of ``system``).
 
@@ -67,15 +92,18 @@ class StructureRecording:
     the structure evaluates the Hertz contacts (``contacts``), ``wheel_position`` (m along the
     rail), ``wheel_displacement`` and ``vehicle_displacement`` (m, rad for the pitch),
     ``sleeper_displacement`` (m) of the ``sleepers`` (indices; None: all) along
-    ``recorded_sleeper``, and with ``velocities`` / ``accelerations`` the same as
-    ``*_velocity`` (m/s) / ``*_acceleration`` (m/s^2); snapshots: ``rail_deflection`` at the
-    rail nodes and ``sleeper_deflection`` (m).  Displacements are positive downward from the
-    unloaded geometry.  The series need the entries :attr:`dofs` of the stacked state
-    ``[x, v, a]`` only, so the monolithic run's compiled loop records just those.
+    ``recorded_sleeper``; with ``velocities`` / ``accelerations`` the same as ``*_velocity``
+    (m/s) / ``*_acceleration`` (m/s^2); with ``element_forces`` ``railpad_force`` /
+    ``ballast_force`` (N, compression positive: ``k (x_a - x_b) + d (v_a - v_b)``, ``a`` the
+    upper tip) of the groups held whole.  Snapshots: ``rail_deflection`` at the rail nodes and
+    ``sleeper_deflection`` (m).  Displacements are positive downward from the unloaded
+    geometry.  The series need the entries :attr:`dofs` of the stacked state ``[x, v, a]``
+    only, so the monolithic run's compiled loop records just those.
     """
 
     def __init__(self, system: System, s, contacts: bool, sleepers=None,
-                 velocities: bool = False, accelerations: bool = False):
+                 velocities: bool = False, accelerations: bool = False,
+                 element_forces: bool = False):
         coords, series, snaps = [], [], []
         self.contacts = contacts and len(s.contacts) > 0
         sel = {}
@@ -89,6 +117,8 @@ class StructureRecording:
         quantities = [q for q, on in zip(_QUANTITIES, wanted, strict=True) if on]
         blocks = [(q, p, s.n * k + sel[p]) for k, q in enumerate(_QUANTITIES)
                   if q in quantities for p in sel]
+        self._forces = _element_forces(system, s) if element_forces else {}
+        blocks += [(("force", "", ""), g, d) for g, (d, _) in self._forces.items()]
         self.dofs = np.concatenate([d for *_, d in blocks]) if blocks else np.zeros(0, int)
         pos = np.cumsum([0] + [len(d) for *_, d in blocks])
         self._slices = {(q[0], p): slice(pos[i], pos[i + 1]) for i, (q, p, _) in enumerate(blocks)}
@@ -131,6 +161,11 @@ class StructureRecording:
                                      "position of the rail nodes along the track"))
             snaps.append(Variable("rail_deflection", ("x",), "m",
                                   "rail deflection along the track", {"positive": "down"}))
+        if self._forces and "sleeper" not in [c.name for c in coords]:
+            coords.append(Coordinate("sleeper", np.arange(system.parts["sleepers"].n), "1",
+                                     "sleeper index"))
+        series += [Variable(f"{g}_force", ("sleeper",), "N", f"{g} force",
+                            {"positive": "compression"}) for g in self._forces]
         self.declaration = Recording(tuple(coords), tuple(series), tuple(snaps))
 
     def series(self, t, xd: np.ndarray, force: np.ndarray, compression: np.ndarray) -> dict:
@@ -144,7 +179,9 @@ class StructureRecording:
         if self.contacts:
             out["contact_force"], out["contact_compression"] = force, compression
         for (q, part), sl in self._slices.items():
-            if part == "vehicle":
+            if q == "force":
+                out[f"{part}_force"] = xd[..., sl] @ self._forces[part][1].T
+            elif part == "vehicle":
                 out[f"vehicle_{q}"] = xd[..., sl]
                 out[f"wheel_{q}"] = xd[..., sl][..., self._wheels]
             else:

@@ -124,6 +124,8 @@ class Output(Params):
     velocities: bool = Field(False, description="also record wheel, vehicle and sleeper "
                              "velocities")
     accelerations: bool = Field(False, description="also record their accelerations")
+    element_forces: bool = Field(False, description="also record the railpad and ballast "
+                                 "forces (railpad_force, ballast_force)")
     coupling: bool = Field(True, description="co-simulation: record the coupling variables "
                            "(coupling_*) at every row")
     significant_digits: int | None = Field(
@@ -140,7 +142,8 @@ class Output(Params):
     def recording_options(self) -> dict:
         """Keyword arguments of :class:`~railcosim.cosim.structural.StructureRecording`."""
         return {"sleepers": None if self.sleepers == "all" else self.sleepers,
-                "velocities": self.velocities, "accelerations": self.accelerations}
+                "velocities": self.velocities, "accelerations": self.accelerations,
+                "element_forces": self.element_forces}
 
 
 class SubsystemSolver(Params):
