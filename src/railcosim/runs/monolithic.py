@@ -98,8 +98,10 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
                       overwrite=overwrite,
                       significant_digits=case.output.significant_digits) as w:
         recorder = Recorder(w, [sr.declaration])
-        recorder.rows(np.zeros(1), sr.series(np.zeros(1), integ.vec[2:].ravel()[sr.dofs][None],
-                                             f0[None], integ.c_delta[None].copy()))
+        # the t = 0 row opens the record buffer: the writes then fill whole file chunks
+        rec.t[0], rec.f[0], rec.delta[0] = 0.0, f0, integ.c_delta
+        rec.x[0] = integ.vec[2:].ravel()[sr.dofs]
+        rec.count[0] = 1
         if 0 in snaps:
             recorder.snapshot(0.0, sr.snapshot(x0))
 
