@@ -81,7 +81,8 @@ def main(quick: bool = False) -> None:
     from railcosim.transport.fmu_export import export_fmu
 
     print(f"python {platform.python_version()}, numpy {numpy.__version__}, FMPy "
-          f"{fmpy.__version__}, pythonfmu {pythonfmu.__version__}, {platform.processor() or platform.machine()}")
+          f"{fmpy.__version__}, pythonfmu {pythonfmu.__version__}, "
+          f"{platform.processor() or platform.machine()}")
     n = 50 if quick else 300
     for dt in (1e-6, 1e-4):
         sets = ["solver.method='cosim'", "cosim.split='wheel_rail'", "cosim.coupling='X-T'",
@@ -93,7 +94,8 @@ def main(quick: bool = False) -> None:
                                   Path(tmp) / f"{s}.fmu") for s in ("upper", "lower")}
             rows = []
             for label, sides in (("in-process", ()), ("lower as FMU", ("lower",)),
-                                 ("upper as FMU", ("upper",)), ("both as FMUs", ("upper", "lower"))):
+                                 ("upper as FMU", ("upper",)),
+                                 ("both as FMUs", ("upper", "lower"))):
                 c = load_case(None, sets + [f"cosim.{s}.fmu='{fmus[s]}'" for s in sides])
                 rows.append((label, *per_step(c, n)))
             if dt == 1e-4:
@@ -105,7 +107,8 @@ def main(quick: bool = False) -> None:
         print("| sides | best µs/macro step | median | overhead vs in-process (best) |")
         print("|---|---|---|---|")
         for label, best, med in rows:
-            print(f"| {label} | {best * 1e6:.1f} | {med * 1e6:.1f} | {(best - ref) * 1e6:+.1f} µs |")
+            print(f"| {label} | {best * 1e6:.1f} | {med * 1e6:.1f} | "
+                  f"{(best - ref) * 1e6:+.1f} µs |")
     print("\none side alone, micro-step = H = 1e-4 s: best-of-3 µs per call")
     print("| side | call | in-process | FMU | FMU - in-process |")
     print("|---|---|---|---|---|")

@@ -3,7 +3,8 @@
     railcosim fmu CASE --side upper -o upper.fmu
     railcosim fmu CASE --side lower -o lower.fmu
     python examples/fmu_container.py upper.fmu lower.fmu -H 1e-4 -o container.fmu
-    python -c "import fmpy; print(fmpy.simulate_fmu('container.fmu', stop_time=0.01, step_size=1e-4))"
+    python -c "import fmpy; print(fmpy.simulate_fmu('container.fmu', stop_time=0.01,
+                                                      step_size=1e-4))"
 
 Every input of one FMU is connected to the output of the same name of the other.  The
 container (FMPy >= 0.3.2x, ``fmpy.container_fmu``) steps with a fixed step ``H``: at each step

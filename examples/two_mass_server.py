@@ -99,7 +99,7 @@ def frames(call, seq, arrays=(), **fields):
 
 
 def array(header, data, name):
-    for (n, dtype, shape), frame in zip(header.get("arrays", []), data):
+    for (n, dtype, shape), frame in zip(header.get("arrays", []), data, strict=False):
         if n == name and dtype == "f8" and len(frame) == 8 * math.prod(shape):
             return list(struct.unpack(f"<{len(frame) // 8}d", frame))
     raise ValueError(f"array {name!r} missing or malformed")

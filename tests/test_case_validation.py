@@ -62,7 +62,8 @@ def bounds(info) -> tuple[float | None, bool, float | None, bool]:
     return lo, lo_open, hi, hi_open
 
 
-FIELDS = list(numeric_fields())
+# output.sleepers: indices, range-checked against track.n_sleepers by the case's own validator
+FIELDS = [f for f in numeric_fields() if f[0] != "output.sleepers"]
 SCALARS = [(p, i, m) for p, i, m in FIELDS if not p.endswith("snapshot_times")]
 
 

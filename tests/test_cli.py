@@ -20,11 +20,21 @@ def check(tmp_path, text: str, *sets: str):
 
 
 @pytest.mark.parametrize("text, sets, expected", [
-    ("[track]\nsleepers = 81\n", (), "track.sleepers: unknown key"),
+    ("[track]\nsleepers = 81\n", (), "track.sleepers: unknown key; did you mean 'n_sleepers'?"),
+    ("[solvr]\n", (), "solvr: unknown key; did you mean 'solver'?"),
+    ("[vehicle]\ntype = 'wheel'\nmas = 1.0\n", (), "vehicle.mas: unknown key; did you mean 'mass'"),
+    ("", ("output.sleepers=[1, 1]",), "output.sleepers: [1, 1] (allowed: 'all' or distinct"),
+    ("", ("output.sleepers=[81]",), "indices 0 .. 80 = track.n_sleepers - 1"),
+    ("", ("output.significant_digits=2",), "output.significant_digits: Input should be greater"),
     ("[solver]\ndt = 'fast'\n", (), "solver.dt: Input should be a valid number"),
-    ("[vehicle]\ntype = 'wheel'\nmass = -10.0\n", (), "vehicle.mass: Input should be greater than or equal to 0.001 (allowed: 0.001 <= mass <= 1e+06 kg)"),
-    ("[track]\nrailpad_stiffness = -1.0\n", (), "track.railpad_stiffness: Input should be greater than or equal to 1 (allowed: 1 <= railpad_stiffness"),
-    ("[track.rail]\nyoung_modulus = 0\n", (), "track.rail.young_modulus: Input should be greater than or equal to 1000000"),
+    ("[vehicle]\ntype = 'wheel'\nmass = -10.0\n", (),
+     "vehicle.mass: Input should be greater than or equal to 0.001 (allowed: 0.001 <= mass <= "
+     "1e+06 kg)"),
+    ("[track]\nrailpad_stiffness = -1.0\n", (),
+     "track.railpad_stiffness: Input should be greater than or equal to 1 (allowed: 1 <= "
+     "railpad_stiffness"),
+    ("[track.rail]\nyoung_modulus = 0\n", (),
+     "track.rail.young_modulus: Input should be greater than or equal to 1000000"),
     ("[solver]\ndt = 0.5\nt_end = 0.25\n", (), "solver.dt: 0.5 s is larger than solver.t_end"),
     ("", ("solver.t_end=1.0",), "motion: the vehicle runs from"),
     ("", ("output.snapshot_times=[0.3]",), "output.snapshot_times: 0.3 s outside"),
@@ -88,8 +98,9 @@ def test_cosim_run_and_compare(tmp_path):
               "--no-plot"]
     mono, co = tmp_path / "m.nc", tmp_path / "c.nc"
     assert runner.invoke(app, ["run", "-o", str(mono), *common]).exit_code == 0
-    res = runner.invoke(app, ["run", "paper/wheel_rigid_cosim_WR_XT_GS.toml", "-o", str(co), *common,
-                              "--set", "cosim.upper.dt_max=1e-5", "--set", "cosim.lower.dt_max=1e-5"])
+    res = runner.invoke(app, ["run", "paper/wheel_rigid_cosim_WR_XT_GS.toml", "-o", str(co),
+                              *common, "--set", "cosim.upper.dt_max=1e-5",
+                              "--set", "cosim.lower.dt_max=1e-5"])
     assert res.exit_code == 0, res.output
     with open_result(co) as ds:
         assert "coupling_contact_force" in ds and "micro_steps_upper" in ds
@@ -148,8 +159,7 @@ def test_interrupted_run_keeps_rows(tmp_path):
 
 
 def test_set_overrides_are_named_in_the_title():
-    from railcosim.io.case import shipped_case
-    from railcosim.io.case import load_case
+    from railcosim.io.case import load_case, shipped_case
 
     path = shipped_case("paper/wheel_rigid_cosim_WR_XT_J.toml")
     plain = load_case(path)
@@ -163,3 +173,45 @@ def test_check_reports_the_soil_size():
     assert res.exit_code == 0, res.output
     n = int(res.output.split("soil about ")[1].split(" DOFs")[0].replace(",", ""))
     assert 90_000 < n < 130_000  # the mesh has 110 073 reduced DOFs
+
+
+def test_version_cases_and_new(tmp_path):
+    import railcosim
+    res = runner.invoke(app, ["--version"])
+    assert res.exit_code == 0 and res.output.strip() == f"railcosim {railcosim.__version__}"
+    res = runner.invoke(app, ["cases"])
+    assert res.exit_code == 0
+    listed = dict(line.split(None, 1) for line in res.output.splitlines())
+    assert listed["paper/wheel_rigid_monolithic"].startswith("Single wheel, rigid foundation")
+    assert len(listed) == len(list(Path(railcosim.__file__).parent.glob("cases/**/*.toml")))
+    new = tmp_path / "mine.toml"
+    res = runner.invoke(app, ["new", str(new), "--from", "paper/wheel_soft_GS"])
+    assert res.exit_code == 0, res.output
+    from railcosim.io.case import load_case
+    assert load_case(new) == load_case("paper/wheel_soft_GS")
+    new.write_text("# mine")
+    res = runner.invoke(app, ["new", str(new), "--from", "paper/wheel_soft_GS"])
+    assert res.exit_code == 2 and new.read_text() == "# mine"  # never overwritten unasked
+    res = runner.invoke(app, ["new", str(new), "--from", "paper/wheel_soft_GS", "--overwrite"])
+    assert res.exit_code == 0 and new.read_text() != "# mine"
+    res = runner.invoke(app, ["new", str(tmp_path / "x.toml"), "--from", "paper/nope"])
+    assert res.exit_code == 2 and "railcosim cases" in res.output
+
+
+@pytest.mark.parametrize("command", ["run", "check", "plot", "compare", "reproduce", "cases",
+                                     "new"])
+def test_help_is_readable(command):
+    res = runner.invoke(app, [command, "--help"], env={"COLUMNS": "100"})
+    assert res.exit_code == 0
+    assert "<bool>" not in res.output and "<list" not in res.output
+    if command == "reproduce":
+        from railcosim.reproduce import FIGURES
+        assert all(name in res.output for name in FIGURES)
+
+
+def test_quick_and_fine_rejected(tmp_path):
+    res = runner.invoke(app, ["reproduce", "fig12", "--quick", "--fine", "--out", str(tmp_path)])
+    assert res.exit_code == 2
+    assert [ln for ln in res.output.splitlines() if ln.strip()] == [
+        "error --quick and --fine exclude each other (coarser vs the paper's soil size); give one"]
+    assert not any(tmp_path.iterdir())

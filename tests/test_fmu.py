@@ -5,12 +5,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from helpers import case
 from railcosim.io.results import open_result
 from railcosim.runs import simulate
 from railcosim.runs.sides import build_side, static_inputs
 from railcosim.transport.fmu_export import export_fmu
-
-from helpers import case
 
 pytest.importorskip("fmpy")
 pytest.importorskip("pythonfmu")

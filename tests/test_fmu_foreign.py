@@ -8,11 +8,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import case
 from railcosim.io.results import open_result
 from railcosim.runs import simulate
 from railcosim.runs.sides import build_side
-
-from helpers import case
 
 pytest.importorskip("fmpy")
 builder = pytest.importorskip("pythonfmu.builder")

@@ -8,12 +8,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from helpers import case
 from railcosim.io.results import open_result
 from railcosim.runs import simulate
 from railcosim.runs.sides import build_side, static_inputs
 from railcosim.transport.fmu_export import export_fmu
-
-from helpers import case
 
 pytest.importorskip("fmpy.container_fmu")
 pytest.importorskip("pythonfmu")

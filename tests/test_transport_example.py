@@ -6,11 +6,11 @@ import sys
 
 import numpy as np
 import pytest
-from transport_util import HERE, start, stop
 
 from railcosim.io.case import load_case
 from railcosim.io.results import open_result
 from railcosim.runs import simulate
+from transport_util import HERE, start, stop
 
 CASE = "paper/wheel_rigid_cosim_WR_XT_GS"
 SHORT = ["solver.t_end=2e-3", "output.snapshot_times=[]"]

@@ -10,10 +10,10 @@ import time
 
 import numpy as np
 import pytest
-from transport_fake import FIELDS
-from transport_util import env, fake_server, start, stop, wait_exit
 
 from railcosim.transport.client import PeerDead, RemoteSubsystem
+from transport_fake import FIELDS
+from transport_util import env, fake_server, start, stop, wait_exit
 
 CASE = "paper/wheel_rigid_cosim_WR_XT_GS"
 

@@ -5,16 +5,25 @@ from __future__ import annotations
 import msgpack
 import numpy as np
 import pytest
-from transport_fake import FIELDS, Fake
-from transport_util import Raw, fake_server, stop
 
 from railcosim.cosim.subsystem import StepReport
 from railcosim.errors import SubsystemDiverged
 from railcosim.transport.client import RemoteError, RemoteSubsystem
-from railcosim.transport.protocol import (MAX_HEADER, PROTOCOL_VERSION, REQUESTS, ProtocolError,
-                                          decode, decode_recording, decode_report, encode,
-                                          encode_recording, encode_report)
+from railcosim.transport.protocol import (
+    MAX_HEADER,
+    PROTOCOL_VERSION,
+    REQUESTS,
+    ProtocolError,
+    decode,
+    decode_recording,
+    decode_report,
+    encode,
+    encode_recording,
+    encode_report,
+)
 from railcosim.transport.server import fields_hash
+from transport_fake import FIELDS, Fake
+from transport_util import Raw, fake_server, stop
 
 
 def test_round_trip_arrays_and_fields():

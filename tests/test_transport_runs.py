@@ -8,11 +8,11 @@ import sys
 
 import numpy as np
 import pytest
-from transport_util import HERE, SRC, start, stop
 
 from railcosim.io.case import load_case
 from railcosim.io.results import open_result
 from railcosim.runs import simulate
+from transport_util import HERE, SRC, start, stop
 
 pytestmark = pytest.mark.slow  # real processes and runs: about 70 s
 
@@ -87,7 +87,7 @@ def _soil_steps(extra: list[str], n: int = 4) -> list[dict]:
 def check_soil(scheme: str) -> None:
     extra = [f'cosim.scheme="{scheme}"']
     local, procs = _soil_steps(extra), _soil_steps(extra + ["cosim.processes=true"])
-    for a, b in zip(local, procs):
+    for a, b in zip(local, procs, strict=True):
         assert a.keys() == b.keys() and "ballast.force" in a
         for k in a:
             assert np.array_equal(a[k], b[k]), k

@@ -8,11 +8,11 @@ import sys
 
 import numpy as np
 import pytest
-from transport_fake import FIELDS
-from transport_util import HERE, env, fake_server, start, stop
 
 from railcosim.transport.client import RemoteError, RemoteSubsystem, TransportError
 from railcosim.transport.security import ClientAuth, is_loopback, keygen
+from transport_fake import FIELDS
+from transport_util import HERE, env, fake_server, start, stop
 
 
 def test_keygen_cli_and_no_overwrite(tmp_path):

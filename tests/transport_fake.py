@@ -17,8 +17,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "src"))
 
-from railcosim.cosim.subsystem import (Coordinate, Recording, StepReport,  # noqa: E402
-                                       Subsystem, Variable)
+from railcosim.cosim.subsystem import Coordinate, Recording, StepReport, Subsystem, Variable  # noqa: E402
 from railcosim.errors import SubsystemDiverged  # noqa: E402
 from railcosim.transport.security import ServerAuth  # noqa: E402
 from railcosim.transport.server import serve  # noqa: E402

@@ -1,4 +1,5 @@
-"""Command line: ``railcosim run | check | plot | compare | reproduce | serve | keygen | fmu``.
+"""Command line: ``railcosim run | check | plot | compare | reproduce | cases | new | serve |
+keygen | fmu``.
 
 Exit codes: 0 success, 2 invalid case, arguments or output path (one message per problem, no
 traceback, nothing computed), 3 numerical divergence, 4 an I/O error while writing (e.g. disk
@@ -27,19 +28,23 @@ from rich.console import Console
 from rich.markup import escape
 from rich.progress import BarColumn, Progress, TextColumn, TimeRemainingColumn
 
+from . import __version__
 from .errors import CaseError, SubsystemDiverged
-from .io.case import Case, load_case, resolve_case
-from .io.results import RESULT_SUFFIX, OutputError, check_folder, check_output
+from .io.case import Case, load_case, resolve_case, shipped_cases
+from .io.progress import ProgressReport
+from .io.results import RESULT_SUFFIX, OutputError, check_folder, check_output, written
+from .reproduce import FIGURES
 from .runs import check_runnable, simulate
 from .transport.client import TransportError
 
 EXIT_TRANSPORT = 5  # a remote side or worker process failed or fell silent
 
-app = typer.Typer(add_completion=False, no_args_is_help=True,
+app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="Co-simulation of railway vehicle / track / soil dynamics.")
 console = Console(soft_wrap=True)
 err_console = Console(stderr=True, soft_wrap=True)
 OVERWRITE = typer.Option(False, "--overwrite", help="replace existing output files")
+SET = typer.Option([], "--set", metavar="KEY=VALUE", help="override a case field (repeatable)")
 EXIT_IO = 4
 
 
@@ -118,22 +123,24 @@ def describe(case: Case) -> str:
     if s.method == "cosim":
         c = case.cosim
         how += f" ({c.scheme}, split {c.split}, {c.coupling}, H = {c.macro_step:g} s)"
-    return f"{what}; {how}; dt = {s.dt:g} s{' adaptive' if s.adaptive else ''}; t_end = {s.t_end:g} s"
+    adaptive = " adaptive" if s.adaptive else ""
+    return f"{what}; {how}; dt = {s.dt:g} s{adaptive}; t_end = {s.t_end:g} s"
 
 
 @app.command()
 def run(
     case: Optional[str] = typer.Argument(None, help="case file (default: the built-in paper case)"),
-    out: Optional[Path] = typer.Option(None, "-o", "--out",
-                                       help="result file (.nc) [default: railcosim_result.nc]"),
-    set_: list[str] = typer.Option([], "--set", help="override a case field: KEY=VALUE"),
+    out: Optional[Path] = typer.Option(None, "-o", "--out", metavar="FILE.nc",
+                                       help="result file [default: railcosim_result.nc]"),
+    set_: list[str] = SET,
     plot: bool = typer.Option(True, help="also write OUT.png"),
     overwrite: bool = OVERWRITE,
     processes: bool = typer.Option(False, "--processes", help="both sides in local worker "
                                    "processes (= --set cosim.processes=true)"),
     resume: Optional[Path] = typer.Option(
-        None, "--resume", help="continue the interrupted or failed co-simulation RESULT.nc "
-        "from its last checkpoint (into RESULT.nc unless -o)"),
+        None, "--resume", metavar="RESULT.nc", help="continue the interrupted or failed "
+        "co-simulation RESULT.nc from its last checkpoint (into RESULT.nc unless -o)"),
+    quiet: bool = typer.Option(False, "--quiet", "-q", help="print only errors and warnings"),
 ):
     """Run a case and write the netCDF result (and a PNG plot)."""
     from .runs.soil import snapshot_dir
@@ -150,16 +157,16 @@ def run(
         _output(out.with_suffix(".png"), ".png", overwrite, protect=(case_file,))
     if c.foundation.type == "soil":
         _snapshot_folder(snapshot_dir(c, out), overwrite)
-    console.print(f"[bold]railcosim[/bold] {escape(describe(c))}")
+    say = _say(quiet)
+    say(f"[bold]railcosim[/bold] {escape(describe(c))}")
     t0 = time.perf_counter()
-    with Progress(TextColumn("simulated"), BarColumn(), TextColumn("{task.fields[t]:.4f} s"),
-                  TimeRemainingColumn(), console=console, transient=True) as bar, \
-            _terminate_as_interrupt():
-        task = bar.add_task("run", total=c.solver.t_end, t=0.0)
-
-        def progress(t: float) -> None:
-            bar.update(task, completed=t, t=t)
-
+    bar = (Progress(TextColumn("simulated"), BarColumn(), TextColumn("{task.fields[t]:.4f} s"),
+                    TimeRemainingColumn(), console=console, transient=True)
+           if console.is_terminal and not quiet else None)
+    with bar or contextlib.nullcontext(), _terminate_as_interrupt():
+        progress = None if quiet else ProgressReport(
+            lambda line: say(escape(line), highlight=False), c.solver.t_end,
+            _bar_updater(bar, c.solver.t_end) if bar else None)
         try:
             result = simulate(c, out, progress, overwrite, state)
         except SubsystemDiverged as exc:
@@ -184,13 +191,23 @@ def run(
         msg = ds.attrs.get("status_message", "")
         warning = ds.attrs.get("warning")
     moved = "" if result == out else f" (not {out}: it appeared during the run)"
-    console.print(f"wrote {result}{moved} in {wall:.2f} s wall; contact force "
-                  f"{f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; {escape(msg)}", highlight=False)
+    say(f"wrote {result}{moved} in {wall:.2f} s wall; contact force "
+        f"{f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; {escape(msg)}", highlight=False)
     if warning:
         err_console.print("warning: " + escape(warning), highlight=False)
     if plot:
         from .io.plots import plot_result
-        console.print(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
+        say(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
+
+
+def _say(quiet: bool):
+    """``console.print``, or nothing with ``--quiet`` (errors and warnings go to stderr)."""
+    return (lambda *args, **kwargs: None) if quiet else console.print
+
+
+def _bar_updater(bar: Progress, t_end: float):
+    task = bar.add_task("run", total=t_end, t=0.0)
+    return lambda t: bar.update(task, completed=t, t=t)
 
 
 def _resumed(result: Path, case: Optional[str], overrides: list[str]):
@@ -218,7 +235,7 @@ def _plot(fn, *args):
 
 @app.command()
 def check(case: str = typer.Argument(..., help="case file"),
-          set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE")):
+          set_: list[str] = SET):
     """Validate a case file without running it."""
     c = _load(case, set_)
     soil = ""
@@ -275,8 +292,13 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
                                        help="compare results of different geometry or speed"),
             overwrite: bool = OVERWRITE):
     """Error metrics of B against A (rail deflection, sleepers, contact force)."""
-    from .io.compare import (case_differences, compare_results, format_comparison,
-                             incomparable, plot_comparison)
+    from .io.compare import (
+        case_differences,
+        compare_results,
+        format_comparison,
+        incomparable,
+        plot_comparison,
+    )
     from .io.results import open_result
     for p in (reference, other):
         _readable(p)
@@ -303,17 +325,56 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
 
 
 @app.command()
-def reproduce(figure: str = typer.Argument(..., help="fig8 | fig9 | fig10 | fig11 | ..."),
-              out: Path = typer.Option(Path("reproduce"), "--out", help="output folder"),
+def reproduce(figure: str = typer.Argument(..., metavar="FIGURE",
+                                            help=" | ".join(FIGURES)),
+              out: Path = typer.Option(Path("reproduce"), "--out", metavar="FOLDER",
+                                       help="output folder"),
               quick: bool = typer.Option(False, "--quick", help="coarser, faster version"),
               fine: bool = typer.Option(False, "--fine", help="soil figures: the paper's size")):
     """Regenerate a figure of the paper (PNG + the netCDF data behind it)."""
-    from .reproduce import FIGURES, reproduce_figure
+    from .reproduce import reproduce_figure
     if figure not in FIGURES:
-        err_console.print(f"[red]error[/red] figure: unknown {figure!r}; one of {sorted(FIGURES)}")
-        raise typer.Exit(2)
+        _fail(f"figure: unknown {figure!r}; one of {' | '.join(FIGURES)}")
+    if quick and fine:
+        _fail("--quick and --fine exclude each other (coarser vs the paper's soil size); "
+              "give one")
     for line in reproduce_figure(figure, out, quick=quick, log=console.print, fine=fine):
         console.print(line, highlight=False)
+
+
+def _version(value: bool) -> None:
+    if value:
+        console.print(f"railcosim {__version__}", highlight=False)
+        raise typer.Exit()
+
+
+@app.callback()
+def main(version: bool = typer.Option(False, "--version", callback=_version, is_eager=True,
+                                      help="print the version and exit")):
+    """Co-simulation of railway vehicle / track / soil dynamics."""
+
+
+@app.command()
+def cases():
+    """List the shipped cases (name and title), to run by name or copy with ``new``."""
+    for name, title in shipped_cases():
+        console.print(f"{name:40s} {escape(title)}", highlight=False)
+
+
+@app.command()
+def new(file: Path = typer.Argument(..., metavar="FILE.toml", help="case file to write"),
+        from_: str = typer.Option(..., "--from", metavar="CASE",
+                                  help="shipped case to start from (see 'railcosim cases')"),
+        overwrite: bool = OVERWRITE):
+    """Write a new case file FILE.toml, a copy of a shipped case to edit."""
+    source = resolve_case(from_)
+    if not source.is_file():
+        _fail(f"--from: no shipped case {from_!r}; 'railcosim cases' lists them")
+    target = _output(file, ".toml", overwrite, protect=(source,))
+    with written(target, overwrite) as tmp:
+        tmp.write_text(source.read_text())
+    console.print(f"wrote {target} (from {from_}); run it with: railcosim run {target}",
+                  highlight=False)
 
 
 @app.command()

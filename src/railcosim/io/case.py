@@ -11,6 +11,7 @@ the value is read as a TOML value (number, boolean, string, array), else as a pl
 """
 from __future__ import annotations
 
+import difflib
 import math
 import re
 import tomllib
@@ -21,7 +22,6 @@ from typing import Annotated, Any, Literal, get_args
 from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
 from ..errors import CaseError
-from ..transport.security import check_address
 from ..model.parameters import (
     ContactParams,
     HalfCarParams,
@@ -29,6 +29,7 @@ from ..model.parameters import (
     TrackParams,
     WheelParams,
 )
+from ..transport.security import check_address
 
 PROBE_REACH = 0.95  # soil probes lie within this fraction of the kernel's radius
 GB_PER_DOF = 25e-6  # peak memory of a soil run per DOF (benchmarks/soil_results.md: 22-29 kB)
@@ -45,7 +46,8 @@ NUMBER_ERRORS = ("greater_than", "greater_than_equal", "less_than", "less_than_e
 
 
 class Motion(Params):
-    """Constant forward speed; the front wheel is at ``reference_position`` at ``reference_time``."""
+    """Constant forward speed; the front wheel is at ``reference_position`` at
+    ``reference_time``."""
 
     speed: float = Field(300 / 3.6, gt=0, le=400, description="forward speed [m/s]")
     reference_time: float = Field(0.2, ge=0, le=3600, description="time of the reference "
@@ -104,7 +106,8 @@ class Foundation(Params):
         from ..model.soil import SOIL_PRESETS
         base = SOIL_PRESETS[self.soil]
         return base.with_(
-            young_modulus=self.young_modulus or base.young_modulus, poisson_ratio=self.poisson_ratio,
+            young_modulus=self.young_modulus or base.young_modulus,
+            poisson_ratio=self.poisson_ratio,
             density=self.density, rayleigh_beta=self.rayleigh_beta, radius=self.radius,
             target_frequency=self.target_frequency,
             elements_per_wavelength=self.elements_per_wavelength, element_order=self.element_order,
@@ -133,6 +136,20 @@ class Solver(Params):
 class Output(Params):
     """What is recorded: time series every ``dt``, rail deflection at ``snapshot_times``."""
 
+    sleepers: Literal["all"] | list[int] = Field(
+        "all", description="sleepers whose motion is recorded: 'all' or a list of indices")
+    velocities: bool = Field(False, description="also record wheel, vehicle and sleeper "
+                             "velocities")
+    accelerations: bool = Field(False, description="also record their accelerations")
+    element_forces: bool = Field(False, description="also record the railpad and ballast "
+                                 "forces (railpad_force, ballast_force)")
+    coupling: bool = Field(True, description="co-simulation: record the coupling variables "
+                           "(coupling_*) at every row")
+    significant_digits: int | None = Field(
+        None, ge=3, le=15, description="float results rounded to this many significant digits "
+        "before compression, for smaller files (8: the default case's 10.9 MB become 3.9 MB); "
+        "none: lossless")
+
     dt: float = Field(1e-5, gt=0, le=3600, description="recording interval [s] (at least one step)")
     snapshot_times: list[float] = Field([0.2], description="times of the rail snapshots [s]")
     flush_rows: int = Field(2000, ge=1, le=10**6,
@@ -140,6 +157,12 @@ class Output(Params):
     checkpoint_interval: float = Field(
         60.0, ge=0, le=86400, description="co-simulation: wall-clock seconds between "
         "checkpoints for --resume (0: none)")
+
+    def recording_options(self) -> dict:
+        """Keyword arguments of :class:`~railcosim.cosim.structural.StructureRecording`."""
+        return {"sleepers": None if self.sleepers == "all" else self.sleepers,
+                "velocities": self.velocities, "accelerations": self.accelerations,
+                "element_forces": self.element_forces}
 
 
 class SubsystemSolver(Params):
@@ -154,7 +177,8 @@ class SubsystemSolver(Params):
                             "relative to the case file); none: railcosim's own subsystem")
     fmu_map: dict[str, str] = Field(default_factory=dict, description="FMU variable -> coupling "
                                     "variable (`F = \"contact.force[1]\"`, `contact_force = "
-                                    "\"contact.force\"`); empty: railcosim's names (`contact_force[1]`)")
+                                    "\"contact.force\"`); empty: railcosim's names "
+                                    "(`contact_force[1]`)")
 
     @field_validator("address")
     @classmethod
@@ -268,7 +292,7 @@ class Case(Params):
         if len(set(names)) < len(names):
             errors.append(f"foundation.probes: names must be unique, got {names}")
         reach = PROBE_REACH * self.foundation.radius
-        for k, (p, (_, x, y)) in enumerate(zip(probes, self.soil_probes())):
+        for k, (p, (_, x, y)) in enumerate(zip(probes, self.soil_probes(), strict=False)):
             r = math.hypot(x, y)
             if not r < reach:
                 errors.append(f"foundation.probes.{k}: '{p.name}' at (x, y) = ({p.x:g}, {p.y:g}) m "
@@ -334,6 +358,12 @@ class Case(Params):
     def _consistent(self) -> "Case":
         errors = self._time_errors() + self._buffer_errors()
         s = self.solver
+        n_sl = self.track.n_sleepers
+        if self.output.sleepers != "all" and (
+                not self.output.sleepers or len(set(self.output.sleepers)) < len(
+                    self.output.sleepers) or not all(0 <= i < n_sl for i in self.output.sleepers)):
+            errors.append(f"output.sleepers: {self.output.sleepers} (allowed: 'all' or distinct "
+                          f"indices 0 .. {n_sl - 1} = track.n_sleepers - 1)")
         x0 = self.x_front_at_zero
         x_end = x0 + self.motion.speed * s.t_end
         L = self.track.length
@@ -393,6 +423,29 @@ def parse_value(text: str) -> Any:
             from None
 
 
+def _model_in(annotation):
+    """The pydantic model an annotation holds (``X``, ``X | None``, ``list[X]``), or None."""
+    if isinstance(annotation, type) and issubclass(annotation, BaseModel):
+        return annotation
+    return next((m for m in map(_model_in, get_args(annotation)) if m is not None), None)
+
+
+def _did_you_mean(loc: tuple) -> str:
+    """``"; did you mean 'x'?"`` for the unknown key at ``loc`` (a close known key), or ``""``."""
+    model = Case
+    for part in loc[:-1]:
+        tags = {"wheel": WheelParams, "halfcar": HalfCarParams}
+        if part in tags or isinstance(part, int):
+            model = tags.get(part, model)
+            continue
+        field = model.model_fields.get(str(part)) if model is not None else None
+        model = _model_in(field.annotation) if field is not None else None
+    if model is None:
+        return ""
+    close = difflib.get_close_matches(str(loc[-1]), list(model.model_fields), n=1, cutoff=0.6)
+    return f"; did you mean '{close[0]}'?" if close else ""
+
+
 def _field(loc: tuple) -> tuple[str, Any] | None:
     """Name and pydantic ``FieldInfo`` of the case field at an error's ``loc``."""
     model, found = Case, None
@@ -450,7 +503,8 @@ def _format(err: dict) -> list[str]:
         lines = err["msg"].removeprefix("Value error, ").split("\n")
         return [printable(f"{loc}: {line}" if loc and not line.startswith(f"{loc}.") else line)
                 for line in lines]
-    msg = "unknown key" if err["type"] == "extra_forbidden" else printable(err["msg"])
+    msg = ("unknown key" + _did_you_mean(tuple(err["loc"])) if err["type"] == "extra_forbidden"
+           else printable(err["msg"]))
     if err["type"] in NUMBER_ERRORS:
         allowed = _allowed(err["loc"])
         msg += f" (allowed: {allowed})" if allowed else ""
@@ -478,6 +532,16 @@ DEFAULT_CASE = "paper/wheel_rigid_monolithic.toml"
 def shipped_case(name: str) -> Path:
     """Path of a case shipped with railcosim (``cases/<name>``, e.g. ``paper/wheel_soft_GS``)."""
     return Path(str(resources.files("railcosim") / "cases" / name))
+
+
+def shipped_cases() -> list[tuple[str, str]]:
+    """``(name, title)`` of every shipped case, sorted by name (``paper/wheel_soft_GS``)."""
+    root = shipped_case("")
+    out = []
+    for path in sorted(root.rglob("*.toml")):
+        title = tomllib.loads(path.read_text()).get("title", "")
+        out.append((path.relative_to(root).with_suffix("").as_posix(), title))
+    return out
 
 
 def resolve_case(name_or_path: str | Path | None) -> Path:

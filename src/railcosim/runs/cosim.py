@@ -6,17 +6,18 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cosim.master import Master
+from ..cosim.split import make_split
+from ..cosim.subsystem import Recording, Variable
+from ..errors import CoSimulationDiverged
 from ..integrate.newmark import tolerance_warning
 from ..io.results import ResultWriter
-from ..cosim.master import Master
-from ..cosim.subsystem import Recording, Variable
-from ..cosim.split import make_split
-from ..errors import CoSimulationDiverged
-from .monolithic import Progress, run_attrs
 from .checkpoint import case_digest, checkpoint_path, write_checkpoint
+from .connect import connect_sides
+from .contact_watch import contact_warning, watch
+from .monolithic import Progress, on_grid, run_attrs, stage
 from .recorder import Recorder
 from .resume import Resume
-from .connect import connect_sides
 from .sides import integration_order
 
 FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
@@ -35,9 +36,11 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None,
               overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
     c = case.cosim
+    stage(progress, "assembly and static equilibrium of the subsystems")
     upper, lower = connect_sides(case, out)
     master = Master(integration_order(case, upper, lower), c.scheme, c.feedthrough,
                     config_label(case))
+    stage(progress, "static start (coupling fixed point)")
     n_iter = master.initialize(0.0)
     return drive(case, out, master, [upper, lower], progress, overwrite, resume,
                  static_start_iterations=n_iter)
@@ -45,20 +48,21 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None,
 
 def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]:
     """The master's own series: the coupling variables it holds (``coupling_contact_force``,
-    ...) and each subsystem's micro-steps and Newton iterations per macro step; the lengths of
-    the coupling dimensions."""
+    ...; unless ``output.coupling = false``) and each subsystem's micro-steps and Newton
+    iterations per macro step; the lengths of the coupling dimensions."""
     c = case.cosim
     dim = GROUP_DIM[make_split(c.split, c.coupling).group]
-    values = master.coupling_values()
+    values = master.coupling_values() if case.output.coupling else {}
     series = [Variable(f"coupling_{k.replace('.', '_')}", (dim,),
                        "N" if k.endswith("force") else ("m/s" if k.endswith(".v") else "m"),
                        f"coupling variable {k} (held input)") for k in sorted(values)]
     for who in [s.name for s in master.subs]:
         series += [Variable(f"micro_steps_{who}", (), "1",
-                            f"micro-steps of the {who} subsystem in the macro step"),
+                            f"micro-steps of the {who} subsystem in the macro step", dtype="i4"),
                    Variable(f"newton_iterations_{who}", (), "1",
-                            f"contact Newton iterations ({who})")]
-    return Recording(series=tuple(series)), {dim: len(next(iter(values.values())))}
+                            f"contact Newton iterations ({who})", dtype="i4")]
+    n = len(next(iter(master.coupling_values().values())))
+    return Recording(series=tuple(series)), {dim: n}
 
 
 def drive(case, out: str | Path, master: Master, subs: list, progress: Progress | None = None,
@@ -96,20 +100,23 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
     flush_rows = case.output.flush_rows
     attrs = run_attrs(case, method=case.solver.method, cosim=label,
                       checkpoint=checkpoint_path(out).name, **attrs)
-    with ResultWriter(out, attrs, flush_rows, overwrite=overwrite) as w:
+    with ResultWriter(out, attrs, flush_rows, overwrite=overwrite,
+                      significant_digits=case.output.significant_digits) as w:
         rec = Recorder(w, [*recordings, coupling], dims)
         buf: dict[str, list] = {}
         clock = {"flush": time.monotonic(), "progress": 0.0}
 
         def sample(t: float, reports=None) -> None:
-            row = {"t": t}
+            row = {"t": on_grid(t, H, t_end)}
             for sub in reversed(subs):  # the first subsystem's value wins
                 row.update(sub.record())
-            for k, v in master.coupling_values().items():
+            for k, v in (master.coupling_values() if case.output.coupling else {}).items():
                 row[f"coupling_{k.replace('.', '_')}"] = v
-            for who, r in zip(names, reports or [None] * len(names)):
+            for who, r in zip(names, reports or [None] * len(names), strict=False):
                 row[f"micro_steps_{who}"] = r.micro_steps if r else 0
                 row[f"newton_iterations_{who}"] = r.newton_iterations if r else 0
+            if reports is not None and "contact_force" in row:
+                watch(counters, row["contact_force"], case.static_wheel_load)
             for k, v in row.items():
                 buf.setdefault(k, []).append(v)
             if len(buf["t"]) >= flush_rows or time.monotonic() - clock["flush"] >= FLUSH_SECONDS:
@@ -127,7 +134,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
             values = {}
             for sub in reversed(subs):
                 values.update(sub.snapshot())
-            rec.snapshot(t, values)
+            rec.snapshot(on_grid(t, H, t_end), values)
 
         counters = {"above_tolerance": 0}
         k0, ckpt = 0, checkpoint_path(out)
@@ -138,6 +145,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
         else:
             k0 = resume.restore(master, rec, counters)
         interval, digest = case.output.checkpoint_interval, case_digest(case)
+        stage(progress, "time stepping")
         clock["checkpoint"] = time.monotonic()
         try:
             for k, h in enumerate(steps[k0:], start=k0 + 1):
@@ -159,8 +167,10 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
             raise
         finally:  # whatever stops the run, what was computed reaches the file
             flush()
+        warnings = (tolerance_warning(counters["above_tolerance"], case.solver.dt,
+                                      case.solver.levels),
+                    contact_warning(counters, case.static_wheel_load))
         w.set_status("completed", f"{label}; {n_macro} macro steps",
-                     tolerance_warning(counters["above_tolerance"], case.solver.dt,
-                                       case.solver.levels))
+                     "; ".join(m for m in warnings if m))
     ckpt.unlink(missing_ok=True)  # the run is complete: nothing left to resume
     return w.final_path

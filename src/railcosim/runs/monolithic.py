@@ -6,16 +6,28 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SubsystemDiverged
-from ..integrate.newmark import (IntegrationError, Newmark, Record, static_equilibrium,
-                                 tolerance_warning)
 from ..cosim.structural import StructureRecording
+from ..errors import SubsystemDiverged
+from ..integrate.newmark import (
+    IntegrationError,
+    Newmark,
+    Record,
+    static_equilibrium,
+    tolerance_warning,
+)
 from ..io.results import ResultWriter
 from ..model.assembly import Structure, assemble
 from ..model.build import build_system
 from .recorder import Recorder
 
-Progress = Callable[[float], None]
+Progress = Callable[[float], None]  # progress(t): simulated time reached [s]
+
+
+def stage(progress, name: str) -> None:
+    """Announce a set-up stage (``progress.stage(name)``) if ``progress`` has that method."""
+    report = getattr(progress, "stage", None)
+    if report is not None:
+        report(name)
 
 
 def run_attrs(case, **extra) -> dict:
@@ -34,6 +46,18 @@ def output_steps(case) -> int:
     return max(round(case.output.dt / case.solver.dt), 1)
 
 
+def on_grid(t, dt: float, t_end: float):
+    """Times ``t`` (s) snapped to the nearest multiple of ``dt`` (or ``t_end``) within 1e-6 dt,
+    to 12 significant digits (``0.25``, not ``0.24999999999999997``)."""
+    t = np.asarray(t, float)
+    k = np.round(t / dt)
+    snapped = np.where(np.abs(t - k * dt) <= 1e-6 * dt, k * dt, t)
+    snapped = np.where(np.abs(t - t_end) <= 1e-6 * dt, t_end, snapped)
+    digits = 12 - int(np.floor(np.log10(max(t_end, 1e-300))))
+    out = np.round(snapped, digits)
+    return float(out) if out.ndim == 0 else out
+
+
 def output_segments(snaps, n_end: float, k: int) -> list[tuple[float, float, float]]:
     """Integration segments ``(a, b, record_every)`` in steps, from 0 to ``n_end``.
 
@@ -45,7 +69,7 @@ def output_segments(snaps, n_end: float, k: int) -> list[tuple[float, float, flo
     inner |= {g for g in (-(-n // k) * k for n in inner) if g < n_end - 1e-9}
     points = [0, *sorted(inner), n_end]
     out = []
-    for a, b in zip(points, points[1:]):
+    for a, b in zip(points, points[1:], strict=False):
         every = k if a % k == 0 else (b - a if b % k == 0 else 0)
         out.append((a, b, every))
     return out
@@ -54,13 +78,14 @@ def output_segments(snaps, n_end: float, k: int) -> list[tuple[float, float, flo
 def run_monolithic(case, out: str | Path, progress: Progress | None = None,
                    overwrite: bool = False) -> Path:
     """Integrate ``case`` monolithically, writing results to ``out`` incrementally."""
+    stage(progress, "assembly and static equilibrium")
     system = build_system(case)
     s, x0, f0 = monolithic_static(system)
     m = len(s.contacts)
     integ = Newmark(s, **case.integrator_options())
     integ.set_state(0.0, x0, np.zeros(s.n), np.zeros(s.n), f0)
     integ.c_delta[:] = (f0 / integ.c_K) ** (2 / 3)
-    sr = StructureRecording(system, s, contacts=True)
+    sr = StructureRecording(system, s, contacts=True, **case.output.recording_options())
     rec = Record.allocate(sr.dofs, m, case.output.flush_rows)
     e_limit = s.energy_limit
     dt, t_end = case.solver.dt, case.solver.t_end
@@ -68,24 +93,30 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
     n_end = round(n_end) if abs(n_end - round(n_end)) < 1e-9 else n_end
     # snapshots on the step grid, in steps of dt (a segment ends at each), at most t_end
     snaps = {min(round(t / dt), n_end) for t in case.output.snapshot_times}
+    grid = output_steps(case) * dt
     with ResultWriter(out, run_attrs(case, method="monolithic"), len(rec.t),  # bounded
-                      overwrite=overwrite) as w:
+                      overwrite=overwrite,
+                      significant_digits=case.output.significant_digits) as w:
         recorder = Recorder(w, [sr.declaration])
-        recorder.rows(np.zeros(1), sr.series(x0[sr.dofs][None], f0[None],
-                                             integ.c_delta[None].copy()))
+        # the t = 0 row opens the record buffer: the writes then fill whole file chunks
+        rec.t[0], rec.f[0], rec.delta[0] = 0.0, f0, integ.c_delta
+        rec.x[0] = integ.vec[2:].ravel()[sr.dofs]
+        rec.count[0] = 1
         if 0 in snaps:
             recorder.snapshot(0.0, sr.snapshot(x0))
 
         def flush() -> None:
             k = int(rec.count[0])
             if k:
-                recorder.rows(rec.t[:k], sr.series(rec.x[:k], rec.f[:k], rec.delta[:k]))
+                t = on_grid(rec.t[:k], grid, t_end)
+                recorder.rows(t, sr.series(t, rec.x[:k], rec.f[:k], rec.delta[:k]))
                 rec.count[0] = 0
             if progress:
                 progress(integ.t)
 
+        stage(progress, "time stepping")
         try:
-            for a, b, every in output_segments(snaps, n_end, output_steps(case)):
+            for _a, b, every in output_segments(snaps, n_end, output_steps(case)):
                 te = t_end if b == n_end else b * dt
                 while integ.t < te - 1e-12:
                     integ.advance(te - integ.t, rec if every else None, every * dt)
@@ -94,7 +125,7 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
                     if not ke <= e_limit:
                         raise SubsystemDiverged("monolithic", integ.t, "kinetic energy [J]", ke)
                 if b in snaps:
-                    recorder.snapshot(te, sr.snapshot(integ.x))
+                    recorder.snapshot(on_grid(te, dt, t_end), sr.snapshot(integ.x))
         except IntegrationError as exc:
             w.set_status("diverged", f"monolithic: {exc}")
             raise SubsystemDiverged("monolithic", exc.time, exc.quantity) from exc

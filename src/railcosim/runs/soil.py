@@ -11,23 +11,27 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..cosim.master import Master, OneWay
-from .cosim import config_label, drive
-from .monolithic import Progress
-from .resume import Resume
 from .connect import connect_sides
+from .cosim import config_label, drive
+from .monolithic import Progress, stage
+from .resume import Resume
 from .sides import integration_order, snapshot_dir, start_guess
 
 __all__ = ["run_soil_cosim", "run_two_step", "snapshot_dir"]
+
+SOIL_STAGE = "soil model (mesh and assembly, or the on-disk cache)"
 
 
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
                    overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
     c = case.cosim
+    stage(progress, SOIL_STAGE)
     upper, lower = connect_sides(case, out)
     order = integration_order(case, upper, lower)
     guess = start_guess(case)  # [upper's inputs, lower's inputs]
     master = Master(order, c.scheme, c.feedthrough, config_label(case))
+    stage(progress, "static start (soil factorisation, coupling fixed point)")
     n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
     return drive(case, out, master, [upper, lower], progress, overwrite, resume,
                  static_start_iterations=n_iter)
@@ -37,8 +41,10 @@ def run_two_step(case, out: str | Path, progress: Progress | None = None,
                  overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Step 1: vehicle/track on the rigid (or ``"equivalent"`` spring–dashpot) foundation;
     step 2: the soil under the forces step 1 gives it."""
+    stage(progress, SOIL_STAGE)
     upper, lower = connect_sides(case, out)
     master = OneWay([upper, lower], f"two-step ({case.solver.two_step_foundation} foundation), "
                     f"H = {case.cosim.macro_step:g} s")
+    stage(progress, "static start (soil factorisation)")
     master.initialize(0.0, start_guess(case))
     return drive(case, out, master, [upper, lower], progress, overwrite, resume)

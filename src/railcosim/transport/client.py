@@ -22,8 +22,16 @@ from zmq.utils.monitor import recv_monitor_message
 
 from ..cosim.subsystem import Recording, StepReport, Subsystem
 from ..errors import SubsystemDiverged
-from .protocol import (REPLIES, ProtocolError, check_arrays, decode, decode_recording,
-                       decode_report, encode, recording_shapes)
+from .protocol import (
+    REPLIES,
+    ProtocolError,
+    check_arrays,
+    decode,
+    decode_recording,
+    decode_report,
+    encode,
+    recording_shapes,
+)
 from .security import ClientAuth, check_address, secure_client
 from .server import fields_hash
 
@@ -285,7 +293,7 @@ class RemoteSubsystem(Subsystem):
         for k, v in values.items():
             want = shapes.get(k)
             if want is None or len(want) != v.ndim or any(
-                    n >= 0 and n != m for n, m in zip(want, v.shape)):
+                    n >= 0 and n != m for n, m in zip(want, v.shape, strict=False)):
                 raise self._error(ProtocolError("shape", f"{call} {k!r}: shape "
                                                 f"{list(v.shape)}, declared {want}"))
         return values

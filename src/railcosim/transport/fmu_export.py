@@ -9,7 +9,8 @@ Variables (FMI structured names, 1-based indices): every coupling array ``g.a.x`
 entries is ``g_a_x[1]`` .. ``g_a_x[n]`` (inputs: causality ``input``; outputs: ``output``),
 followed by the side's recorded series and snapshots as further outputs
 (``record.contact_force[1]``, ``snapshot.rail_deflection[40]``; their declaration in
-``railcosim_recording.json``) and the last step's report (``report.micro_steps``, ...).  ``ModelStructure``
+``railcosim_recording.json``) and the last step's report (``report.micro_steps``, ...).
+``ModelStructure``
 lists the direct feed-through: a force output depends on every input, the other outputs on none.
 
 The inputs start at the coupling values of the case's static start (``railcosim fmu``), so a
@@ -24,17 +25,18 @@ from __future__ import annotations
 
 import json
 import os
-from dataclasses import astuple, fields
 import shutil
 import tempfile
+from dataclasses import astuple, fields
 from pathlib import Path
 
 import numpy as np
 from pythonfmu import Fmi2Causality, Fmi2Slave, Fmi2Variability, Real
 from pythonfmu.enums import Fmi2Status
 
-from ..errors import SubsystemDiverged
 from ..cosim.subsystem import Recording, StepReport, Subsystem
+from ..errors import SubsystemDiverged
+from .protocol import encode_recording
 
 SPEC = "railcosim_side.json"
 RECORDING = "railcosim_recording.json"
@@ -76,18 +78,6 @@ def recorded_sizes(rec: Recording) -> tuple[dict[str, int], dict[str, int]]:
         return {v.name: int(np.prod([dims[d] for d in v.dims]))
                 for v in variables if all(d in dims for d in v.dims)}
     return sizes(rec.series), sizes(rec.snapshots)
-
-
-def recording_json(rec: Recording) -> dict:
-    """``rec`` as JSON (coordinates with their values, series, snapshots, attributes)."""
-    def var(v):
-        return {"name": v.name, "dims": list(v.dims), "units": v.units, "long_name": v.long_name,
-                "attrs": v.attrs}
-    return {"coordinates": [{"name": c.name, "values": np.asarray(c.values).tolist(),
-                             "units": c.units, "long_name": c.long_name}
-                            for c in rec.coordinates],
-            "series": [var(v) for v in rec.series], "snapshots": [var(v) for v in rec.snapshots],
-            "attrs": {k: (v.item() if hasattr(v, "item") else v) for k, v in rec.attrs.items()}}
 
 
 class SideSlave:
@@ -158,7 +148,7 @@ class SideSlave:
         self._fresh.clear()
 
     def _set_values(self, vrs, values):
-        for vr, value in zip(vrs, values):
+        for vr, value in zip(vrs, values, strict=True):
             self._set(int(vr), float(value))
 
     def _sync(self) -> None:
@@ -234,7 +224,7 @@ class SubsystemSlave(SideSlave, Fmi2Slave):
         return self._step(current_time, step_size, Fmi2Status.error)
 
     # -- model description ---------------------------------------------------------------------
-    def to_xml(self, model_options=dict()):
+    def to_xml(self, model_options=dict()):  # noqa: B006 - pythonfmu's signature
         """pythonfmu's description with the feed-through in ``ModelStructure`` (``Outputs`` and
         the ``InitialUnknowns`` FMI requires for calculated outputs)."""
         root = super().to_xml(model_options)
@@ -277,7 +267,7 @@ def export_fmu(case_json: dict, side: str, sub: Subsystem, out: str | Path,
                         for k, n in sub.inputs.items()}
         spec.write_text(json.dumps({"case": case_json, "side": side, "start": start_inputs,
                                     "model_name": f"railcosim_{side}"}))
-        rec.write_text(json.dumps(recording_json(sub.recording())))
+        rec.write_text(json.dumps(encode_recording(sub.recording())))
         built = FmuBuilder.build_FMU(script, dest=tmp / "build", project_files=[spec, rec],
                                      **state, needsExecutionTool=True,
                                      canHandleVariableCommunicationStepSize=True)

@@ -7,7 +7,7 @@ on pythonfmu3's ``Fmi3Slave``: scalar ``Float64`` variables with the same struct
 """
 from __future__ import annotations
 
-from pythonfmu3 import Fmi3Causality, Fmi3Slave, Fmi3Variability, Float64
+from pythonfmu3 import Float64, Fmi3Causality, Fmi3Slave, Fmi3Variability
 from pythonfmu3.enums import Fmi3Status
 from pythonfmu3.fmi3slave import Fmi3StepResult
 
@@ -46,7 +46,7 @@ class SubsystemSlave3(SideSlave, Fmi3Slave):
         self._time = float(current_time) + float(step_size) if ok else self._time
         return Fmi3StepResult(status=Fmi3Status.ok if ok else Fmi3Status.error)
 
-    def to_xml(self, model_options=dict()):
+    def to_xml(self, model_options=dict()):  # noqa: B006 - pythonfmu3's signature
         """pythonfmu3's description with the feed-through of each ``Output`` and
         ``InitialUnknown`` (value references of the inputs it depends on)."""
         root = super().to_xml(model_options)

@@ -25,9 +25,10 @@ from xml.etree import ElementTree
 
 import numpy as np
 
-from ..cosim.subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
+from ..cosim.subsystem import Recording, StepReport, Subsystem
 from ..errors import SubsystemDiverged
 from .fmu_export import RECORDED_PREFIX, RECORDING, REPORT, fmi_names, recorded_sizes
+from .protocol import decode_recording
 
 INDEXED = re.compile(r"^(.*)\[(\d+)\]$")
 
@@ -136,10 +137,14 @@ class FmuSubsystem(Subsystem):
 
     def __init__(self, path: str | Path, name: str, var_map: dict[str, str],
                  probe_step: float = 1e-4):
-        from fmpy import extract
-        from fmpy.fmi2 import (FMU2Slave, fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE,
-                               fmi2CallbackFunctions, fmi2CallbackLoggerTYPE)
-        from fmpy import calloc, free
+        from fmpy import calloc, extract, free
+        from fmpy.fmi2 import (
+            FMU2Slave,
+            fmi2CallbackAllocateMemoryTYPE,
+            fmi2CallbackFreeMemoryTYPE,
+            fmi2CallbackFunctions,
+            fmi2CallbackLoggerTYPE,
+        )
         from fmpy.logging import addLoggerProxy
 
         self.path = path = Path(path)
@@ -194,13 +199,10 @@ class FmuSubsystem(Subsystem):
         if rec is None:
             self._recording = Recording()
             return
-        coords = tuple(Coordinate(c["name"], np.array(c["values"]), c["units"], c["long_name"])
-                       for c in rec["coordinates"])
-        series, snaps = ([Variable(v["name"], tuple(v["dims"]), v["units"], v["long_name"],
-                                   v["attrs"]) for v in rec[k]] for k in ("series", "snapshots"))
-        self._recording = Recording(coords, tuple(series), tuple(snaps), rec["attrs"])
+        self._recording = decode_recording(rec)
         sizes = recorded_sizes(self._recording)
-        for store, kind, size in ((self._series, "series", sizes[0]), (self._snaps, "snap", sizes[1])):
+        for store, kind, size in ((self._series, "series", sizes[0]),
+                                  (self._snaps, "snap", sizes[1])):
             for k, n in size.items():
                 store[k] = [refs[label] for label in fmi_names(k, n, RECORDED_PREFIX[kind])]
 
@@ -306,7 +308,8 @@ class FmuSubsystem(Subsystem):
         self.t = float(state[0])
 
     def save_state(self) -> np.ndarray:
-        """``[t, serialized FMU state bytes...]`` (one float per byte), after :meth:`check_state`."""
+        """``[t, serialized FMU state bytes...]`` (one float per byte), after
+        :meth:`check_state`."""
         self.check_state()
         return self._save()
 

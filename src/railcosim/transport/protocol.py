@@ -54,7 +54,8 @@ def encode(call: str, seq: int, arrays: dict[str, np.ndarray] | None = None,
     arrays = arrays or {}
     data = [np.ascontiguousarray(a, dtype=WIRE) for a in arrays.values()]
     header = {"v": PROTOCOL_VERSION, "call": call, "seq": int(seq),
-              "arrays": [[k, "f8", list(a.shape)] for k, a in zip(arrays, data)], **fields}
+              "arrays": [[k, "f8", list(a.shape)] for k, a in zip(arrays, data, strict=True)],
+              **fields}
     head = msgpack.packb(header, use_bin_type=True)
     if len(head) > MAX_HEADER:
         raise ProtocolError("size", f"header of {len(head)} bytes > {MAX_HEADER}")
@@ -79,7 +80,8 @@ def decode(frames: list[bytes], calls: tuple[str, ...], max_elements: int | None
         h = msgpack.unpackb(head, raw=False, strict_map_key=True, max_array_len=MAX_ARRAYS,
                             max_map_len=MAX_ARRAYS)
     except Exception as exc:  # msgpack raises several types for bad bytes
-        raise ProtocolError("malformed", f"header is no msgpack map ({type(exc).__name__})")
+        raise ProtocolError("malformed",
+                            f"header is no msgpack map ({type(exc).__name__})") from None
     if not isinstance(h, dict):
         raise ProtocolError("malformed", "header is no msgpack map")
     if h.get("v") != PROTOCOL_VERSION:
@@ -96,7 +98,7 @@ def decode(frames: list[bytes], calls: tuple[str, ...], max_elements: int | None
         raise ProtocolError("malformed", f"{len(desc)} arrays declared, {len(frames) - 1} "
                             "frames sent (truncated message?)")
     arrays = {}
-    for d, frame in zip(desc, frames[1:]):
+    for d, frame in zip(desc, frames[1:], strict=False):
         name, arr = _array(d, frame, max_elements)
         if finite and not np.isfinite(arr).all():
             raise ProtocolError("nonfinite", f"array {name!r} has non-finite values")
@@ -169,11 +171,11 @@ def _attrs(attrs: dict) -> dict:
 
 
 def encode_recording(rec: Recording) -> dict:
-    """The declaration as plain maps (coordinate values numbers or strings)."""
+    """The declaration as plain maps (coordinate values numbers or strings; msgpack or JSON)."""
     var = lambda v: {"name": v.name, "dims": list(v.dims), "units": v.units,  # noqa: E731
-                     "long_name": v.long_name, "attrs": _attrs(v.attrs)}
+                     "long_name": v.long_name, "attrs": _attrs(v.attrs), "dtype": v.dtype}
     return {"coordinates": [{"name": c.name, "values": _coordinate_values(np.asarray(c.values)),
-                             "units": c.units, "long_name": c.long_name}
+                             "units": c.units, "long_name": c.long_name, "dim": c.dim}
                             for c in rec.coordinates],
             "series": [var(v) for v in rec.series], "snapshots": [var(v) for v in rec.snapshots],
             "attrs": _attrs(rec.attrs)}
@@ -182,13 +184,13 @@ def encode_recording(rec: Recording) -> dict:
 def decode_recording(d) -> Recording:
     try:
         coords = tuple(Coordinate(str(c["name"]), np.asarray(c["values"]), str(c["units"]),
-                                  str(c["long_name"])) for c in d["coordinates"])
+                                  str(c["long_name"]), None if c.get("dim") is None
+                                  else str(c["dim"])) for c in d["coordinates"])
         var = lambda v: Variable(str(v["name"]), tuple(str(x) for x in v["dims"]),  # noqa: E731
-                                 str(v["units"]), str(v["long_name"]), dict(v["attrs"]))
-        extra = ({"attrs": dict(d.get("attrs", {}))}  # once Recording has attrs (refactor)
-                 if "attrs" in Recording.__dataclass_fields__ else {})
+                                 str(v["units"]), str(v["long_name"]), dict(v["attrs"]),
+                                 str(v.get("dtype", "f8")))
         return Recording(coords, tuple(var(v) for v in d["series"]),
-                         tuple(var(v) for v in d["snapshots"]), **extra)
+                         tuple(var(v) for v in d["snapshots"]), dict(d.get("attrs", {})))
     except (KeyError, TypeError, ValueError) as exc:
         raise ProtocolError("malformed", f"recording declaration: {exc}") from None
 

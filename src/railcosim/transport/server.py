@@ -27,9 +27,20 @@ import zmq
 
 from ..cosim.subsystem import Subsystem
 from ..errors import SubsystemDiverged
-from .protocol import (MAX_ARRAYS, MAX_HEADER, REQUESTS, ProtocolError, check_arrays, decode,
-                       encode, encode_recording, encode_report, error_frames, finite_number,
-                       recording_shapes)
+from .protocol import (
+    MAX_ARRAYS,
+    MAX_HEADER,
+    REQUESTS,
+    ProtocolError,
+    check_arrays,
+    decode,
+    encode,
+    encode_recording,
+    encode_report,
+    error_frames,
+    finite_number,
+    recording_shapes,
+)
 from .security import ServerAuth, check_bind, secure_server
 
 READY_CALLS = set(REQUESTS) - {"hello", "initialize", "start_from"}
