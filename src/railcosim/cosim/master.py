@@ -1,15 +1,22 @@
-"""The co-simulation master: Jacobi and Gauss–Seidel schemes over macro steps (paper §3, Fig. 5).
+"""The co-simulation master: schemes, predictors and iterations over macro steps (paper §3, Fig. 5).
 
-Two subsystems exchange coupling variables, connected by name (an output of one is the
-input of the same name of the other), every macro step ``H``; each integrates over
-``[t, t + H]`` with its inputs held (zero-order hold; no iteration, no extrapolation — the
-paper's schemes).
+Subsystems exchange coupling variables, connected by name (an input of one is the output of
+the same name of exactly one other), every macro step ``H``; the values live in one flat vector
+(:class:`~railcosim.cosim.coupling.Layout`).  The paper's schemes hold the inputs over
+``[t, t + H]`` (zero-order hold, no iteration); here each of the three pieces is a small class:
 
-* **Jacobi**: both subsystems step from the values at ``t`` — every ``start_step`` is issued
-  before the first ``wait_step``, so subsystems in separate processes step concurrently — then
-  exchange.
-* **Gauss–Seidel**: the first subsystem steps with the values at ``t``; the second with the
-  first's outputs at ``t + H``.
+* a **scheme** makes one pass of the subsystems over the macro step —
+  :class:`Jacobi`: every subsystem steps from the values at ``t`` (every ``start_step`` issued
+  before the first ``wait_step``, so subsystems in separate processes step concurrently), then
+  they exchange; :class:`GaussSeidel`: in order, each with the freshest outputs of those before
+  it (held at ``t + H``, or interpolated over ``[t, t + H]`` with ``interpolation = 1``);
+* a **predictor** (:class:`~railcosim.cosim.coupling.Extrapolation`, order 0, 1, 2) gives the
+  inputs a scheme extrapolates (all for Jacobi, those from later subsystems for Gauss–Seidel);
+* an **acceleration** (:mod:`~railcosim.cosim.acceleration`) iterates the macro step to its
+  fixed point: the subsystems are restored (``save_state`` / ``restore_state``) and step again
+  with the inputs varying linearly from ``u(t)`` to the next guess of ``u(t + H)``, until the
+  residual ``max_b |G(x) - x|_b / |G(x)|_b`` over the named blocks ``b`` is below
+  ``tolerance`` or ``max_iterations`` passes were made.  The static start uses it too.
 
 Direct feed-through (X–T): the X side's force output depends on the kinematics it receives.
 ``feedthrough="held"`` evaluates it with the kinematics held over the last macro step (outputs
@@ -18,12 +25,13 @@ the exchange time, then evaluates the force.  The two coincide for Gauss–Seide
 """
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 
 import numpy as np
 
 from ..errors import CoSimulationDiverged, SubsystemDiverged
+from .acceleration import Acceleration, Aitken, IQNILS
+from .coupling import Extrapolation, Layout
 from .subsystem import StepReport, Subsystem
 
 SCHEMES = ("jacobi", "gauss_seidel")
@@ -34,48 +42,196 @@ FEEDTHROUGH = ("held", "exchange")
 class MacroReport:
     t: float
     reports: list[StepReport] = field(default_factory=list)
+    iterations: int = 1
+    residual: float = 0.0
+
+
+class Scheme:
+    """One pass of the subsystems over a macro step; :attr:`iterated` are the entries it takes
+    as a guess (extrapolated, iterated), the others it passes on within the pass."""
+
+    def __init__(self, master: "Master"):
+        self.m = master
+        self.iterated = list(master.layout.entries)
+
+    def pass_(self, t: float, H: float, rates: bool) -> list[StepReport]:
+        """Step every subsystem from ``t`` to ``t + H`` and exchange; with ``rates`` the
+        iterated inputs vary as ``u0 + s * rate`` (the master's buffers)."""
+        return self._impl(t, H, rates)
+
+    def _impl(self, t, H, rates):
+        raise NotImplementedError
+
+
+class Jacobi(Scheme):
+    def __init__(self, master):
+        super().__init__(master)
+        subs = master.subs
+        self._order = sorted(range(len(subs)), key=lambda i: bool(subs[i].feedthrough))
+        self._dsts = [sorted({e.dst for e in master.layout.by_src[i]}) for i in range(len(subs))]
+
+    def _impl(self, t, H, rates):
+        m, subs = self.m, self.m.subs
+        if rates:
+            for sub, u0, r in zip(subs, m.u0_views, m.rate_views):
+                sub.set_inputs(u0, r)
+        for s in subs:  # all steps under way (concurrent when remote) before any wait
+            s.start_step(t, H)
+        reports = [s.wait_step() for s in subs]
+        if m.feedthrough == "held":
+            for i in range(len(subs)):
+                m.gather(i, t + H)
+            for sub, u in zip(subs, m.u_views):
+                sub.set_inputs(u)
+        else:  # kinematics first, then the forces that depend on them
+            for i in self._order:
+                m.gather(i, t + H)
+                for j in self._dsts[i]:
+                    subs[j].set_inputs(m.u_views[j])
+        return reports
+
+
+class GaussSeidel(Scheme):
+    """In order; the inputs from later subsystems are the guess (``iterated``)."""
+
+    feedback = True
+
+    def __init__(self, master, interpolation: int = 0):
+        super().__init__(master)
+        lay = master.layout
+        self.interpolation = interpolation
+        self.iterated = [e for e in lay.entries if e.src > e.dst]
+        self._fwd = [[e for e in lay.by_src[j] if e.dst > j] for j in range(len(master.subs))]
+        self._bwd = [[e for e in lay.by_src[j] if e.dst < j] for j in range(len(master.subs))]
+        self._fresh = [lay.index([e for e in lay.entries if e.dst == j and e.src < j])
+                       for j in range(len(master.subs))]
+
+    def _impl(self, t, H, rates):
+        m, subs = self.m, self.m.subs
+        reports = []
+        for j, sub in enumerate(subs):
+            if self.interpolation and j:  # from u(t) to the fresh value at t + H
+                f = self._fresh[j]
+                m.rate[f] = (m.u[f] - m.u0[f]) / H
+                sub.set_inputs(m.u0_views[j], m.rate_views[j])
+            elif rates:
+                sub.set_inputs(m.u_views[j], m.rate_views[j])
+            elif j:
+                sub.set_inputs(m.u_views[j])
+            reports.append(sub.do_step(t, H))
+            m.gather(j, t + H, self._fwd[j])
+        if self.feedback:
+            for j in range(len(subs)):
+                m.gather(j, t + H, self._bwd[j])
+            for j in sorted({e.dst for e in self.iterated}):
+                subs[j].set_inputs(m.u_views[j])
+        return reports
+
+
+class OneWayScheme(GaussSeidel):
+    """Gauss–Seidel without feedback, the second subsystem's inputs interpolated."""
+
+    feedback = False
+
+    def __init__(self, master):
+        super().__init__(master, interpolation=1)
+        self.iterated = []
 
 
 class Master:
-    """Drive ``subsystems`` (two, connected by input/output names) with a scheme.
+    """Drive ``subsystems`` (connected by input/output names) with a scheme.
 
     Parameters
     ----------
-    subsystems : [first, second]
+    subsystems : list
         For Gauss–Seidel the order of integration.
     scheme : "jacobi" | "gauss_seidel"
     feedthrough : "held" | "exchange"
     config : str
         Description used in divergence messages (scheme, split, type, H).
+    extrapolation : 0 | 1 | 2
+        Order of the prediction of the extrapolated inputs (:mod:`.coupling`).
+    interpolation : 0 | 1
+        Gauss–Seidel: the later subsystems receive the earlier ones' outputs held at ``t + H``
+        (0) or varying linearly over ``[t, t + H]`` (1).
+    max_iterations, tolerance, acceleration :
+        Passes per macro step (1: the explicit scheme), relative tolerance of the residual,
+        the :class:`~railcosim.cosim.acceleration.Acceleration` (default IQN-ILS).
     """
 
     def __init__(self, subsystems: list[Subsystem], scheme: str = "jacobi",
-                 feedthrough: str = "exchange", config: str = ""):
+                 feedthrough: str = "exchange", config: str = "", *, extrapolation: int = 0,
+                 interpolation: int = 0, max_iterations: int = 1, tolerance: float = 1e-8,
+                 acceleration: Acceleration | None = None):
         if scheme not in SCHEMES:
             raise ValueError(f"scheme: unknown {scheme!r}; one of {SCHEMES}")
         if feedthrough not in FEEDTHROUGH:
             raise ValueError(f"feedthrough: unknown {feedthrough!r}; one of {FEEDTHROUGH}")
-        if len(subsystems) != 2:
-            raise ValueError("the master couples exactly two subsystems")
+        if interpolation not in (0, 1):
+            raise ValueError(f"interpolation: {interpolation!r}; one of 0, 1")
+        if max_iterations < 1:
+            raise ValueError(f"max_iterations: {max_iterations!r}; allowed >= 1")
+        if len(subsystems) < 2:
+            raise ValueError("the master couples at least two subsystems")
         self.subs = subsystems
         self.scheme, self.feedthrough, self.config = scheme, feedthrough, config
-        for i, sub in enumerate(subsystems):
-            other = subsystems[1 - i]
-            missing = set(sub.inputs) - set(other.outputs)
-            if missing:
-                raise ValueError(f"{sub.name}: inputs {sorted(missing)} are no output of {other.name}")
+        self.layout = lay = Layout(subsystems)
+        self.u, self.u0, self.rate = lay.buffer(), lay.buffer(), lay.buffer()
+        self.u_views, self.u0_views = lay.views(self.u), lay.views(self.u0)
+        self.rate_views = lay.views(self.rate)
+        self.predictor = Extrapolation(extrapolation)
+        self.max_iterations, self.tolerance = int(max_iterations), float(tolerance)
+        self.acceleration = acceleration or IQNILS()
+        self._scheme = self._make_scheme(interpolation)
+        self._it = lay.index(self._scheme.iterated)
+        self._blocks = lay.blocks(self._scheme.iterated)
         self.t = 0.0
 
+    def _make_scheme(self, interpolation: int) -> Scheme:
+        if self.scheme == "jacobi":
+            return Jacobi(self)
+        return GaussSeidel(self, interpolation)
+
     # -- helpers -----------------------------------------------------------------------------
-    def _pass(self, src: int, t: float) -> None:
-        """Hand the outputs of ``src`` at time ``t`` to the other subsystem (checked finite)."""
-        out = self.subs[src].get_outputs()
-        for k, v in out.items():
-            if not math.isfinite(v.sum()):
-                raise CoSimulationDiverged(
-                    SubsystemDiverged(self.subs[src].name, t, f"coupling variable {k}"), self.config)
-        dst = self.subs[1 - src]
-        self._inputs[1 - src].update({k: v for k, v in out.items() if k in dst.inputs})
+    def gather(self, src: int, t: float, entries=None) -> None:
+        """The outputs of ``src`` at ``t`` into the coupling vector (checked finite)."""
+        if entries is None or entries:
+            self.layout.gather(self.u, src, t, self.config, entries)
+
+    @staticmethod
+    def _residual(r: np.ndarray, g: np.ndarray, blocks, ref=None) -> float:
+        """``max_b max|r_b| / max(|g_b|, |ref_b|)`` over the blocks (relative)."""
+        out = 0.0
+        for b in blocks:
+            size = float(np.max(np.abs(g[b])))
+            if ref is not None:
+                size = max(size, float(np.max(np.abs(ref[b]))))
+            out = max(out, float(np.max(np.abs(r[b]))) / max(size, 1e-300))
+        return out
+
+    def _scale(self, u0: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """Per block, the largest magnitude of ``u0`` and ``x`` (1 where both are zero)."""
+        s = np.ones_like(x)
+        for b in self._blocks:
+            size = max(float(np.max(np.abs(u0[b]))), float(np.max(np.abs(x[b]))))
+            s[b] = size if size > 0 else 1.0
+        return s
+
+    def _fixed_point(self, g_of, x, acc: Acceleration, maxit: int, tol: float, blocks,
+                     scale=None, ref=None, restore=None):
+        """Iterate ``x = g_of(x)`` with ``acc``, at most ``maxit`` passes, to the residual
+        ``tol``; returns ``(passes, residual)``, the last pass's values in the vector."""
+        acc.start(scale)
+        for it in range(1, maxit + 1):
+            if it > 1 and restore:
+                restore()
+            g = g_of(x)
+            res = self._residual(g - x, g, blocks, ref)
+            if res <= tol or it == maxit:
+                break
+            x = acc.next(x, g)
+        acc.finish()
+        return it, res
 
     # -- public ------------------------------------------------------------------------------
     def initialize(self, t0: float, guess: list[dict[str, np.ndarray]] | None = None,
@@ -83,105 +239,116 @@ class Master:
                    maxit: int = 500) -> int:
         """Consistent static start.
 
-        With ``states`` (static displacement fields of both subsystems, e.g. from the
+        With ``states`` (static displacement fields of the subsystems, e.g. from the
         monolithic static solution) and matching ``guess`` inputs, the subsystems start from
-        them.  Otherwise each subsystem's static equilibrium is solved under the other's
-        outputs until the coupling variables agree (fixed point, Aitken-accelerated), starting
-        from ``guess``.  Returns the number of fixed-point iterations (0 with ``states``).
+        them.  Otherwise the subsystems' static equilibria are solved in order, each under the
+        freshest outputs of the others, until the inputs from later subsystems agree (fixed
+        point, Aitken-accelerated from ``omega = 1``), starting from ``guess``.  Returns the
+        number of fixed-point passes (0 with ``states``).
         """
         self.t = float(t0)
-        inputs = [dict(g) for g in guess] if guess else [
-            {k: np.zeros(n) for k, n in s.inputs.items()} for s in self.subs]
-        self._inputs = inputs
+        u, views = self.u, self.u_views
+        u[:] = 0.0
+        for e in self.layout.entries:
+            if guess:
+                u[e.slice] = guess[e.dst][e.name]
+        self.predictor.reset(t0, u)
         if states is not None:
-            for sub, inp, x0 in zip(self.subs, inputs, states):
+            for sub, inp, x0 in zip(self.subs, views, states):
                 sub.start_from(t0, inp, x0)
             return 0
-        names0 = sorted(self.subs[0].inputs)
-        prev_r, omega = None, 1.0
-        for it in range(1, maxit + 1):
-            self.subs[0].initialize(t0, inputs[0])
-            self._pass(0, t0)
-            self.subs[1].initialize(t0, inputs[1])
-            y = self.subs[1].get_outputs()
-            new = np.concatenate([y[k] for k in names0])
-            old = np.concatenate([inputs[0][k] for k in names0])
-            r = new - old
-            if np.max(np.abs(r)) <= tol * max(np.max(np.abs(new)), 1e-300):
-                inputs[0].update({k: y[k] for k in names0})
-                break
-            if prev_r is not None:
-                dr = r - prev_r
-                omega = -omega * float(prev_r @ dr) / float(dr @ dr) if dr @ dr > 0 else omega
-            prev_r = r
-            relaxed = old + omega * r
-            pos = 0
-            for k in names0:
-                n = self.subs[0].inputs[k]
-                inputs[0][k] = relaxed[pos:pos + n]
-                pos += n
-        else:
+        back = [e for e in self.layout.entries if e.src > e.dst]
+        idx = self.layout.index(back)
+
+        def statics(x):
+            u[idx] = x
+            for j, sub in enumerate(self.subs):
+                sub.initialize(t0, views[j])
+                self.gather(j, t0, [e for e in self.layout.by_src[j] if e.dst > j])
+            for j in range(len(self.subs)):
+                self.gather(j, t0, [e for e in self.layout.by_src[j] if e.dst < j])
+            return u[idx].copy()
+
+        it, res = self._fixed_point(statics, u[idx].copy(), Aitken(1.0), maxit, tol,
+                                    [slice(None)])
+        if res > tol:
             raise RuntimeError(f"co-simulation static start did not converge in {maxit} iterations")
-        self.subs[0].initialize(t0, inputs[0])
-        self._pass(0, t0)
-        self.subs[1].initialize(t0, inputs[1])
-        self._pass(1, t0)
-        for i, s in enumerate(self.subs):
-            s.set_inputs(inputs[i])
+        statics(u[idx].copy())
+        for sub, inp in zip(self.subs, views):
+            sub.set_inputs(inp)
+        self.predictor.reset(t0, u)
         return it
 
     def step(self, H: float) -> MacroReport:
         """One macro step ``t -> t + H``."""
-        t, subs = self.t, self.subs
+        t, idx = self.t, self._it
         rep = MacroReport(t + H)
+        explicit = self.max_iterations == 1
         try:
-            if self.scheme == "gauss_seidel":
-                rep.reports.append(subs[0].do_step(t, H))
-                self._pass(0, t + H)
-                subs[1].set_inputs(self._inputs[1])
-                rep.reports.append(subs[1].do_step(t, H))
-                self._pass(1, t + H)
-                subs[0].set_inputs(self._inputs[0])
+            order = self.predictor.order
+            self.u0[:] = self.u
+            if explicit and not order:
+                rep.reports = self._scheme.pass_(t, H, False)
             else:
-                for s in subs:  # all steps under way (concurrent when remote) before any wait
-                    s.start_step(t, H)
-                rep.reports = [s.wait_step() for s in subs]
-                if self.feedthrough == "held":
-                    for i in (0, 1):
-                        self._pass(i, t + H)
-                    for i in (0, 1):
-                        subs[i].set_inputs(self._inputs[i])
-                else:  # kinematics first, then the forces that depend on them
-                    for i in sorted((0, 1), key=lambda i: bool(subs[i].feedthrough)):
-                        self._pass(i, t + H)
-                        subs[1 - i].set_inputs(self._inputs[1 - i])
+                x = self.predictor.predict(t + H, idx) if order else self.u[idx].copy()
+                if explicit:
+                    self.rate[idx] = (x - self.u0[idx]) / H
+                    rep.reports = self._scheme.pass_(t, H, True)
+                else:
+                    rep.reports, rep.iterations, rep.residual = self._iterate(t, H, x)
         except CoSimulationDiverged:
             raise
         except SubsystemDiverged as exc:
             raise CoSimulationDiverged(exc, self.config) from exc
         self.t = t + H
+        self.predictor.push(self.t, self.u)
         return rep
 
+    def _iterate(self, t: float, H: float, x: np.ndarray):
+        """Passes of the scheme over ``[t, t + H]`` to the fixed point of the iterated inputs."""
+        idx, saved = self._it, [s.save_state() for s in self.subs]
+        reports = []
+
+        def restore():
+            for sub, z in zip(self.subs, saved):
+                sub.restore_state(z)
+            self.u[:] = self.u0
+
+        def one_pass(guess):
+            self.rate[idx] = (guess - self.u0[idx]) / H
+            reports[:] = self._scheme.pass_(t, H, True)
+            return self.u[idx].copy()
+
+        u0 = self.u0[idx]
+        it, res = self._fixed_point(one_pass, x, self.acceleration, self.max_iterations,
+                                    self.tolerance, self._blocks, self._scale(u0, x), u0,
+                                    restore)
+        return reports, it, res
+
     def save_state(self) -> dict[str, np.ndarray]:
-        """The master's own state (time, the inputs each subsystem holds) and every subsystem's
+        """The master's own state (time, the inputs each subsystem holds, the predictor's
+        history) and every subsystem's
         :meth:`~railcosim.cosim.subsystem.Subsystem.save_state`, as named float arrays."""
         out = {"t": np.array([self.t])}
-        for i, (sub, inputs) in enumerate(zip(self.subs, self._inputs)):
+        for i, (sub, inputs) in enumerate(zip(self.subs, self.u_views)):
             out[f"state/{i}"] = np.asarray(sub.save_state(), float).copy()
             out.update({f"inputs/{i}/{k}": np.array(v, float) for k, v in inputs.items()})
+        if self.predictor.order:
+            out.update(self.predictor.state())
         return out
 
     def restore_state(self, state: dict[str, np.ndarray]) -> None:
         """Return the master and its subsystems to a :meth:`save_state` (e.g. a checkpoint)."""
         for i, sub in enumerate(self.subs):
             sub.restore_state(np.asarray(state[f"state/{i}"], float))
-            for k in self._inputs[i]:
-                self._inputs[i][k] = np.array(state[f"inputs/{i}/{k}"], float)
+            for k, v in self.u_views[i].items():
+                v[:] = state[f"inputs/{i}/{k}"]
+        self.predictor.restore(state)
         self.t = float(state["t"][0])
 
     def coupling_values(self) -> dict[str, np.ndarray]:
         """The inputs each subsystem holds for the next macro step (``name -> array``)."""
-        return {k: v.copy() for inp in self._inputs for k, v in inp.items()}
+        return {k: v.copy() for inp in self.u_views for k, v in inp.items()}
 
 
 class OneWay(Master):
@@ -193,30 +360,20 @@ class OneWay(Master):
     """
 
     def __init__(self, subsystems: list[Subsystem], config: str = ""):
-        super().__init__(subsystems, "gauss_seidel", "held", config)
+        super().__init__(subsystems, "gauss_seidel", "held", config, interpolation=1)
 
-    def step(self, H: float) -> MacroReport:
-        t, (first, second) = self.t, self.subs
-        rep = MacroReport(t + H)
-        old = {k: v.copy() for k, v in self._inputs[1].items()}
-        try:
-            rep.reports.append(first.do_step(t, H))
-            self._pass(0, t + H)
-            new = self._inputs[1]
-            second.set_inputs(old, {k: (new[k] - old[k]) / H for k in new})
-            rep.reports.append(second.do_step(t, H))
-        except SubsystemDiverged as exc:
-            raise CoSimulationDiverged(exc, self.config) from exc
-        self.t = t + H
-        return rep
+    def _make_scheme(self, interpolation: int) -> Scheme:
+        return OneWayScheme(self)
 
     def initialize(self, t0: float, guess: list[dict[str, np.ndarray]], states=None,
                    tol: float = 1e-11, maxit: int = 500) -> int:
         """Statics in sequence: the first under its initial inputs (``guess[0]``), the second
         under its outputs."""
         self.t = float(t0)
-        self._inputs = [dict(g) for g in guess]
-        self.subs[0].initialize(t0, self._inputs[0])
-        self._pass(0, t0)
-        self.subs[1].initialize(t0, self._inputs[1])
+        for e in self.layout.entries:
+            self.u[e.slice] = guess[e.dst][e.name]
+        self.subs[0].initialize(t0, self.u_views[0])
+        self.gather(0, t0)
+        self.subs[1].initialize(t0, self.u_views[1])
+        self.predictor.reset(t0, self.u)
         return 1

@@ -128,6 +128,17 @@ class SubsystemSolver(Params):
     adaptive: bool | None = Field(None, description="adaptive micro-step; none: solver.adaptive")
 
 
+class Iterations(Params):
+    """Coupling iterations per macro step (restored and repeated to the fixed point)."""
+
+    max: int = Field(1, ge=1, le=1000, description="passes per macro step (1: explicit)")
+    tolerance: float = Field(1e-8, gt=0, lt=1, description="relative residual of the coupling "
+                             "variables, per named array [-]")
+    acceleration: Literal["constant", "aitken", "iqn-ils"] = "iqn-ils"
+    relaxation: float = Field(0.5, gt=0, le=1, description="(initial) relaxation factor [-]")
+    reuse: int = Field(8, ge=0, le=100, description="iqn-ils: past macro steps reused")
+
+
 class Cosim(Params):
     """Applied-force co-simulation (paper §3)."""
 
@@ -140,6 +151,11 @@ class Cosim(Params):
     feedthrough: Literal["held", "exchange"] = Field(
         "exchange", description="X-T: force evaluated with the kinematics held over the last "
         "macro step ('held') or with the partner's kinematics at the exchange time ('exchange')")
+    extrapolation: Literal[0, 1, 2] = Field(0, description="order of the inputs' prediction "
+                                            "over the macro step (Jacobi, GS's first)")
+    interpolation: Literal[0, 1] = Field(0, description="Gauss-Seidel: the second's inputs held "
+                                         "at t + H (0) or linear over [t, t + H] (1)")
+    iterations: Iterations = Field(default_factory=Iterations)
     upper: SubsystemSolver = Field(default_factory=SubsystemSolver)
     lower: SubsystemSolver = Field(default_factory=SubsystemSolver)
 

@@ -9,6 +9,7 @@ import numpy as np
 from ..integrate.newmark import tolerance_warning
 from ..io.results import ResultWriter
 from ..model.build import build_system
+from ..cosim.acceleration import make_acceleration
 from ..cosim.master import Master
 from ..cosim.subsystem import Recording, Variable
 from ..cosim.split import make_split
@@ -27,18 +28,29 @@ GROUP_DIM = {"contact": "contact", "railpad": "sleeper", "ballast": "sleeper"}
 def config_label(case) -> str:
     c = case.cosim
     ft = f", feedthrough {c.feedthrough}" if c.coupling != "X-X" else ""
+    more = (f", extrapolation {c.extrapolation}" if c.extrapolation else "") + (
+        f", interpolation {c.interpolation}" if c.interpolation else "") + (
+        f", {c.iterations.acceleration} iterations <= {c.iterations.max}"
+        if c.iterations.max > 1 else "")
     return (f"scheme {c.scheme}{' (' + c.first + ' first)' if c.scheme == 'gauss_seidel' else ''}, "
-            f"split {c.split}, type {c.coupling}{ft}, H = {c.macro_step:g} s")
+            f"split {c.split}, type {c.coupling}{ft}{more}, H = {c.macro_step:g} s")
+
+
+def make_master(case, subs: list) -> Master:
+    """The master of ``case`` over ``subs`` (scheme, feed-through, predictor, iterations)."""
+    c, it = case.cosim, case.cosim.iterations
+    return Master(subs, c.scheme, c.feedthrough, config_label(case),
+                  extrapolation=c.extrapolation, interpolation=c.interpolation,
+                  max_iterations=it.max, tolerance=it.tolerance,
+                  acceleration=make_acceleration(it.acceleration, it.relaxation, it.reuse))
 
 
 def run_cosim(case, out: str | Path, progress: Progress | None = None,
               resume: Resume | None = None) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
-    c = case.cosim
     system = build_system(case)
     upper, lower = (structural_side(case, side, system) for side in SIDES)
-    master = Master(integration_order(case, upper, lower), c.scheme, c.feedthrough,
-                    config_label(case))
+    master = make_master(case, integration_order(case, upper, lower))
     n_iter = master.initialize(0.0)
     return drive(case, out, master, [upper, lower], progress, resume,
                  static_start_iterations=n_iter)
@@ -46,8 +58,9 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None,
 
 def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]:
     """The master's own series: the coupling variables it holds (``coupling_contact_force``,
-    ...) and each subsystem's micro-steps and Newton iterations per macro step; the lengths of
-    the coupling dimensions."""
+    ...), each subsystem's micro-steps and Newton iterations per macro step, and with
+    iterations their passes and final residual per macro step; the lengths of the coupling
+    dimensions."""
     c = case.cosim
     dim = GROUP_DIM[make_split(c.split, c.coupling).group]
     values = master.coupling_values()
@@ -59,6 +72,11 @@ def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]
                             f"micro-steps of the {who} subsystem in the macro step"),
                    Variable(f"newton_iterations_{who}", (), "1",
                             f"contact Newton iterations ({who})")]
+    if master.max_iterations > 1:
+        series += [Variable("coupling_iterations", (), "1",
+                            "coupling passes in the macro step"),
+                   Variable("coupling_residual", (), "1",
+                            "relative coupling residual at the end of the macro step")]
     return Recording(series=tuple(series)), {dim: len(next(iter(values.values())))}
 
 
@@ -93,7 +111,10 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
         buf: dict[str, list] = {}
         clock = {"flush": time.monotonic(), "progress": 0.0}
 
-        def sample(t: float, reports=None) -> None:
+        iterating = master.max_iterations > 1
+
+        def sample(t: float, step=None) -> None:
+            reports = step.reports if step else None
             row = {"t": t}
             for sub in reversed(subs):  # the first subsystem's value wins
                 row.update(sub.record())
@@ -102,6 +123,9 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
             for who, r in zip(names, reports or [None] * len(names)):
                 row[f"micro_steps_{who}"] = r.micro_steps if r else 0
                 row[f"newton_iterations_{who}"] = r.newton_iterations if r else 0
+            if iterating:
+                row["coupling_iterations"] = step.iterations if step else 0
+                row["coupling_residual"] = step.residual if step else 0.0
             for k, v in row.items():
                 buf.setdefault(k, []).append(v)
             if len(buf["t"]) >= flush_rows or time.monotonic() - clock["flush"] >= FLUSH_SECONDS:
@@ -136,7 +160,7 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
                 step = master.step(h)
                 counters["above_tolerance"] += sum(r.above_tolerance_steps for r in step.reports)
                 if k % every == 0 or k == n_macro:
-                    sample(master.t, step.reports)
+                    sample(master.t, step)
                 if k in snap_steps:
                     snapshot(master.t)
                 if interval and time.monotonic() - clock["checkpoint"] >= interval:

@@ -10,8 +10,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..cosim.master import Master, OneWay
-from .cosim import config_label, drive
+from ..cosim.master import OneWay
+from .cosim import drive, make_master
 from .monolithic import Progress
 from .resume import Resume
 from .sides import integration_order, soil_subsystem, start_guess, track_subsystem
@@ -20,11 +20,10 @@ from .sides import integration_order, soil_subsystem, start_guess, track_subsyst
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
                    resume: Resume | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
-    c = case.cosim
     upper, lower = track_subsystem(case), soil_subsystem(case, out)
     order = integration_order(case, upper, lower)
     guess = start_guess(case)  # [upper's inputs, lower's inputs]
-    master = Master(order, c.scheme, c.feedthrough, config_label(case))
+    master = make_master(case, order)
     n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
     return drive(case, out, master, [upper, lower], progress, resume,
                  static_start_iterations=n_iter)

@@ -1,0 +1,128 @@
+"""Accelerations of the fixed point ``x = G(x)`` of coupling iterations (and the static start).
+
+``G`` is one pass of the subsystems: from a guess ``x`` of the coupling values it returns their
+new values ``G(x)``; the residual is ``r = G(x) - x``.  An acceleration proposes the next guess
+from the passes so far.  Template (cf. ``scipy.integrate.OdeSolver``): the public methods check
+and keep the bookkeeping, a subclass implements :meth:`Acceleration._impl`.
+
+* :class:`Constant`: ``x' = x + omega r``.
+* :class:`Aitken`: the same with ``omega`` updated by Aitken's delta-squared rule,
+  ``omega_k = -omega_{k-1} r_{k-1}.(r_k - r_{k-1}) / |r_k - r_{k-1}|^2`` (Küttler & Wall 2008).
+* :class:`IQNILS`: interface quasi-Newton with an inverse Jacobian from least squares
+  (Degroote, Bathe & Vierendeels 2009): with ``V`` the differences of residuals and ``W`` those
+  of ``G(x)``, ``c = argmin |V c + r|`` and ``x' = G(x) + W c``; the columns of the last
+  ``reuse`` macro steps are kept (the first pass of a macro step uses them).
+
+Vectors mix units (forces, displacements): inner products and least squares are taken on
+``x / scale``, the scale given by :meth:`Acceleration.start` (None: unscaled).
+"""
+from __future__ import annotations
+
+import numpy as np
+
+
+class Acceleration:
+    """Base: ``start(scale)`` once per fixed-point problem, then ``next(x, gx)`` per pass."""
+
+    def __init__(self, relaxation: float = 0.5):
+        if not 0 < relaxation <= 1:
+            raise ValueError(f"relaxation: {relaxation!r}; allowed 0 < relaxation <= 1")
+        self.relaxation = float(relaxation)
+        self.scale: np.ndarray | None = None
+        self.passes = 0
+
+    def start(self, scale: np.ndarray | None = None) -> None:
+        """Begin a new fixed-point problem (a macro step or the static start)."""
+        self.scale, self.passes = scale, 0
+        self._start()
+
+    def next(self, x: np.ndarray, gx: np.ndarray) -> np.ndarray:
+        """The next guess after the pass ``gx = G(x)`` (same shapes)."""
+        if x.shape != gx.shape:
+            raise ValueError(f"acceleration: x {x.shape} and G(x) {gx.shape} differ")
+        self.passes += 1
+        return self._impl(x, gx)
+
+    def _scaled(self, v: np.ndarray) -> np.ndarray:
+        """``v / scale`` (rows of a matrix), ``v`` itself unscaled."""
+        s = self.scale
+        return v if s is None else (v / s if v.ndim == 1 else v / s[:, None])
+
+    def finish(self) -> None:
+        """The fixed point was accepted (what a reuse keeps is stored here)."""
+
+    def _start(self) -> None:
+        pass
+
+    def _impl(self, x: np.ndarray, gx: np.ndarray) -> np.ndarray:
+        raise NotImplementedError
+
+
+class Constant(Acceleration):
+    """Constant under-relaxation ``x' = x + omega (G(x) - x)``."""
+
+    def _impl(self, x, gx):
+        return x + self.relaxation * (gx - x)
+
+
+class Aitken(Acceleration):
+    """Aitken's dynamic relaxation, starting from ``relaxation``."""
+
+    def _start(self):
+        self._omega, self._r = self.relaxation, None
+
+    def _impl(self, x, gx):
+        r = gx - x
+        if self._r is not None:
+            dr = r - self._r
+            sr, sdr = self._scaled(self._r), self._scaled(dr)
+            if sdr @ sdr > 0:
+                self._omega = -self._omega * float(sr @ sdr) / float(sdr @ sdr)
+        self._r = r
+        return x + self._omega * r
+
+
+class IQNILS(Acceleration):
+    """IQN-ILS with the columns of the last ``reuse`` macro steps (0: none)."""
+
+    def __init__(self, relaxation: float = 0.5, reuse: int = 8, rcond: float = 1e-10):
+        super().__init__(relaxation)
+        if reuse < 0:
+            raise ValueError(f"reuse: {reuse!r}; allowed >= 0")
+        self.reuse, self.rcond = int(reuse), rcond
+        self._old: list[tuple[np.ndarray, np.ndarray]] = []  # (V, W) unscaled, newest first
+
+    def _start(self):
+        self._last = None  # (r, G(x)) of the previous pass, unscaled
+        self._cols: list[tuple[np.ndarray, np.ndarray]] = []  # this macro step's (dr, dg)
+
+    def _impl(self, x, gx):
+        r = gx - x
+        if self._last is not None:
+            self._cols.insert(0, (r - self._last[0], gx - self._last[1]))
+        self._last = (r, gx)
+        cols = self._cols + [c for V, W in self._old for c in zip(V.T, W.T)]
+        if not cols:
+            return x + self.relaxation * r
+        V = self._scaled(np.array([c[0] for c in cols]).T)  # kept unscaled: the scale
+        W = np.array([c[1] for c in cols]).T                # changes between macro steps
+        c, *_ = np.linalg.lstsq(V, -self._scaled(r), rcond=self.rcond)
+        return gx + W @ c
+
+    def finish(self):
+        if self.reuse and self._cols:
+            V = np.array([c[0] for c in self._cols]).T
+            W = np.array([c[1] for c in self._cols]).T
+            self._old = [(V, W), *self._old][:self.reuse]
+
+
+ACCELERATIONS = {"constant": Constant, "aitken": Aitken, "iqn-ils": IQNILS}
+
+
+def make_acceleration(name: str, relaxation: float = 0.5, reuse: int = 8) -> Acceleration:
+    """The acceleration called ``name`` (``constant``, ``aitken`` or ``iqn-ils``)."""
+    if name not in ACCELERATIONS:
+        raise ValueError(f"acceleration: unknown {name!r}; one of {sorted(ACCELERATIONS)}")
+    if name == "iqn-ils":
+        return IQNILS(relaxation, reuse)
+    return ACCELERATIONS[name](relaxation)

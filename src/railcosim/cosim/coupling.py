@@ -1,0 +1,127 @@
+"""The coupling variables of a master as one flat vector, and their prediction over a macro step.
+
+:class:`Layout` flattens the named input arrays of every subsystem once: entry ``e`` is the
+input ``name`` of subsystem ``dst``, equal to the output of the same name of subsystem ``src``
+(exactly one other subsystem must output it).  Buffers of the layout's length (the values, the
+values at the start of the macro step, the rates) are preallocated; each subsystem sees its
+part of a buffer as a dict of views (``name -> array``), the form
+:meth:`~railcosim.cosim.subsystem.Subsystem.set_inputs` takes.
+
+:class:`Extrapolation` predicts the coupling values at ``t + H`` from the last ``order + 1``
+exchanged values (Lagrange polynomial through them).  A subsystem receives
+``u(t + s) = u(t) + s (u_p(t + H) - u(t)) / H`` — linear, what the contract carries: for order 1
+the extrapolated line itself; for order 2 the chord of the extrapolated parabola, whose slope is
+the parabola's at mid-step (exact at both ends of the step, ``b s (H - s)`` off inside it for a
+parabola ``a + c s + b s^2``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..errors import CoSimulationDiverged, SubsystemDiverged
+
+
+@dataclass(frozen=True)
+class Entry:
+    """Input ``name`` (length ``n``, at ``slice``) of subsystem ``dst``, output of ``src``."""
+
+    dst: int
+    src: int
+    name: str
+    slice: slice
+
+
+class Layout:
+    """Flat coupling vector of ``subsystems`` connected by name (see the module docstring)."""
+
+    def __init__(self, subsystems):
+        self.subs = subsystems
+        entries, pos = [], 0
+        for i, sub in enumerate(subsystems):
+            for name, n in sub.inputs.items():
+                src = [j for j, other in enumerate(subsystems) if j != i and name in other.outputs]
+                if len(src) != 1:
+                    what = "no output of" if not src else "an output of several of"
+                    others = [o.name for j, o in enumerate(subsystems) if j != i]
+                    raise ValueError(f"{sub.name}: input {name!r} is {what} {others}")
+                entries.append(Entry(i, src[0], name, slice(pos, pos + n)))
+                pos += n
+        self.entries, self.size = entries, pos
+        self.by_src = [[e for e in entries if e.src == j] for j in range(len(subsystems))]
+
+    def buffer(self) -> np.ndarray:
+        return np.zeros(self.size)
+
+    def views(self, buf: np.ndarray) -> list[dict[str, np.ndarray]]:
+        """Per subsystem, its inputs in ``buf`` as ``name -> view``."""
+        out = [{} for _ in self.subs]
+        for e in self.entries:
+            out[e.dst][e.name] = buf[e.slice]
+        return out
+
+    def index(self, entries) -> np.ndarray:
+        """Positions in the flat vector of ``entries``."""
+        return np.concatenate([np.arange(e.slice.start, e.slice.stop) for e in entries]
+                              ) if entries else np.zeros(0, int)
+
+    def blocks(self, entries) -> list[slice]:
+        """The ``entries`` as consecutive slices of the vector ``buf[index(entries)]``."""
+        out, pos = [], 0
+        for e in entries:
+            n = e.slice.stop - e.slice.start
+            out.append(slice(pos, pos + n))
+            pos += n
+        return out
+
+    def gather(self, buf: np.ndarray, src: int, t: float, config: str, entries=None) -> None:
+        """Write the outputs of subsystem ``src`` into ``buf`` (its ``entries``, default all),
+        each checked finite (else :class:`CoSimulationDiverged` naming it and ``t``)."""
+        out = self.subs[src].get_outputs()
+        for k, v in out.items():
+            if not math.isfinite(v.sum()):
+                raise CoSimulationDiverged(
+                    SubsystemDiverged(self.subs[src].name, t, f"coupling variable {k}"), config)
+        for e in self.by_src[src] if entries is None else entries:
+            buf[e.slice] = out[e.name]
+
+
+class Extrapolation:
+    """Polynomial prediction of order 0, 1 or 2 of the coupling values (module docstring)."""
+
+    def __init__(self, order: int):
+        if order not in (0, 1, 2):
+            raise ValueError(f"extrapolation: order {order!r}; one of 0, 1, 2")
+        self.order = order
+        self.times: list[float] = []
+        self.values: list[np.ndarray] = []
+
+    def reset(self, t0: float, u0: np.ndarray) -> None:
+        """At rest before ``t0``: a constant history (any past times give the same constant)."""
+        self.times = [t0 - j for j in range(self.order + 1)]
+        self.values = [u0.copy() for _ in range(self.order + 1)]
+
+    def push(self, t: float, u: np.ndarray) -> None:
+        """Record the exchanged values ``u`` at ``t`` (most recent first)."""
+        self.times = [t, *self.times[:-1]]
+        self.values = [u.copy(), *self.values[:-1]]
+
+    def predict(self, t_end: float, index: np.ndarray) -> np.ndarray:
+        """Extrapolated values of the entries ``index`` at ``t_end``."""
+        ts = self.times
+        out = np.zeros(len(index))
+        for j, (tj, vj) in enumerate(zip(ts, self.values)):
+            w = math.prod((t_end - tm) / (tj - tm) for m, tm in enumerate(ts) if m != j)
+            out += w * vj[index]
+        return out
+
+    def state(self) -> dict[str, np.ndarray]:
+        return {"history_t": np.array(self.times),
+                **{f"history/{j}": v.copy() for j, v in enumerate(self.values)}}
+
+    def restore(self, state: dict[str, np.ndarray]) -> None:
+        if "history_t" in state:
+            self.times = [float(t) for t in state["history_t"]]
+            self.values = [np.array(state[f"history/{j}"], float) for j in range(len(self.times))]
