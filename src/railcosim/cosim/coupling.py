@@ -99,8 +99,8 @@ class Extrapolation:
         self.values: list[np.ndarray] = []
 
     def reset(self, t0: float, u0: np.ndarray) -> None:
-        """At rest before ``t0``: a constant history (any past times give the same constant)."""
-        self.times = [t0 - j for j in range(self.order + 1)]
+        """At rest before ``t0``: a constant history, at the spacing of the next macro step."""
+        self.times = [t0] + [math.nan] * self.order
         self.values = [u0.copy() for _ in range(self.order + 1)]
 
     def push(self, t: float, u: np.ndarray) -> None:
@@ -110,7 +110,10 @@ class Extrapolation:
 
     def predict(self, t_end: float, index: np.ndarray) -> np.ndarray:
         """Extrapolated values of the entries ``index`` at ``t_end``."""
-        ts = self.times
+        ts = list(self.times)
+        for j in range(1, len(ts)):  # the constant history before the start
+            if math.isnan(ts[j]):
+                ts[j] = ts[j - 1] - (t_end - ts[0])
         out = np.zeros(len(index))
         for j, (tj, vj) in enumerate(zip(ts, self.values)):
             w = math.prod((t_end - tm) / (tj - tm) for m, tm in enumerate(ts) if m != j)
