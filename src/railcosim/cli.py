@@ -1,4 +1,4 @@
-"""Command line: ``railcosim run | check | plot | compare | reproduce``.
+"""Command line: ``railcosim run | check | plot | compare | stability | reproduce``.
 
 Exit codes: 0 success, 2 invalid case or arguments (one message per problem, no traceback),
 3 numerical divergence (the partial result stays on disk), 130 interrupted.
@@ -143,6 +143,37 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
     console.print(escape(format_comparison(compare_results(reference, other))), highlight=False)
     if plot:
         console.print(f"plot {plot_comparison(reference, other, plot)}")
+
+
+@app.command()
+def stability(
+    case: Optional[str] = typer.Argument(None, help="case file (default: the built-in paper case)"),
+    H: str = typer.Option("1e-6:1e-3:30", "--H", help="macro steps: LO:HI:N (log) or a list"),
+    out: Path = typer.Option(Path("stability.nc"), "-o", "--out", help="netCDF (+ .png)"),
+    set_: list[str] = typer.Option([], "--set", help="override a case field: KEY=VALUE"),
+    positions: int = typer.Option(4, min=1, max=64, help="contact positions over a sleeper bay"),
+    extrapolation: str = typer.Option("", help="orders to map, e.g. 0,1,2 (default: the case's)"),
+):
+    """Spectral radius of the one-macro-step map over H for the paper's eight configurations."""
+    from .runs.stability import parse_sweep, stability_map, summary, write_map
+    c = _load(case, set_)
+    try:
+        Hs = parse_sweep(H)
+        orders = [int(p) for p in extrapolation.split(",")] if extrapolation else None
+        if orders and not set(orders) <= {0, 1, 2}:
+            raise ValueError(f"--extrapolation: {extrapolation!r}; orders among 0, 1, 2")
+    except ValueError as exc:
+        err_console.print(f"[red]error[/red] {escape(str(exc))}")
+        raise typer.Exit(2) from None
+    if c.foundation.type != "rigid":
+        err_console.print("[red]error[/red] foundation.type: the stability map needs the rigid "
+                          "foundation ('rigid')")
+        raise typer.Exit(2)
+    result = stability_map(c, Hs, positions, orders, log=console.print)
+    for line in summary(result):
+        console.print(escape(line), highlight=False)
+    nc, png = write_map(result, out)
+    console.print(f"wrote {nc} and {png} in {result.wall:.1f} s wall")
 
 
 @app.command()

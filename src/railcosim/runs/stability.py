@@ -1,0 +1,278 @@
+"""The stability and accuracy map of a case: ``railcosim stability CASE --H 1e-6:1e-3:30``.
+
+For every configuration (split x coupling type x scheme of the paper's eight, with the case's
+feed-through, predictor and iterations, or the extrapolation orders asked for) and macro step
+``H``, the spectral radius ``rho`` of the one-macro-step map linearised at the static state
+(:mod:`railcosim.cosim.stability`), at ``positions`` contact positions across a sleeper bay
+(the worst is kept), and an accuracy indicator: the relative deviation of the co-simulated
+one-step map from the monolithic one (same micro-step) on the loaded shape set in motion
+(``v = 2 pi PROBE_HZ x_static``, ``x = a = 0``, coupling values consistent), at the first
+position:
+
+    accuracy = max(|dx_c - dx_m| / |dx_m|, |dv_c - dv_m| / |dv_m|)   (infinity norms)
+
+Verdicts per (configuration, H), from ARPACK (a bounded number of applications) and, where it
+does not converge (its budget spent on the track modes clustered at ``|lambda| = 1``), the
+growth of a random perturbation over ``growth_steps(H)`` macro steps: *unstable* when at some
+position an eigenvalue (converged) exceeds ``1 + RHO_MARGIN`` in magnitude or the perturbation
+grew more than ``GROWTH_UNSTABLE`` times over the second half; *stable* when at every position
+the dominant eigenvalues converged within ``1 + RHO_MARGIN`` or the growth stayed below
+``GROWTH_STABLE``; *undetermined* otherwise.  The largest stable H of a configuration is the largest H of the
+sweep with every smaller one stable.
+"""
+from __future__ import annotations
+
+import os
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..cosim.stability import StepMap
+from ..integrate.newmark import Newmark, static_equilibrium
+from ..model.assembly import assemble
+from ..model.build import build_system
+from .cosim import make_master
+from .sides import SIDES, integration_order, structural_side
+
+PROBE_HZ = 50.0  # frequency of the accuracy probe (the wheel-on-track P2 band) [Hz]
+RHO_MARGIN = 1e-3  # above the difference's accuracy and the undamped modes' |lambda| = 1
+GROWTH_STABLE, GROWTH_UNSTABLE = 2.0, 10.0
+
+
+def growth_steps(H: float) -> int:
+    """Macro steps of the growth test: 2 ms of simulated time, within [200, 1000]."""
+    return int(min(max(round(2e-3 / H), 200), 1000))
+
+
+PAPER = [(split, coupling, scheme) for split in ("wheel_rail", "rail_sleeper")
+         for coupling in ("X-X", "X-T") for scheme in ("jacobi", "gauss_seidel")]
+
+
+@dataclass
+class StabilityMap:
+    labels: list[str]
+    H: np.ndarray
+    positions: np.ndarray      # contact position in the bay, fraction of the sleeper spacing
+    rho: np.ndarray            # (config, H, position)
+    converged: np.ndarray      # (config, H, position) ARPACK converged
+    growth: np.ndarray         # (config, H, position) growth test (NaN: not needed)
+    accuracy: np.ndarray       # (config, H)
+    wall: float
+
+    @property
+    def worst(self) -> np.ndarray:
+        """(config, H): the largest rho over the positions (NaN where none is known)."""
+        r = np.where(np.isnan(self.rho), -np.inf, self.rho).max(axis=2)
+        return np.where(np.isinf(r), np.nan, r)
+
+    def verdict(self) -> np.ndarray:
+        """(config, H): 1 stable, -1 unstable, 0 undetermined (module docstring)."""
+        unstable = np.any((self.rho > 1 + RHO_MARGIN) | (self.growth > GROWTH_UNSTABLE), axis=2)
+        stable = np.all((self.converged & (self.rho <= 1 + RHO_MARGIN))
+                        | (self.growth <= GROWTH_STABLE), axis=2)
+        return np.where(unstable, -1, np.where(stable, 1, 0))
+
+    def largest_stable(self) -> list[float]:
+        out = []
+        for ok in self.verdict() == 1:
+            n = len(ok) if ok.all() else int(np.argmin(ok))
+            out.append(float(self.H[n - 1]) if n else float("nan"))
+        return out
+
+
+def parse_sweep(text: str) -> np.ndarray:
+    """``LO:HI:N`` (log-spaced, N values) or a comma list of macro steps [s]."""
+    if ":" in text:
+        lo, hi, n = text.split(":")
+        lo, hi, n = float(lo), float(hi), int(n)
+        if not (0 < lo <= hi and n >= 1):
+            raise ValueError(f"--H: {text!r}; expected LO:HI:N with 0 < LO <= HI, N >= 1")
+        return np.geomspace(lo, hi, n)
+    values = np.array([float(v) for v in text.split(",")])
+    if not np.all(values > 0):
+        raise ValueError(f"--H: {text!r}; macro steps must be > 0")
+    return values
+
+
+def configurations(case, extrapolations=None) -> list:
+    """The cases of the paper's eight configurations (x the extrapolation orders asked for)."""
+    out = []
+    for split, coupling, scheme in PAPER:
+        for p in extrapolations or [case.cosim.extrapolation]:
+            cosim = case.cosim.model_copy(update=dict(split=split, coupling=coupling,
+                                                      scheme=scheme, extrapolation=p))
+            out.append(case.model_copy(update=dict(cosim=cosim)))
+    return out
+
+
+def label(case) -> str:
+    c = case.cosim
+    short = {"wheel_rail": "W/R", "rail_sleeper": "R/S"}[c.split]
+    it = f" it<={c.iterations.max}" if c.iterations.max > 1 else ""
+    return f"{short} {c.coupling} {'J' if c.scheme == 'jacobi' else 'GS'} p{c.extrapolation}{it}"
+
+
+class _Statics:
+    """The whole system's static state at the time the front contact is at a position."""
+
+    def __init__(self, case):
+        self.case = case
+        self.system = build_system(case)
+        self.s = assemble(self.system, list(self.system.parts), {})
+        self.index = {lab: i for i, lab in enumerate(self.s.labels)}
+        self._cache: dict[float, np.ndarray] = {}
+
+    def time_of(self, fraction: float) -> float:
+        """Time at which the front contact is ``fraction`` of a bay past the sleeper just
+        ahead of its start."""
+        c = self.case
+        sp = c.track.sleeper_spacing
+        x = np.ceil(c.x_front_at_zero / sp) * sp + fraction * sp
+        return (x - c.x_front_at_zero) / c.motion.speed
+
+    def state(self, t: float) -> np.ndarray:
+        if t not in self._cache:
+            self._cache[t] = static_equilibrium(self.s, self.s.load, np.zeros(len(self.s.contacts)),
+                                                t)[0]
+        return self._cache[t]
+
+    def monolithic_step(self, t: float, H: float, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Perturbation of (x, v) after one step H from x_static + 0, v (difference)."""
+        x0 = self.state(t)
+        opts = self.case.integrator_options()
+        ends = []
+        for scale in (0.0, 1.0):
+            nm = Newmark(self.s, opts["dt_max"], force_limit=opts["force_limit"])
+            nm.set_state(t, x0, scale * v, np.zeros_like(x0))
+            nm.advance(H)
+            ends.append((nm.x.copy(), nm.v.copy()))
+        return ends[1][0] - ends[0][0], ends[1][1] - ends[0][1]
+
+
+def _start(master, sides, statics: _Statics, t: float) -> None:
+    x = statics.state(t)
+    for sub in sides:
+        sub.start = x[[statics.index[lab] for lab in sub.labels()]]
+    master.initialize(t)
+
+
+def _accuracy(step: StepMap, sides, statics: _Statics, t: float, H: float) -> float:
+    """The indicator of the module docstring."""
+    m = step.m
+    x = statics.state(t)
+    v = 2 * np.pi * PROBE_HZ * x
+    d = np.zeros(step.n)
+    pos, where = 0, {}
+    for sub in m.subs:
+        n = sub.integ.x.size
+        idx = [statics.index[lab] for lab in sub.labels()]
+        d[pos + n:pos + 2 * n] = v[idx] / step.scale[pos + n:pos + 2 * n]
+        where[sub.name] = (pos, n, idx)
+        pos += 3 * n
+    out = step.apply(d, exchange=True) * step.scale
+    dx_c, dv_c = np.zeros_like(x), np.zeros_like(x)
+    for sub in m.subs:
+        p, n, idx = where[sub.name]
+        dx_c[idx], dv_c[idx] = out[p:p + n], out[p + n:p + 2 * n]
+    dx_m, dv_m = statics.monolithic_step(t, H, v * step.eps)
+    dx_m, dv_m = dx_m / step.eps, dv_m / step.eps
+    return max(float(np.max(np.abs(dx_c - dx_m)) / np.max(np.abs(dx_m))),
+               float(np.max(np.abs(dv_c - dv_m)) / np.max(np.abs(dv_m))))
+
+
+def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None) -> StabilityMap:
+    """The map over ``Hs`` for the configurations of ``case`` (module docstring)."""
+    t_wall = time.perf_counter()
+    cases = configurations(case, extrapolations)
+    statics = _Statics(case)
+    fractions = np.arange(positions) / positions
+    times = [statics.time_of(f) for f in fractions]
+    rho = np.full((len(cases), len(Hs), positions), np.nan)
+    conv = np.zeros(rho.shape, bool)
+    grow = np.full(rho.shape, np.nan)
+    acc = np.full((len(cases), len(Hs)), np.nan)
+    for ci, c in enumerate(cases):
+        if c.cosim.iterations.max > 1:  # the map's difference needs a far tighter fixed point
+            its = c.cosim.iterations.model_copy(update=dict(tolerance=1e-13))
+            c = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(iterations=its))))
+        sides = [structural_side(c, side, statics.system) for side in SIDES]
+        for hi, H in enumerate(Hs):
+            c_h = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(macro_step=H))))
+            master = make_master(c_h, integration_order(c_h, *sides))
+            for pi, t in enumerate(times):
+                _start(master, sides, statics, t)
+                step = StepMap(master, H)
+                rho[ci, hi, pi], conv[ci, hi, pi] = r, ok = step.spectral_radius()
+                if not ok and not r > 1 + RHO_MARGIN:
+                    grow[ci, hi, pi] = step.growth(growth_steps(H))
+                if pi == 0:
+                    acc[ci, hi] = _accuracy(step, sides, statics, t, H)
+        if log:
+            log(f"{label(c)} mapped ({time.perf_counter() - t_wall:.1f} s)")
+    return StabilityMap([label(c) for c in cases], np.asarray(Hs, float), fractions, rho, conv,
+                        grow, acc, time.perf_counter() - t_wall)
+
+
+def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
+    """``out`` (.nc) and ``out.png``, each written to a temporary name and renamed."""
+    import xarray as xr
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    out = Path(out)
+    ds = xr.Dataset(
+        {"spectral_radius": (("configuration", "H", "position"), result.rho,
+                             {"long_name": "spectral radius of the one-macro-step map"}),
+         "arpack_converged": (("configuration", "H", "position"), result.converged.astype(np.int8)),
+         "growth": (("configuration", "H", "position"), result.growth,
+                    {"long_name": "growth of a perturbation over the second half of the test"}),
+         "worst_spectral_radius": (("configuration", "H"), result.worst),
+         "verdict": (("configuration", "H"), result.verdict().astype(np.int8),
+                     {"flag_values": "1 stable, -1 unstable, 0 undetermined"}),
+         "accuracy": (("configuration", "H"), result.accuracy,
+                      {"long_name": "relative deviation of the one-step map from the monolithic"}),
+         "largest_stable_H": (("configuration",), np.array(result.largest_stable()),
+                              {"units": "s"})},
+        coords={"configuration": result.labels, "H": ("H", result.H, {"units": "s"}),
+                "position": ("position", result.positions,
+                             {"long_name": "contact position in the bay / sleeper spacing"})},
+        attrs={"rho_margin": RHO_MARGIN, "wall_time_s": result.wall})
+    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
+    ds.to_netcdf(tmp)
+    os.replace(tmp, out)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
+    for i, lab in enumerate(result.labels):
+        a1.loglog(result.H, result.worst[i], label=lab)
+        a2.loglog(result.H, result.accuracy[i], label=lab)
+    a1.axhline(1 + RHO_MARGIN, color="k", lw=0.8, ls="--")
+    a1.set(xlabel="H [s]", ylabel="worst spectral radius over the bay", title="stability")
+    a2.set(xlabel="H [s]", ylabel="deviation from the monolithic step", title="accuracy")
+    a1.legend(fontsize=7)
+    fig.tight_layout()
+    png = out.with_suffix(".png")
+    tmp = png.with_name(f".{png.name}.{os.getpid()}.tmp.png")
+    fig.savefig(tmp, dpi=120)
+    plt.close(fig)
+    os.replace(tmp, png)
+    return out, png
+
+
+def summary(result: StabilityMap) -> list[str]:
+    """One line per configuration: largest stable H, worst rho, and the most accurate stable
+    configuration per H."""
+    lines = [f"{'configuration':24s} {'largest stable H':>17s} {'unstable':>9s} "
+             f"{'undetermined':>13s}"]
+    verdict = result.verdict()
+    for lab, hs, v in zip(result.labels, result.largest_stable(), verdict):
+        lines.append(f"{lab:24s} {hs:17.3g} {int(np.sum(v == -1)):9d} {int(np.sum(v == 0)):13d}")
+    for hi, H in enumerate(result.H):
+        ok = verdict[:, hi] == 1
+        if ok.any():
+            best = int(np.nanargmin(np.where(ok, result.accuracy[:, hi], np.inf)))
+            lines.append(f"H = {H:.3g} s: most accurate stable: {result.labels[best]} "
+                         f"(deviation {result.accuracy[best, hi]:.3g})")
+        else:
+            lines.append(f"H = {H:.3g} s: no stable configuration")
+    return lines

@@ -1,0 +1,68 @@
+"""The matrix-free stability map of a co-simulation against closed forms."""
+import numpy as np
+import pytest
+
+from railcosim.cosim.master import Master
+from railcosim.cosim.stability import StepMap
+from test_coupling_exact import CONFIGS, converged_matrix, extrapolated_matrix, split, start
+from test_master_exact import H, scheme_matrix
+
+
+@pytest.mark.parametrize("order", [0, 1, 2])
+@pytest.mark.parametrize("scheme, coupling, feedthrough", CONFIGS)
+def test_two_mass_map_equals_closed_form(scheme, coupling, feedthrough, order):
+    """Spectral radius of the finite-difference map of the master and its subsystems at the
+    start = that of the closed-form amplification matrix (explicit, extrapolation 0, 1, 2)."""
+    upper, lower = split(coupling)
+    master = Master([upper, lower], scheme, feedthrough, extrapolation=order)
+    start(master, coupling)
+    got = StepMap(master, H).spectral_radius()[0]
+    T = extrapolated_matrix(scheme_matrix(scheme, coupling, feedthrough), order)
+    want = max(abs(np.linalg.eigvals(T)))
+    assert got == pytest.approx(want, rel=1e-6)
+
+
+def test_two_mass_iterated_map_equals_converged_closed_form():
+    upper, lower = split("X-T")
+    master = Master([upper, lower], "jacobi", "held", max_iterations=50, tolerance=1e-14)
+    start(master, "X-T")
+    got = StepMap(master, H).spectral_radius()[0]
+    want = max(abs(np.linalg.eigvals(converged_matrix(scheme_matrix("jacobi", "X-T", "held")))))
+    assert got == pytest.approx(want, rel=1e-5)
+
+
+SHORT = ("solver.method='cosim'", "track.n_sleepers=31", "motion.reference_time=0.01",
+         "solver.t_end=0.02", "cosim.feedthrough='held'", "output.snapshot_times=[]")
+
+
+@pytest.mark.slow
+def test_map_agrees_with_runs(monkeypatch, tmp_path):
+    """W/R X-T 'held' at H = 1e-4 s on a 31-sleeper track: the map calls Jacobi unstable
+    (rho > 1.01) and Gauss-Seidel stable; over 0.02 s the Jacobi run loses contact in some
+    macro steps with force peaks above twice the static load, the Gauss-Seidel run keeps the
+    contact force within 10 % of it.  The netCDF + PNG are written."""
+    from helpers import case
+    from railcosim.runs import stability as S
+    from railcosim.runs.cosim import make_master
+    from railcosim.runs.sides import build_sides, integration_order
+    monkeypatch.setattr(S, "PAPER", [("wheel_rail", "X-T", "jacobi"),
+                                     ("wheel_rail", "X-T", "gauss_seidel")])
+    c = case(*SHORT)
+    result = S.stability_map(c, [1e-4], positions=1)
+    assert result.verdict().ravel().tolist() == [-1, 1] and result.rho[0, 0, 0] > 1.01
+    nc, png = S.write_map(result, tmp_path / "map.nc")
+    assert nc.stat().st_size > 0 and png.stat().st_size > 0
+    static = c.static_wheel_load
+    for scheme, chatters in (("jacobi", True), ("gauss_seidel", False)):
+        cc = case(*SHORT, f"cosim.scheme='{scheme}'", "cosim.macro_step=1e-4")
+        master = make_master(cc, integration_order(cc, *build_sides(cc)))
+        master.initialize(0.0)
+        f = []
+        for _ in range(200):
+            master.step(1e-4)
+            f.append(master.coupling_values()["contact.force"][0])
+        f = np.array(f)
+        if chatters:
+            assert np.any(f <= 0) and f.max() > 2 * static
+        else:
+            assert np.all(np.abs(f - static) < 0.1 * static)
