@@ -65,14 +65,15 @@ def reference():
 
 
 def rail_error(ref, H, *sets):
-    """Relative error of the rail deflection at T (``make_master``: predictors, iterations)."""
+    """Relative error of the rail deflection at T (``make_master``: predictors, iterations)
+    and the mean coupling passes per macro step."""
     c = case(f"solver.dt={DT}", "solver.method='cosim'", f"cosim.macro_step={H}", *sets)
-    subs = integration_order(c, *build_sides(c))
-    master = make_master(c, subs)
+    sides = build_sides(c)
+    master = make_master(c, integration_order(c, *sides))
     master.initialize(0.0)
-    passes = [master.step(H).iterations for _ in range(int(round(T / H)))]
-    rail = {**subs[1].snapshot(), **subs[0].snapshot()}["rail_deflection"]
-    return np.max(np.abs(rail - ref)) / np.max(np.abs(ref)), np.mean(passes)
+    passes = np.mean([master.step(H).iterations for _ in range(int(round(T / H)))])
+    rail = sides[0].snapshot().get("rail_deflection", sides[1].snapshot().get("rail_deflection"))
+    return np.max(np.abs(rail - ref)) / np.max(np.abs(ref)), passes
 
 
 @pytest.mark.parametrize("sets, orders", [

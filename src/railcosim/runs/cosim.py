@@ -19,6 +19,7 @@ from .checkpoint import case_digest, checkpoint_path, write_checkpoint
 from .recorder import Recorder
 from .resume import Resume
 from .sides import SIDES, integration_order, structural_side
+from .watch import Watch
 
 FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
 PROGRESS_EVERY = 0.2  # s of wall time between progress reports
@@ -113,7 +114,7 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
 
         iterating = master.max_iterations > 1
 
-        def sample(t: float, step=None) -> None:
+        def sample(t: float, step=None, k: int = 0) -> None:
             reports = step.reports if step else None
             row = {"t": t}
             for sub in reversed(subs):  # the first subsystem's value wins
@@ -126,8 +127,10 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
             if iterating:
                 row["coupling_iterations"] = step.iterations if step else 0
                 row["coupling_residual"] = step.residual if step else 0.0
-            for k, v in row.items():
-                buf.setdefault(k, []).append(v)
+            if step:
+                watch.row(k, row)
+            for key, v in row.items():
+                buf.setdefault(key, []).append(v)
             if len(buf["t"]) >= flush_rows or time.monotonic() - clock["flush"] >= FLUSH_SECONDS:
                 flush()
 
@@ -146,6 +149,7 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
             rec.snapshot(t, values)
 
         counters = {"above_tolerance": 0}
+        watch = Watch(master, counters)
         k0, ckpt = 0, checkpoint_path(out)
         if resume is None:
             sample(0.0)
@@ -159,8 +163,9 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
             for k, h in enumerate(steps[k0:], start=k0 + 1):
                 step = master.step(h)
                 counters["above_tolerance"] += sum(r.above_tolerance_steps for r in step.reports)
+                watch.check(k, step)
                 if k % every == 0 or k == n_macro:
-                    sample(master.t, step)
+                    sample(master.t, step, k)
                 if k in snap_steps:
                     snapshot(master.t)
                 if interval and time.monotonic() - clock["checkpoint"] >= interval:
@@ -175,8 +180,9 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
             raise
         finally:  # whatever stops the run, what was computed reaches the file
             flush()
+        warnings = (tolerance_warning(counters["above_tolerance"], case.solver.dt,
+                                      case.solver.levels), watch.warning(H))
         w.set_status("completed", f"{label}; {n_macro} macro steps",
-                     tolerance_warning(counters["above_tolerance"], case.solver.dt,
-                                       case.solver.levels))
+                     "; ".join(m for m in warnings if m))
     ckpt.unlink(missing_ok=True)  # the run is complete: nothing left to resume
     return Path(out)
