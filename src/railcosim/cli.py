@@ -153,6 +153,7 @@ def stability(
     set_: list[str] = typer.Option([], "--set", help="override a case field: KEY=VALUE"),
     positions: int = typer.Option(4, min=1, max=64, help="contact positions over a sleeper bay"),
     extrapolation: str = typer.Option("", help="orders to map, e.g. 0,1,2 (default: the case's)"),
+    jobs: int = typer.Option(1, min=1, max=64, help="processes sharing the configurations"),
 ):
     """Spectral radius of the one-macro-step map over H for the paper's eight configurations."""
     from .runs.stability import parse_sweep, stability_map, summary, write_map
@@ -169,7 +170,7 @@ def stability(
         err_console.print("[red]error[/red] foundation.type: the stability map needs the rigid "
                           "foundation ('rigid')")
         raise typer.Exit(2)
-    result = stability_map(c, Hs, positions, orders, log=console.print)
+    result = stability_map(c, Hs, positions, orders, log=console.print, jobs=jobs)
     for line in summary(result):
         console.print(escape(line), highlight=False)
     nc, png = write_map(result, out)

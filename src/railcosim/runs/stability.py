@@ -24,6 +24,8 @@ from __future__ import annotations
 
 import os
 import time
+from concurrent.futures import ProcessPoolExecutor
+from contextlib import nullcontext
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -182,37 +184,59 @@ def _accuracy(step: StepMap, sides, statics: _Statics, t: float, H: float) -> fl
                float(np.max(np.abs(dv_c - dv_m)) / np.max(np.abs(dv_m))))
 
 
-def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None) -> StabilityMap:
-    """The map over ``Hs`` for the configurations of ``case`` (module docstring)."""
+def _map_one(case, c, Hs, fractions):
+    """``(rho, converged, growth, accuracy)`` of configuration ``c`` over ``Hs`` and positions."""
+    statics = _Statics(case)
+    times = [statics.time_of(f) for f in fractions]
+    rho = np.full((len(Hs), len(times)), np.nan)
+    conv, grow, acc = np.zeros(rho.shape, bool), np.full(rho.shape, np.nan), np.full(len(Hs), np.nan)
+    if c.cosim.iterations.max > 1:  # the map's difference needs a far tighter fixed point
+        its = c.cosim.iterations.model_copy(update=dict(tolerance=1e-13))
+        c = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(iterations=its))))
+    sides = [structural_side(c, side, statics.system) for side in SIDES]
+    for hi, H in enumerate(Hs):
+        c_h = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(macro_step=H))))
+        master = make_master(c_h, integration_order(c_h, *sides))
+        for pi, t in enumerate(times):
+            _start(master, sides, statics, t)
+            step = StepMap(master, H)
+            rho[hi, pi], conv[hi, pi] = r, ok = step.spectral_radius()
+            if not ok and not r > 1 + RHO_MARGIN:
+                grow[hi, pi] = step.growth(growth_steps(H))
+            if pi == 0:
+                acc[hi] = _accuracy(step, sides, statics, t, H)
+    return rho, conv, grow, acc
+
+
+def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
+                  jobs: int = 1) -> StabilityMap:
+    """The map over ``Hs`` for the configurations of ``case`` (module docstring), the
+    configurations shared among ``jobs`` processes."""
     t_wall = time.perf_counter()
     cases = configurations(case, extrapolations)
-    statics = _Statics(case)
     fractions = np.arange(positions) / positions
-    times = [statics.time_of(f) for f in fractions]
-    rho = np.full((len(cases), len(Hs), positions), np.nan)
-    conv = np.zeros(rho.shape, bool)
-    grow = np.full(rho.shape, np.nan)
-    acc = np.full((len(cases), len(Hs)), np.nan)
-    for ci, c in enumerate(cases):
-        if c.cosim.iterations.max > 1:  # the map's difference needs a far tighter fixed point
-            its = c.cosim.iterations.model_copy(update=dict(tolerance=1e-13))
-            c = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(iterations=its))))
-        sides = [structural_side(c, side, statics.system) for side in SIDES]
-        for hi, H in enumerate(Hs):
-            c_h = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(macro_step=H))))
-            master = make_master(c_h, integration_order(c_h, *sides))
-            for pi, t in enumerate(times):
-                _start(master, sides, statics, t)
-                step = StepMap(master, H)
-                rho[ci, hi, pi], conv[ci, hi, pi] = r, ok = step.spectral_radius()
-                if not ok and not r > 1 + RHO_MARGIN:
-                    grow[ci, hi, pi] = step.growth(growth_steps(H))
-                if pi == 0:
-                    acc[ci, hi] = _accuracy(step, sides, statics, t, H)
-        if log:
-            log(f"{label(c)} mapped ({time.perf_counter() - t_wall:.1f} s)")
-    return StabilityMap([label(c) for c in cases], np.asarray(Hs, float), fractions, rho, conv,
-                        grow, acc, time.perf_counter() - t_wall)
+    Hs = np.asarray(Hs, float)
+    with ProcessPoolExecutor(jobs) if jobs > 1 else nullcontext() as pool:
+        run = pool.submit if pool else _Now
+        futures = [run(_map_one, case, c, Hs, fractions) for c in cases]
+        parts = []
+        for c, fut in zip(cases, futures):
+            parts.append(fut.result())
+            if log:
+                log(f"{label(c)} mapped ({time.perf_counter() - t_wall:.1f} s)")
+    rho, conv, grow, acc = (np.array(a) for a in zip(*parts))
+    return StabilityMap([label(c) for c in cases], Hs, fractions, rho, conv, grow, acc,
+                        time.perf_counter() - t_wall)
+
+
+class _Now:
+    """A computation in this process with the interface of a future."""
+
+    def __init__(self, fn, *args):
+        self.fn, self.args = fn, args
+
+    def result(self):
+        return self.fn(*self.args)
 
 
 def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
