@@ -156,8 +156,23 @@ class Cosim(Params):
     interpolation: Literal[0, 1] = Field(0, description="Gauss-Seidel: the second's inputs held "
                                          "at t + H (0) or linear over [t, t + H] (1)")
     iterations: Iterations = Field(default_factory=Iterations)
+    adaptive: bool = Field(False, description="adaptive macro step from macro_step on, in "
+                           "ticks of H_min")
+    rtol: float = Field(1e-3, gt=0, lt=1, description="adaptive: relative local error of the "
+                        "coupling values [-]")
+    atol: float = Field(1e-9, ge=0, description="adaptive: absolute error floor, in each "
+                        "coupling array's units (m, m/s, N)")
+    H_min: float = Field(1e-6, gt=0, description="adaptive: smallest macro step, the tick [s]")
+    H_max: float = Field(1e-3, gt=0, description="adaptive: largest macro step [s]")
     upper: SubsystemSolver = Field(default_factory=SubsystemSolver)
     lower: SubsystemSolver = Field(default_factory=SubsystemSolver)
+
+    @model_validator(mode="after")
+    def _adaptive_range(self) -> "Cosim":
+        if self.adaptive and not self.H_min <= self.macro_step <= self.H_max:
+            raise ValueError(f"cosim.macro_step: {self.macro_step:g} s outside [cosim.H_min, "
+                             f"cosim.H_max] = [{self.H_min:g}, {self.H_max:g}] s (adaptive)")
+        return self
 
 
 class Case(Params):

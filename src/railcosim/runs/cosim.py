@@ -10,6 +10,7 @@ from ..integrate.newmark import tolerance_warning
 from ..io.results import ResultWriter
 from ..model.build import build_system
 from ..cosim.acceleration import make_acceleration
+from ..cosim.adaptive import MacroStepControl
 from ..cosim.master import Master
 from ..cosim.subsystem import Recording, Variable
 from ..cosim.split import make_split
@@ -79,6 +80,43 @@ def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]
                    Variable("coupling_residual", (), "1",
                             "relative coupling residual at the end of the macro step")]
     return Recording(series=tuple(series)), {dim: len(next(iter(values.values())))}
+
+
+def fixed_steps(master, steps: list[float], k0: int, every: int, snap_steps):
+    """Macro steps ``steps[k0:]``: ``(k, report, sample?, snapshot?)`` after each."""
+    n_macro = len(steps)
+    for k, h in enumerate(steps[k0:], start=k0 + 1):
+        yield k, master.step(h), k % every == 0 or k == n_macro, k in snap_steps
+
+
+def adaptive_steps(case, master, k0: int, counters: dict):
+    """Adaptive macro steps (:mod:`railcosim.cosim.adaptive`) from the master's time: rejected
+    ones restored and retried; every step ends on the tick grid and on the output and snapshot
+    times; ``counters`` keep the next step (``H_ticks``) and the rejections."""
+    c = case.cosim
+    ctl = MacroStepControl(c.H_min, c.H_max, c.rtol, c.atol, c.extrapolation,
+                           master.layout.blocks(master.layout.entries))
+    end, every = ctl.ticks(case.solver.t_end), max(ctl.ticks(case.output.dt), 1)
+    snaps = sorted({ctl.ticks(ts) for ts in case.output.snapshot_times})
+    ticks, k, index = ctl.ticks(master.t), k0, np.arange(master.layout.size)
+    n = counters.setdefault("H_ticks", ctl.clamp(ctl.ticks(c.macro_step)))
+    counters.setdefault("rejected", 0)
+    while ticks < end:
+        h = min(n, end - ticks, every - ticks % every, *[s - ticks for s in snaps if s > ticks])
+        saved = master.save_state()
+        predicted = (master.predictor.predict((ticks + h) * ctl.tick, index)
+                     if c.extrapolation else master.u.copy())
+        step = master.step(h * ctl.tick)
+        err = ctl.error(master.u, predicted)
+        if err > 1 and h > 1:
+            master.restore_state(saved)
+            counters["rejected"] += 1
+            n = min(ctl.propose(h, err), h - 1)
+            continue
+        ticks, k = ticks + h, k + 1
+        n = ctl.propose(h, err) if h == n else max(n, ctl.propose(h, err))
+        counters["H_ticks"] = n
+        yield k, step, ticks % every == 0 or ticks == end, ticks in snaps
 
 
 def drive(case, out: str | Path, master: Master, subs: list, progress: Progress | None = None,
@@ -160,13 +198,15 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
         interval, digest = case.output.checkpoint_interval, case_digest(case)
         clock["checkpoint"] = time.monotonic()
         try:
-            for k, h in enumerate(steps[k0:], start=k0 + 1):
-                step = master.step(h)
+            k = k0
+            stepper = (adaptive_steps(case, master, k0, counters) if c.adaptive
+                       else fixed_steps(master, steps, k0, every, snap_steps))
+            for k, step, sample_now, snapshot_now in stepper:
                 counters["above_tolerance"] += sum(r.above_tolerance_steps for r in step.reports)
                 watch.check(k, step)
-                if k % every == 0 or k == n_macro:
+                if sample_now:
                     sample(master.t, step, k)
-                if k in snap_steps:
+                if snapshot_now:
                     snapshot(master.t)
                 if interval and time.monotonic() - clock["checkpoint"] >= interval:
                     flush()
@@ -182,7 +222,9 @@ def drive(case, out: str | Path, master: Master, subs: list, progress: Progress 
             flush()
         warnings = (tolerance_warning(counters["above_tolerance"], case.solver.dt,
                                       case.solver.levels), watch.warning(H))
-        w.set_status("completed", f"{label}; {n_macro} macro steps",
+        done = (f"{k} macro steps ({counters['rejected']} rejected)" if c.adaptive
+                else f"{n_macro} macro steps")
+        w.set_status("completed", f"{label}; {done}",
                      "; ".join(m for m in warnings if m))
     ckpt.unlink(missing_ok=True)  # the run is complete: nothing left to resume
     return Path(out)
