@@ -13,8 +13,8 @@ for the states and the coupling kinematics ``*.x``, ``*.v``; coupling forces the
 eigenvalues come from ARPACK (:func:`scipy.sparse.linalg.eigs`, a bounded number of
 applications: the undamped and lightly damped track modes cluster at ``|lambda| = 1``, so a
 stable map may not converge, while a growing mode does quickly); below ``DENSE`` unknowns the
-whole matrix is built.  :meth:`StepMap.growth` follows a random perturbation over many macro
-steps instead, for the verdict where ARPACK does not converge.  The macro step is stable when ``rho(J) <= 1`` (to the difference's
+whole matrix is built.  :meth:`StepMap.growth` is a power iteration with ``J`` instead, for the
+verdict where ARPACK does not converge.  The macro step is stable when ``rho(J) <= 1`` (to the difference's
 accuracy, about ``eps``); schemes, predictors and iterations are the master's own, so the map
 is that of the configuration actually run (iterate to a tolerance far below ``eps``).
 
@@ -25,8 +25,6 @@ from __future__ import annotations
 
 import numpy as np
 import scipy.sparse.linalg as spla
-
-from ..errors import CoSimulationDiverged
 
 DENSE = 80  # unknowns up to which the map is built whole (eigenvalues of a dense matrix)
 EPS = 1e-6  # relative perturbation of the forward difference
@@ -121,33 +119,26 @@ class StepMap:
             return (float(np.max(np.abs(vals))) if len(vals) else float("nan")), False
 
 
-    def growth(self, steps: int, limit: float = 1e3) -> float:
-        """Growth factor ``|d_n| / |d_{n/2}|`` of a random perturbation ``d`` carried by the
-        master over ``n = steps`` macro steps against the unperturbed run (scaled norms; stops
-        early, returning ``inf``, once ``|d|`` exceeds ``limit``).  Bounded by about
-        ``rho^(n/2)`` times the transient of the non-growing modes."""
-        m, half = self.m, steps // 2
-        m.restore_state(self.base)
-        ref = []
+    def growth(self, steps: int) -> tuple[float, float]:
+        """``(g, rate)`` of the power iteration ``d <- J d / |J d|`` from a random ``d`` over
+        ``steps`` applications (each from the linearisation point): ``g`` the product of the
+        norm ratios over the second half, ``rate = g^(1 / (steps - steps // 2))`` their mean,
+        which tends to rho (for a complex pair, on average).  ``g`` is about
+        ``rho^(steps / 2)`` times the transient of the modes that do not grow."""
+        d, logs = self._random(), []
         for _ in range(steps):
-            m.step(self.H)
-            ref.append(self._read())
+            d = self.apply(d)
+            size = float(np.linalg.norm(d))
+            if not 0 < size < np.inf:
+                return (float("inf"), float("inf")) if size else (0.0, 0.0)
+            logs.append(np.log(size))
+            d /= size
+        tail = logs[steps // 2:]
+        return float(np.exp(np.sum(tail))), float(np.exp(np.mean(tail)))
+
+    def _random(self) -> np.ndarray:
         d = np.random.default_rng(1).standard_normal(self.n)
-        m.restore_state(self.base)
-        self._write(self.w0 + self.eps * d / np.linalg.norm(d))
-        mid = 1.0
-        try:
-            for k in range(steps):
-                m.step(self.H)
-                size = np.linalg.norm(self._read() - ref[k]) / self.eps
-                if not size <= limit:
-                    return float("inf")
-                mid = size if k + 1 == half else mid
-        except CoSimulationDiverged:
-            return float("inf")
-        finally:
-            m.restore_state(self.base)
-        return size / mid
+        return d / np.linalg.norm(d)
 
 
 def spectral_radius(master, H: float, eps: float = EPS, k: int = 4) -> tuple[float, bool]:

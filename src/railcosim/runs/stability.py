@@ -11,14 +11,19 @@ position:
 
     accuracy = max(|dx_c - dx_m| / |dx_m|, |dv_c - dv_m| / |dv_m|)   (infinity norms)
 
-Verdicts per (configuration, H), from ARPACK (a bounded number of applications) and, where it
-does not converge (its budget spent on the track modes clustered at ``|lambda| = 1``), the
-growth of a random perturbation over ``growth_steps(H)`` macro steps: *unstable* when at some
-position an eigenvalue (converged) exceeds ``1 + RHO_MARGIN`` in magnitude or the perturbation
-grew more than ``GROWTH_UNSTABLE`` times over the second half; *stable* when at every position
-the dominant eigenvalues converged within ``1 + RHO_MARGIN`` or the growth stayed below
-``GROWTH_STABLE``; *undetermined* otherwise.  The largest stable H of a configuration is the largest H of the
-sweep with every smaller one stable.
+Verdicts per (configuration, H).  First the growth ``g`` over the second half of a power
+iteration of ``n = growth_steps(H)`` applications of the map (cheap, and unaffected by the
+track modes clustered at ``|lambda| = 1`` that keep ARPACK from converging on a stable map);
+where it grew (``g > GROWTH_STABLE``), ARPACK (``ARPACK_RESTARTS`` restarts) for the spectral
+radius, else the power iteration's mean growth per application.
+*Unstable* when at some position a converged eigenvalue exceeds ``1 + RHO_MARGIN`` in
+magnitude or ``g > GROWTH_UNSTABLE``; *stable* when at every position ``g <= GROWTH_STABLE``
+or the dominant eigenvalues converged within ``1 + RHO_MARGIN``; *undetermined* otherwise.
+Resolution: "stable" bounds the growth per macro step by ``GROWTH_STABLE^(2/n)`` (1.0014 at
+n = 1000, 1.007 at n = 200), i.e. a mode growing more slowly than that over the test's
+``n H`` seconds is not seen.  For a stable H the spectral radius reported is that bound.
+The largest stable H of a configuration is the largest H of the sweep with every smaller one
+stable.
 """
 from __future__ import annotations
 
@@ -31,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cosim.stability import StepMap
+from ..cosim.stability import DENSE, StepMap
 from ..integrate.newmark import Newmark, static_equilibrium
 from ..model.assembly import assemble
 from ..model.build import build_system
@@ -41,11 +46,12 @@ from .sides import SIDES, integration_order, structural_side
 PROBE_HZ = 50.0  # frequency of the accuracy probe (the wheel-on-track P2 band) [Hz]
 RHO_MARGIN = 1e-3  # above the difference's accuracy and the undamped modes' |lambda| = 1
 GROWTH_STABLE, GROWTH_UNSTABLE = 2.0, 10.0
+ARPACK_RESTARTS = 4  # where the perturbation grew: a growing mode converges quickly
 
 
 def growth_steps(H: float) -> int:
-    """Macro steps of the growth test: 2 ms of simulated time, within [200, 1000]."""
-    return int(min(max(round(2e-3 / H), 200), 1000))
+    """Applications in the power iteration: 1 ms of simulated time, within [200, 1000]."""
+    return int(min(max(round(1e-3 / H), 200), 1000))
 
 
 PAPER = [(split, coupling, scheme) for split in ("wheel_rail", "rail_sleeper")
@@ -58,8 +64,10 @@ class StabilityMap:
     H: np.ndarray
     positions: np.ndarray      # contact position in the bay, fraction of the sleeper spacing
     rho: np.ndarray            # (config, H, position)
-    converged: np.ndarray      # (config, H, position) ARPACK converged
-    growth: np.ndarray         # (config, H, position) growth test (NaN: not needed)
+    source: np.ndarray         # (config, H, position) of rho: 1 ARPACK converged, 0 ARPACK
+                               # partial (a lower bound), -1 the growth test's bound, -2 its
+                               # growth per macro step (ARPACK found nothing)
+    growth: np.ndarray         # (config, H, position) growth test (NaN: dense map)
     accuracy: np.ndarray       # (config, H)
     wall: float
 
@@ -71,8 +79,10 @@ class StabilityMap:
 
     def verdict(self) -> np.ndarray:
         """(config, H): 1 stable, -1 unstable, 0 undetermined (module docstring)."""
-        unstable = np.any((self.rho > 1 + RHO_MARGIN) | (self.growth > GROWTH_UNSTABLE), axis=2)
-        stable = np.all((self.converged & (self.rho <= 1 + RHO_MARGIN))
+        eig = self.source >= 0
+        unstable = np.any((eig & (self.rho > 1 + RHO_MARGIN)) | (self.growth > GROWTH_UNSTABLE),
+                          axis=2)
+        stable = np.all(((self.source == 1) & (self.rho <= 1 + RHO_MARGIN))
                         | (self.growth <= GROWTH_STABLE), axis=2)
         return np.where(unstable, -1, np.where(stable, 1, 0))
 
@@ -185,11 +195,11 @@ def _accuracy(step: StepMap, sides, statics: _Statics, t: float, H: float) -> fl
 
 
 def _map_one(case, c, Hs, fractions):
-    """``(rho, converged, growth, accuracy)`` of configuration ``c`` over ``Hs`` and positions."""
+    """``(rho, source, growth, accuracy)`` of configuration ``c`` over ``Hs`` and positions."""
     statics = _Statics(case)
     times = [statics.time_of(f) for f in fractions]
     rho = np.full((len(Hs), len(times)), np.nan)
-    conv, grow, acc = np.zeros(rho.shape, bool), np.full(rho.shape, np.nan), np.full(len(Hs), np.nan)
+    src, grow, acc = np.full(rho.shape, -1), np.full(rho.shape, np.nan), np.full(len(Hs), np.nan)
     if c.cosim.iterations.max > 1:  # the map's difference needs a far tighter fixed point
         its = c.cosim.iterations.model_copy(update=dict(tolerance=1e-13))
         c = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(iterations=its))))
@@ -200,12 +210,17 @@ def _map_one(case, c, Hs, fractions):
         for pi, t in enumerate(times):
             _start(master, sides, statics, t)
             step = StepMap(master, H)
-            rho[hi, pi], conv[hi, pi] = r, ok = step.spectral_radius()
-            if not ok and not r > 1 + RHO_MARGIN:
-                grow[hi, pi] = step.growth(growth_steps(H))
+            n = growth_steps(H)
+            g, rate = step.growth(n) if step.n > DENSE else (np.nan, np.nan)
+            grow[hi, pi] = g
+            if g <= GROWTH_STABLE:
+                rho[hi, pi] = g ** (2 / n)
+            else:
+                r, ok = step.spectral_radius(restarts=ARPACK_RESTARTS)
+                rho[hi, pi], src[hi, pi] = (r, int(ok)) if np.isfinite(r) else (rate, -2)
             if pi == 0:
                 acc[hi] = _accuracy(step, sides, statics, t, H)
-    return rho, conv, grow, acc
+    return rho, src, grow, acc
 
 
 def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
@@ -224,8 +239,8 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
             parts.append(fut.result())
             if log:
                 log(f"{label(c)} mapped ({time.perf_counter() - t_wall:.1f} s)")
-    rho, conv, grow, acc = (np.array(a) for a in zip(*parts))
-    return StabilityMap([label(c) for c in cases], Hs, fractions, rho, conv, grow, acc,
+    rho, src, grow, acc = (np.array(a) for a in zip(*parts))
+    return StabilityMap([label(c) for c in cases], Hs, fractions, rho, src, grow, acc,
                         time.perf_counter() - t_wall)
 
 
@@ -248,8 +263,11 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
     out = Path(out)
     ds = xr.Dataset(
         {"spectral_radius": (("configuration", "H", "position"), result.rho,
-                             {"long_name": "spectral radius of the one-macro-step map"}),
-         "arpack_converged": (("configuration", "H", "position"), result.converged.astype(np.int8)),
+                             {"long_name": "spectral radius of the one-macro-step map (see "
+                              "rho_source)"}),
+         "rho_source": (("configuration", "H", "position"), result.source.astype(np.int8),
+                        {"flag_values": "1 ARPACK converged, 0 ARPACK partial (lower bound), "
+                         "-1 growth-test bound, -2 growth per macro step"}),
          "growth": (("configuration", "H", "position"), result.growth,
                     {"long_name": "growth of a perturbation over the second half of the test"}),
          "worst_spectral_radius": (("configuration", "H"), result.worst),
