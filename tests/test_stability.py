@@ -66,3 +66,16 @@ def test_map_agrees_with_runs(monkeypatch, tmp_path):
             assert np.any(f <= 0) and f.max() > 2 * static
         else:
             assert np.all(np.abs(f - static) < 0.1 * static)
+
+
+@pytest.mark.parametrize("args, words", [
+    (["--H", "1e-3:1e-6:3"], "--H"), (["--H", "0,1e-4"], "--H"),
+    (["--extrapolation", "3"], "--extrapolation"),
+    (["--set", "foundation.type='soil'", "--set", "solver.method='cosim'",
+      "--set", "cosim.split='sleeper_soil'"], "rigid")])
+def test_stability_cli_refuses_bad_input(args, words, tmp_path):
+    from typer.testing import CliRunner
+    from railcosim.cli import app
+    res = CliRunner().invoke(app, ["stability", *args, "-o", str(tmp_path / "s.nc")])
+    assert res.exit_code == 2 and words in res.output and "Traceback" not in res.output
+    assert not (tmp_path / "s.nc").exists()
