@@ -27,7 +27,7 @@ import numpy as np
 import scipy.sparse.linalg as spla
 
 DENSE = 80  # unknowns up to which the map is built whole (eigenvalues of a dense matrix)
-EPS = 1e-6  # relative perturbation of the forward difference
+EPS = 1e-4  # relative perturbation: roundoff / EPS (large H) against Hertz curvature * EPS
 
 
 class StepMap:
