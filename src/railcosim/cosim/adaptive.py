@@ -12,14 +12,16 @@ order ``p`` had extrapolated to ``t + H`` (the inputs the subsystems integrated 
 velocities at rest).  The estimate depends on the current values only, so a run resumed from a
 checkpoint takes the same steps.
 A macro step with ``err > 1`` is rejected (the caller restores the master's saved state) and
-retried shorter; the next ``n`` is ``n * min(2, max(0.2, 0.9 err^(-1/(p + 1))))``, rounded
-down to whole ticks.
+retried shorter; the next ``n`` is ``n * min(GROW, max(0.2, 0.9 err^(-1/(p + 1))))``, rounded
+down to whole ticks (at least one more tick when the factor is 1.2 or more).
 """
 from __future__ import annotations
 
 import math
 
 import numpy as np
+
+GROW = 1.5  # largest growth of the macro step from one step to the next
 
 
 class MacroStepControl:
@@ -52,5 +54,6 @@ class MacroStepControl:
 
     def propose(self, n: int, err: float) -> int:
         """The next step in ticks after a step of ``n`` ticks with error ``err``."""
-        factor = 2.0 if err == 0 else min(2.0, max(0.2, 0.9 * err ** (-1 / (self.order + 1))))
-        return self.clamp(math.floor(n * factor))
+        factor = GROW if err == 0 else min(GROW, max(0.2, 0.9 * err ** (-1 / (self.order + 1))))
+        grown = math.floor(n * factor)
+        return self.clamp(n + 1 if factor >= 1.2 and grown == n else grown)  # small n can grow

@@ -91,7 +91,7 @@ def fixed_steps(master, steps: list[float], k0: int, every: int, snap_steps):
 
 def adaptive_steps(case, master, k0: int, counters: dict):
     """Adaptive macro steps (:mod:`railcosim.cosim.adaptive`) from the master's time: rejected
-    ones restored and retried; every step ends on the tick grid and on the output and snapshot
+    ones restored and retried (and the step after a retry does not grow); every step ends on the tick grid and on the output and snapshot
     times; ``counters`` keep the next step (``H_ticks``) and the rejections."""
     c = case.cosim
     ctl = MacroStepControl(c.H_min, c.H_max, c.rtol, c.atol, c.extrapolation,
@@ -101,6 +101,7 @@ def adaptive_steps(case, master, k0: int, counters: dict):
     ticks, k, index = ctl.ticks(master.t), k0, np.arange(master.layout.size)
     n = counters.setdefault("H_ticks", ctl.clamp(ctl.ticks(c.macro_step)))
     counters.setdefault("rejected", 0)
+    retried = False
     while ticks < end:
         h = min(n, end - ticks, every - ticks % every, *[s - ticks for s in snaps if s > ticks])
         saved = master.save_state()
@@ -111,10 +112,12 @@ def adaptive_steps(case, master, k0: int, counters: dict):
         if err > 1 and h > 1:
             master.restore_state(saved)
             counters["rejected"] += 1
-            n = min(ctl.propose(h, err), h - 1)
+            n, retried = min(ctl.propose(h, err), h - 1), True
             continue
         ticks, k = ticks + h, k + 1
         n = ctl.propose(h, err) if h == n else max(n, ctl.propose(h, err))
+        if retried:  # no growth right after a rejection
+            n, retried = min(n, h), False
         counters["H_ticks"] = n
         yield k, step, ticks % every == 0 or ticks == end, ticks in snaps
 
