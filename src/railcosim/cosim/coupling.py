@@ -109,7 +109,8 @@ class Extrapolation:
         self.values = [u.copy(), *self.values[:-1]]
 
     def predict(self, t_end: float, index: np.ndarray) -> np.ndarray:
-        """Extrapolated values of the entries ``index`` at ``t_end``."""
+        """Extrapolated values of the entries ``index`` at ``t_end`` (order >= 1: the master
+        holds the values of order 0 itself and pushes no history for it)."""
         ts = list(self.times)
         for j in range(1, len(ts)):  # the constant history before the start
             if math.isnan(ts[j]):

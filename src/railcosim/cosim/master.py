@@ -183,6 +183,8 @@ class Master:
         self.max_iterations, self.tolerance = int(max_iterations), float(tolerance)
         self.acceleration = acceleration or IQNILS()
         self._scheme = self._make_scheme(interpolation)
+        # u(t) kept for rates (predictor, iterations, interpolation): not by the paper's schemes
+        self._keep_u0 = max_iterations > 1 or extrapolation or interpolation
         self._it = lay.index(self._scheme.iterated)
         self._blocks = lay.blocks(self._scheme.iterated)
         self.t = 0.0
@@ -286,7 +288,8 @@ class Master:
         explicit = self.max_iterations == 1
         try:
             order = self.predictor.order
-            self.u0[:] = self.u
+            if self._keep_u0:
+                self.u0[:] = self.u
             if explicit and not order:
                 rep.reports = self._scheme.pass_(t, H, False)
             else:
@@ -301,7 +304,8 @@ class Master:
         except SubsystemDiverged as exc:
             raise CoSimulationDiverged(exc, self.config) from exc
         self.t = t + H
-        self.predictor.push(self.t, self.u)
+        if self.predictor.order:
+            self.predictor.push(self.t, self.u)
         return rep
 
     def _iterate(self, t: float, H: float, x: np.ndarray):
