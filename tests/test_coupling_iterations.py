@@ -32,9 +32,10 @@ def steps_again_identically(sub, inputs, H, n=3):
     for i in range(n):
         sub.do_step(t0 + i * H, H)
     again = sub.save_state(), sub.get_outputs()
-    np.testing.assert_allclose(again[0], first[0], rtol=1e-12, atol=1e-300)
+    # to roundoff (the soil's threaded MKL substitution is not bitwise reproducible)
+    np.testing.assert_allclose(again[0], first[0], rtol=1e-10, atol=1e-12 * np.abs(first[0]).max())
     for k in first[1]:
-        np.testing.assert_allclose(again[1][k], first[1][k], rtol=1e-12, atol=1e-300)
+        np.testing.assert_allclose(again[1][k], first[1][k], rtol=1e-10, atol=0)
 
 
 @pytest.mark.parametrize("sets", [
