@@ -1,25 +1,14 @@
-"""Issue 11, requirement 6: a co-simulation that loses the contact says so at the end."""
+"""Issue 11, requirement 6: a co-simulation that loses the contact or whose contact force leaves
+the band around its static value says so at the end, with the fraction and the peak."""
+import numpy as np
 import pytest
 
 from railcosim.io.case import load_case
 from railcosim.io.results import open_result
 from railcosim.runs import simulate
-from railcosim.runs.contact_watch import BAND, contact_warning, watch
+from railcosim.runs.watch import BAND
 
 SHORT = ["solver.t_end=0.03", "solver.dt=1e-5", "output.snapshot_times=[]"]
-
-
-def test_counts_and_sentence():
-    c = {}
-    for f in ([100.0], [0.0], [160.0], [120.0]):
-        watch(c, f, 100.0)
-    assert (c["contact_rows"], c["contact_opened"], c["contact_outside"]) == (4, 1, 2)
-    assert c["contact_peak"] == 160
-    text = contact_warning(c, 100.0)
-    assert "opened in 25.0%" in text and "in 50.0% of the 4" in text and "peak 0 kN" in text
-    assert contact_warning({"contact_rows": 3, "contact_opened": 0, "contact_outside": 0},
-                           100.0) == ""
-    assert BAND == 0.5
 
 
 @pytest.mark.parametrize("scheme, warns", [("J", True), ("GS", False)])
@@ -30,5 +19,10 @@ def test_unstable_jacobi_warns_stable_gauss_seidel_does_not(tmp_path, scheme, wa
     with open_result(simulate(case, tmp_path / "r.nc")) as ds:
         assert ds.attrs["status"] == "completed"
         warning = ds.attrs.get("warning", "")
-    assert ("possibly unstable" in warning) == warns, warning
+        f = ds["contact_force"].values[1:, 0]
+    outside = np.abs(f - case.static_wheel_load) > BAND * case.static_wheel_load
+    assert ("contact force left" in warning) == warns == bool(outside.any()), warning
+    if warns:  # the fraction and the peak of the recorded rows
+        assert f"in {outside.mean():.1%} of the {len(f)} recorded" in warning, warning
+        assert f"peak {f.max() / 1e3:.0f} kN" in warning, warning
     assert ("UNSTABLE" in case.title) == warns  # the shipped case says what it shows

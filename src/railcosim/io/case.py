@@ -186,6 +186,17 @@ class SubsystemSolver(Params):
         return None if v is None else check_address(v)
 
 
+class Iterations(Params):
+    """Coupling iterations per macro step (restored and repeated to the fixed point)."""
+
+    max: int = Field(1, ge=1, le=1000, description="passes per macro step (1: explicit)")
+    tolerance: float = Field(1e-8, gt=0, lt=1, description="relative residual of the coupling "
+                             "variables, per named array [-]")
+    acceleration: Literal["constant", "aitken", "iqn-ils"] = "iqn-ils"
+    relaxation: float = Field(0.5, gt=0, le=1, description="(initial) relaxation factor [-]")
+    reuse: int = Field(8, ge=0, le=100, description="iqn-ils: past macro steps reused")
+
+
 class Cosim(Params):
     """Applied-force co-simulation (paper §3)."""
 
@@ -198,6 +209,20 @@ class Cosim(Params):
     feedthrough: Literal["held", "exchange"] = Field(
         "exchange", description="X-T: force evaluated with the kinematics held over the last "
         "macro step ('held') or with the partner's kinematics at the exchange time ('exchange')")
+    extrapolation: Literal[0, 1, 2] = Field(0, description="order of the inputs' prediction "
+                                            "over the macro step (Jacobi, GS's first)")
+    interpolation: Literal[0, 1] = Field(0, description="Gauss-Seidel: the second's inputs held "
+                                         "at t + H (0) or linear over [t, t + H] (1)")
+    iterations: Iterations = Field(default_factory=Iterations)
+    adaptive: bool = Field(False, description="adaptive macro step from macro_step on, in "
+                           "ticks of H_min")
+    rtol: float = Field(1e-3, gt=0, lt=1, description="adaptive: relative local error of the "
+                        "coupling values [-]")
+    atol: float = Field(1e-9, ge=0, le=1e6, description="adaptive: absolute error floor, in each "
+                        "coupling array's units (m, m/s, N)")
+    H_min: float = Field(1e-6, gt=0, le=1,
+                         description="adaptive: smallest macro step, the tick [s]")
+    H_max: float = Field(1e-3, gt=0, le=1, description="adaptive: largest macro step [s]")
     upper: SubsystemSolver = Field(default_factory=SubsystemSolver)
     lower: SubsystemSolver = Field(default_factory=SubsystemSolver)
     processes: bool = Field(False, description="both sides in local worker processes (ipc)")
@@ -215,6 +240,13 @@ class Cosim(Params):
         for name in ("server_key", "client_key"):
             if getattr(self, name) is not None and not Path(getattr(self, name)).is_file():
                 raise ValueError(f"cosim.{name}: no file {getattr(self, name)}")
+        return self
+
+    @model_validator(mode="after")
+    def _adaptive_range(self) -> "Cosim":
+        if self.adaptive and not self.H_min <= self.macro_step <= self.H_max:
+            raise ValueError(f"cosim.macro_step: {self.macro_step:g} s outside [cosim.H_min, "
+                             f"cosim.H_max] = [{self.H_min:g}, {self.H_max:g}] s (adaptive)")
         return self
 
 

@@ -6,6 +6,8 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cosim.acceleration import make_acceleration
+from ..cosim.adaptive import MacroStepControl
 from ..cosim.master import Master
 from ..cosim.split import make_split
 from ..cosim.subsystem import Recording, Variable
@@ -14,11 +16,11 @@ from ..integrate.newmark import tolerance_warning
 from ..io.results import ResultWriter
 from .checkpoint import case_digest, checkpoint_path, write_checkpoint
 from .connect import connect_sides
-from .contact_watch import contact_warning, watch
 from .monolithic import Progress, on_grid, run_attrs, stage
 from .recorder import Recorder
 from .resume import Resume
 from .sides import integration_order
+from .watch import Watch
 
 FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
 PROGRESS_EVERY = 0.2  # s of wall time between progress reports
@@ -28,18 +30,29 @@ GROUP_DIM = {"contact": "contact", "railpad": "sleeper", "ballast": "sleeper"}
 def config_label(case) -> str:
     c = case.cosim
     ft = f", feedthrough {c.feedthrough}" if c.coupling != "X-X" else ""
+    more = (f", extrapolation {c.extrapolation}" if c.extrapolation else "") + (
+        f", interpolation {c.interpolation}" if c.interpolation else "") + (
+        f", {c.iterations.acceleration} iterations <= {c.iterations.max}"
+        if c.iterations.max > 1 else "")
     return (f"scheme {c.scheme}{' (' + c.first + ' first)' if c.scheme == 'gauss_seidel' else ''}, "
-            f"split {c.split}, type {c.coupling}{ft}, H = {c.macro_step:g} s")
+            f"split {c.split}, type {c.coupling}{ft}{more}, H = {c.macro_step:g} s")
+
+
+def make_master(case, subs: list) -> Master:
+    """The master of ``case`` over ``subs`` (scheme, feed-through, predictor, iterations)."""
+    c, it = case.cosim, case.cosim.iterations
+    return Master(subs, c.scheme, c.feedthrough, config_label(case),
+                  extrapolation=c.extrapolation, interpolation=c.interpolation,
+                  max_iterations=it.max, tolerance=it.tolerance,
+                  acceleration=make_acceleration(it.acceleration, it.relaxation, it.reuse))
 
 
 def run_cosim(case, out: str | Path, progress: Progress | None = None,
               overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Co-simulate ``case`` (rigid foundation), writing the result file incrementally."""
-    c = case.cosim
     stage(progress, "assembly and static equilibrium of the subsystems")
     upper, lower = connect_sides(case, out)
-    master = Master(integration_order(case, upper, lower), c.scheme, c.feedthrough,
-                    config_label(case))
+    master = make_master(case, integration_order(case, upper, lower))
     stage(progress, "static start (coupling fixed point)")
     n_iter = master.initialize(0.0)
     return drive(case, out, master, [upper, lower], progress, overwrite, resume,
@@ -48,8 +61,9 @@ def run_cosim(case, out: str | Path, progress: Progress | None = None,
 
 def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]:
     """The master's own series: the coupling variables it holds (``coupling_contact_force``,
-    ...; unless ``output.coupling = false``) and each subsystem's micro-steps and Newton
-    iterations per macro step; the lengths of the coupling dimensions."""
+    ...; unless ``output.coupling = false``), each subsystem's micro-steps and Newton
+    iterations per macro step, and with iterations their passes and final residual per macro
+    step; the lengths of the coupling dimensions."""
     c = case.cosim
     dim = GROUP_DIM[make_split(c.split, c.coupling).group]
     values = master.coupling_values() if case.output.coupling else {}
@@ -61,8 +75,54 @@ def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]
                             f"micro-steps of the {who} subsystem in the macro step", dtype="i4"),
                    Variable(f"newton_iterations_{who}", (), "1",
                             f"contact Newton iterations ({who})", dtype="i4")]
+    if master.max_iterations > 1:
+        series += [Variable("coupling_iterations", (), "1",
+                            "coupling passes in the macro step", dtype="i4"),
+                   Variable("coupling_residual", (), "1",
+                            "relative coupling residual at the end of the macro step")]
     n = len(next(iter(master.coupling_values().values())))
     return Recording(series=tuple(series)), {dim: n}
+
+
+def fixed_steps(master, steps: list[float], k0: int, every: int, snap_steps):
+    """Macro steps ``steps[k0:]``: ``(k, report, sample?, snapshot?)`` after each."""
+    n_macro = len(steps)
+    for k, h in enumerate(steps[k0:], start=k0 + 1):
+        yield k, master.step(h), k % every == 0 or k == n_macro, k in snap_steps
+
+
+def adaptive_steps(case, master, k0: int, counters: dict):
+    """Adaptive macro steps (:mod:`railcosim.cosim.adaptive`) from the master's time: rejected
+    ones restored and retried (and the step after a retry does not grow); every step ends on the
+    tick grid and on the output and snapshot
+    times; ``counters`` keep the next step (``H_ticks``) and the rejections."""
+    c = case.cosim
+    ctl = MacroStepControl(c.H_min, c.H_max, c.rtol, c.atol, c.extrapolation,
+                           master.layout.blocks(master.layout.entries))
+    end, every = ctl.ticks(case.solver.t_end), max(ctl.ticks(case.output.dt), 1)
+    snaps = sorted({ctl.ticks(ts) for ts in case.output.snapshot_times})
+    ticks, k, index = ctl.ticks(master.t), k0, np.arange(master.layout.size)
+    n = counters.setdefault("H_ticks", ctl.clamp(ctl.ticks(c.macro_step)))
+    counters.setdefault("rejected", 0)
+    retried = False
+    while ticks < end:
+        h = min(n, end - ticks, every - ticks % every, *[s - ticks for s in snaps if s > ticks])
+        saved = master.save_state()
+        predicted = (master.predictor.predict((ticks + h) * ctl.tick, index)
+                     if c.extrapolation else master.u.copy())
+        step = master.step(h * ctl.tick)
+        err = ctl.error(master.u, predicted)
+        if err > 1 and h > 1:
+            master.restore_state(saved)
+            counters["rejected"] += 1
+            n, retried = min(ctl.propose(h, err), h - 1), True
+            continue
+        ticks, k = ticks + h, k + 1
+        n = ctl.propose(h, err) if h == n else max(n, ctl.propose(h, err))
+        if retried:  # no growth right after a rejection
+            n, retried = min(n, h), False
+        counters["H_ticks"] = n
+        yield k, step, ticks % every == 0 or ticks == end, ticks in snaps
 
 
 def drive(case, out: str | Path, master: Master, subs: list, progress: Progress | None = None,
@@ -106,19 +166,25 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
         buf: dict[str, list] = {}
         clock = {"flush": time.monotonic(), "progress": 0.0}
 
-        def sample(t: float, reports=None) -> None:
+        iterating = master.max_iterations > 1
+
+        def sample(t: float, step=None, k: int = 0) -> None:
+            reports = step.reports if step else None
             row = {"t": on_grid(t, H, t_end)}
             for sub in reversed(subs):  # the first subsystem's value wins
                 row.update(sub.record())
-            for k, v in (master.coupling_values() if case.output.coupling else {}).items():
-                row[f"coupling_{k.replace('.', '_')}"] = v
+            for name, v in (master.coupling_values() if case.output.coupling else {}).items():
+                row[f"coupling_{name.replace('.', '_')}"] = v
             for who, r in zip(names, reports or [None] * len(names), strict=False):
                 row[f"micro_steps_{who}"] = r.micro_steps if r else 0
                 row[f"newton_iterations_{who}"] = r.newton_iterations if r else 0
-            if reports is not None and "contact_force" in row:
-                watch(counters, row["contact_force"], case.static_wheel_load)
-            for k, v in row.items():
-                buf.setdefault(k, []).append(v)
+            if iterating:
+                row["coupling_iterations"] = step.iterations if step else 0
+                row["coupling_residual"] = step.residual if step else 0.0
+            if step:
+                watch.row(k, row)
+            for key, v in row.items():
+                buf.setdefault(key, []).append(v)
             if len(buf["t"]) >= flush_rows or time.monotonic() - clock["flush"] >= FLUSH_SECONDS:
                 flush()
 
@@ -137,6 +203,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
             rec.snapshot(on_grid(t, H, t_end), values)
 
         counters = {"above_tolerance": 0}
+        watch = Watch(master, counters, case.static_wheel_load)
         k0, ckpt = 0, checkpoint_path(out)
         if resume is None:
             sample(0.0)
@@ -148,12 +215,15 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
         stage(progress, "time stepping")
         clock["checkpoint"] = time.monotonic()
         try:
-            for k, h in enumerate(steps[k0:], start=k0 + 1):
-                step = master.step(h)
+            k = k0
+            stepper = (adaptive_steps(case, master, k0, counters) if c.adaptive
+                       else fixed_steps(master, steps, k0, every, snap_steps))
+            for k, step, sample_now, snapshot_now in stepper:
                 counters["above_tolerance"] += sum(r.above_tolerance_steps for r in step.reports)
-                if k % every == 0 or k == n_macro:
-                    sample(master.t, step.reports)
-                if k in snap_steps:
+                watch.check(k, step)
+                if sample_now:
+                    sample(master.t, step, k)
+                if snapshot_now:
                     snapshot(master.t)
                 if interval and time.monotonic() - clock["checkpoint"] >= interval:
                     flush()
@@ -168,9 +238,10 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
         finally:  # whatever stops the run, what was computed reaches the file
             flush()
         warnings = (tolerance_warning(counters["above_tolerance"], case.solver.dt,
-                                      case.solver.levels),
-                    contact_warning(counters, case.static_wheel_load))
-        w.set_status("completed", f"{label}; {n_macro} macro steps",
+                                      case.solver.levels), watch.warning(H))
+        done = (f"{k} macro steps ({counters['rejected']} rejected)" if c.adaptive
+                else f"{n_macro} macro steps")
+        w.set_status("completed", f"{label}; {done}",
                      "; ".join(m for m in warnings if m))
     ckpt.unlink(missing_ok=True)  # the run is complete: nothing left to resume
     return w.final_path

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from ..cosim.master import Master, OneWay
+from ..cosim.master import OneWay
 from .connect import connect_sides
-from .cosim import config_label, drive
+from .cosim import drive, make_master
 from .monolithic import Progress, stage
 from .resume import Resume
 from .sides import integration_order, snapshot_dir, start_guess
@@ -25,12 +25,11 @@ SOIL_STAGE = "soil model (mesh and assembly, or the on-disk cache)"
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
                    overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
-    c = case.cosim
     stage(progress, SOIL_STAGE)
     upper, lower = connect_sides(case, out)
     order = integration_order(case, upper, lower)
     guess = start_guess(case)  # [upper's inputs, lower's inputs]
-    master = Master(order, c.scheme, c.feedthrough, config_label(case))
+    master = make_master(case, order)
     stage(progress, "static start (soil factorisation, coupling fixed point)")
     n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
     return drive(case, out, master, [upper, lower], progress, overwrite, resume,
