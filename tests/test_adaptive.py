@@ -48,7 +48,7 @@ def test_adaptive_resume_equals_uninterrupted(tmp_path, monkeypatch):
     out = tmp_path / "cut.nc"
     interrupted(c, out, at=0.0051)
     case2, resume = load_resume(out)
-    simulate(case2, out, resume=resume)
+    simulate(case2, out, overwrite=True, resume=resume)  # the resumed file is replaced
     a, _ = series(full)
     b, status = series(out)
     assert status == "completed"

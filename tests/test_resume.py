@@ -106,9 +106,12 @@ def test_killed_run_resumed_from_the_command_line(tmp_path):
     assert checkpoint_path(out).exists(), "no checkpoint before the kill"
     assert not out.exists()  # the killed run's rows are in its partial file
     (partial,) = tmp_path.glob("cut.partial-*.nc")
-    done = subprocess.run(cli + ["--resume", str(partial), "-o", str(out)],
+    wrong = subprocess.run(cli + ["--resume", str(out)], capture_output=True, text=True)
+    assert wrong.returncode == 2 and partial.name in wrong.stderr  # points to the partial
+    done = subprocess.run(cli + ["--resume", str(partial)],  # into the killed run's target
                           capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
+    assert out.exists() and not partial.exists()  # the partial's rows are in the result
     full = simulate(case(*(a for a in args if a != "--set")), tmp_path / "full.nc")
     assert_same_result(full, out)
     assert not checkpoint_path(out).exists()
@@ -124,3 +127,33 @@ def test_resume_command_line_errors(tmp_path):
                  ["--resume", str(tmp_path / "x.nc"), "--set", "solver.t_end=1"]):
         res = CliRunner().invoke(app, ["run", *args])
         assert res.exit_code == 2 and "Traceback" not in res.output and "--resume" in res.output
+
+
+@pytest.mark.slow
+def test_ctrl_c_before_the_first_checkpoint_is_resumable(tmp_path):
+    """A signal is held to the end of the macro step, which writes a checkpoint first: a run
+    interrupted long before output.checkpoint_interval can still be resumed."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from railcosim.io.results import open_result
+    sets = ["solver.method='cosim'", "cosim.macro_step=1e-5", "solver.dt=1e-6",
+            "solver.t_end=0.25", "output.dt=1e-4", "output.snapshot_times=[]"]
+    out = tmp_path / "int.nc"
+    proc = subprocess.Popen([sys.executable, "-m", "railcosim.cli", "run", "--no-plot", "-o",
+                             str(out)] + [a for s in sets for a in ("--set", s)],
+                            stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not any(tmp_path.glob("int*.nc")):
+        time.sleep(0.05)
+    time.sleep(1.0)
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert checkpoint_path(out).exists()
+    with open_result(out) as ds:
+        assert ds.attrs["status"] == "interrupted"
+    c, resume = load_resume(out)
+    assert resume.state["t"][0] > 0 and resume.target == "int.nc"

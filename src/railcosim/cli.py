@@ -147,7 +147,9 @@ def run(
     state = None
     if resume is not None:
         c, state = _resumed(resume, case, set_)
-        out, overwrite = (resume, True) if out is None else (out, overwrite)
+        if out is None:  # the interrupted run's own target (a killed run's partial file: its
+            out = resume.parent / (state.target or resume.name)  # target, not the partial)
+        overwrite = overwrite or out.resolve() == resume.resolve()
     else:
         c = _load(case, set_ + (["cosim.processes=true"] if processes else []))
     out = out or Path("railcosim_result.nc")
@@ -185,6 +187,9 @@ def run(
         except OSError as exc:  # disk full, I/O error: the writer set status "failed"
             _fail(f"writing the result failed: {exc}; {_where(exc)}", EXIT_IO)
     wall = time.perf_counter() - t0
+    if resume is not None and ".partial-" in resume.name and result.resolve() != resume.resolve():
+        resume.unlink(missing_ok=True)  # a killed run's partial file: its rows are in result
+        console.print(f"removed {resume} (resumed into {result})", highlight=False)
     from .io.results import open_result
     with open_result(result) as ds:
         f = ds["contact_force"].values

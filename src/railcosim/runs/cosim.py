@@ -16,6 +16,7 @@ from ..integrate.newmark import tolerance_warning
 from ..io.results import ResultWriter
 from .checkpoint import case_digest, checkpoint_path, write_checkpoint
 from .connect import connect_sides
+from .interrupt import DeferredInterrupt
 from .monolithic import Progress, on_grid, run_attrs, stage
 from .recorder import Recorder
 from .resume import Resume
@@ -159,7 +160,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
     names = [s.name for s in master.subs]
     flush_rows = case.output.flush_rows
     attrs = run_attrs(case, method=case.solver.method, cosim=label,
-                      checkpoint=checkpoint_path(out).name, **attrs)
+                      checkpoint=checkpoint_path(out).name, target=Path(out).name, **attrs)
     with ResultWriter(out, attrs, flush_rows, overwrite=overwrite,
                       significant_digits=case.output.significant_digits) as w:
         rec = Recorder(w, [*recordings, coupling], dims)
@@ -214,7 +215,9 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
         interval, digest = case.output.checkpoint_interval, case_digest(case)
         stage(progress, "time stepping")
         clock["checkpoint"] = time.monotonic()
+        signals = DeferredInterrupt()
         try:
+            signals.__enter__()
             k = k0
             stepper = (adaptive_steps(case, master, k0, counters) if c.adaptive
                        else fixed_steps(master, steps, k0, every, snap_steps))
@@ -225,10 +228,13 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
                     sample(master.t, step, k)
                 if snapshot_now:
                     snapshot(master.t)
-                if interval and time.monotonic() - clock["checkpoint"] >= interval:
+                if interval and (signals.pending is not None
+                                 or time.monotonic() - clock["checkpoint"] >= interval):
                     flush()
                     write_checkpoint(ckpt, master.save_state(), k, counters, digest)
                     clock["checkpoint"] = time.monotonic()
+                if signals.pending is not None:  # interrupted: resumable from the checkpoint
+                    signals.deliver()
                 if progress and time.monotonic() - clock["progress"] >= PROGRESS_EVERY:
                     clock["progress"] = time.monotonic()
                     progress(master.t)
@@ -236,6 +242,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
             w.set_status("diverged", str(exc))
             raise
         finally:  # whatever stops the run, what was computed reaches the file
+            signals.__exit__()
             flush()
         warnings = (tolerance_warning(counters["above_tolerance"], case.solver.dt,
                                       case.solver.levels), watch.warning(H))

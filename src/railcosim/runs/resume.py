@@ -28,6 +28,7 @@ class Resume:
     rows: dict[str, np.ndarray]
     snapshot_times: np.ndarray
     snapshots: dict[str, np.ndarray]
+    target: str | None = None  # the name the interrupted run was writing to
 
     def restore(self, master, recorder, counters: dict) -> int:
         """Restore ``master``, write the kept rows with ``recorder``; the macro-step index."""
@@ -43,6 +44,11 @@ def load_resume(result: str | Path):
     """The case of ``result`` and its :class:`Resume`; a :class:`CaseError` when the file is no
     resumable co-simulation result."""
     result = Path(result)
+    if not result.exists():
+        partials = sorted(result.parent.glob(f"{result.stem}.partial-*{result.suffix}"))
+        raise CaseError([f"--resume: no file {result}" + (
+            "; a killed run leaves its rows in " + ", ".join(p.name for p in partials)
+            + ": resume that" if partials else "")])
     try:
         ds = open_result(result)
     except (OSError, ValueError) as exc:
@@ -55,8 +61,12 @@ def load_resume(result: str | Path):
                              "co-simulations stopped before their first checkpoint cannot "
                              "be resumed; see output.checkpoint_interval)"])
         case = case_from_dict(ds.attrs["case"])
-        state, step, counters = read_checkpoint(result.parent / ds.attrs["checkpoint"],
-                                                case_digest(case))
+        ckpt = result.parent / ds.attrs["checkpoint"]
+        if not ckpt.exists():
+            raise CaseError([f"--resume: {result} stopped before its first checkpoint "
+                             f"({ckpt.name} was not written: the run was killed within "
+                             "output.checkpoint_interval of wall time); run it again"])
+        state, step, counters = read_checkpoint(ckpt, case_digest(case))
         t = float(state["t"][0])
         keep = ds["time"].values <= t + 1e-9 * case.cosim.macro_step
         skeep = ds["snapshot_time"].values <= t + 1e-9 * case.cosim.macro_step
@@ -64,5 +74,5 @@ def load_resume(result: str | Path):
         snaps = {k: v.values[skeep] for k, v in ds.data_vars.items()
                  if v.dims[:1] == ("snapshot_time",)}
         resume = Resume(state, step, counters, ds["time"].values[keep], rows,
-                        ds["snapshot_time"].values[skeep], snaps)
+                        ds["snapshot_time"].values[skeep], snaps, ds.attrs.get("target"))
     return case, resume
