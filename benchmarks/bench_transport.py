@@ -172,19 +172,13 @@ def jacobi_soil(n_steps: int) -> None:
                 for k in range(n_steps):
                     s.do_step(t + k * H, H)
                 alone[s.name] = (time.perf_counter() - t0) / n_steps
-            print(f"soil split, {lower.sub.model.n_dofs} soil DOFs, H = {H:g} s: alone "
+            print(f"soil split, {lower.recording().attrs['soil_dofs']} soil DOFs, H = {H:g} s: "
+                  "alone "
                   + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in alone.items()))
         else:
             t0 = time.perf_counter()
-            for k in range(n_steps):
-                for s in m.subs:
-                    s.start_step(t + k * H, H)
-                for s in m.subs:
-                    s.wait_step()
-                for i in (0, 1):  # exchange
-                    m._pass(i, t + (k + 1) * H)
-                for i in (0, 1):
-                    m.subs[i].set_inputs(m._inputs[i])
+            for _ in range(n_steps):  # Jacobi: start_step on both sides, then wait_step
+                m.step(H)
             wall = (time.perf_counter() - t0) / n_steps
             print(f"Jacobi over two processes: {wall * 1e3:.2f} ms per macro step = "
                   f"{wall / max(alone.values()):.2f} x the slower side alone, "
