@@ -209,7 +209,7 @@ def test_port_in_use_and_server_of_another_case(tmp_path):
         assert r.returncode == 2 and "in use" in r.stderr and "Traceback" not in r.stderr
         r = _run("run", CASE, "--no-plot", "-o", str(tmp_path / "r.nc"),
                  "--set", f'cosim.lower.address="{address}"')
-        assert r.returncode == 5 and "Traceback" not in r.stderr
+        assert r.returncode == 2 and "Traceback" not in r.stderr  # a configuration error
         assert "another case" in r.stderr and "track.railpad_stiffness (server 150000000.0, " \
             "client 180000000.0)" in r.stderr
     finally:

@@ -175,9 +175,12 @@ def run(
             err_console.print(f"[red]diverged[/red] {escape(str(exc))}; {escape(_where(exc))}")
             raise typer.Exit(3) from None
         except TransportError as exc:
-            err_console.print(f"[red]failed[/red] {escape(str(exc))}; {escape(_where(exc))}",
-                              highlight=False)
-            raise typer.Exit(EXIT_TRANSPORT) from None
+            # a server of another case or side, of another protocol version, or refusing the
+            # credentials: a configuration error (2), found at the handshake; else a link fault
+            setup = getattr(exc, "code", None) in ("case", "version", "auth")
+            err_console.print(f"[red]{'error' if setup else 'failed'}[/red] {escape(str(exc))}; "
+                              f"{escape(_where(exc))}", highlight=False)
+            raise typer.Exit(2 if setup else EXIT_TRANSPORT) from None
         except KeyboardInterrupt as exc:
             what = f" ({exc})" if isinstance(exc, Terminated) else ""
             err_console.print(f"interrupted{what}; {escape(_where(exc))}", highlight=False)
