@@ -105,16 +105,17 @@ def test_cut_subsystems_match_dense_assembly(vehicle, role):
 
 def setup_time(n_sleepers: int, repeats: int = 3) -> float:
     """Best of ``repeats``: build + assemble + static equilibrium + Newmark factorisation, CPU
-    time of this process (s; a busy machine inflates wall times more)."""
+    time of this thread (s; a busy machine inflates wall times more, and the process time
+    counts the spinning OpenMP threads that earlier soil tests leave)."""
     c = case(f"track.n_sleepers={n_sleepers}", *TINY)
     best = np.inf
     for _ in range(repeats):
-        t0 = time.process_time()
+        t0 = time.thread_time()
         system = build_system(c)
         s = assemble(system, list(system.parts))
         static_equilibrium(s, s.load, np.zeros(len(s.contacts)), 0.0)
         Newmark(s, **c.integrator_options())._factor(c.solver.dt)
-        best = min(best, time.process_time() - t0)
+        best = min(best, time.thread_time() - t0)
     return best
 
 
