@@ -7,6 +7,7 @@ import pytest
 
 from railcosim.cosim.soil import SoilSubsystem
 from railcosim.errors import SubsystemDiverged
+from railcosim.io.vtu import SurfaceSeries
 from railcosim.model.soil import SOIL_PRESETS, SoilParams, default_probes, soil_model
 
 SLEEPERS = (np.arange(5) - 2) * 0.6
@@ -140,7 +141,7 @@ def test_divergence_is_reported(model):
 
 
 def test_surface_snapshots(model, tmp_path):
-    soil = make(model, snapshot_times=[0.0015, 0.003], snapshot_dir=str(tmp_path))
+    soil = make(model, snapshot_times=[0.0015, 0.003], snapshots=SurfaceSeries(str(tmp_path)))
     for k in range(4):
         soil.do_step(k * 1e-3, 1e-3)
     files = sorted(os.listdir(tmp_path))

@@ -5,13 +5,10 @@ Receives the ballast forces at the footings and returns the footings' motion (ou
 """
 from __future__ import annotations
 
-import os
-
 import numpy as np
 
 from ..integrate.explicit import CentralDifference
 from ..integrate.hht import HHTAlpha, factorize, sparse_backend
-from ..io.vtu import write_pvd, write_surface_vtu
 from ..model.soil.model import SoilModel, default_probes, soil_model
 from ..model.soil.params import SoilParams
 from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
@@ -35,12 +32,13 @@ class SoilSubsystem(Subsystem):
         does not divide H is reduced to H / ceil(H / dt).
     alpha : float
         HHT-alpha parameter (the paper's -0.05; 0 gives Newmark's average acceleration).
-    snapshot_times, snapshot_dir :
-        Write the surface (VTU + ``surface.pvd``) at the first step reaching each time [s].
+    snapshot_times, snapshots :
+        At the first step reaching each time [s], ``snapshots.write(t, model, q)`` (e.g. a
+        :class:`railcosim.io.vtu.SurfaceSeries`: VTU files and ``surface.pvd``).
     """
 
     def __init__(self, params: SoilParams, sleeper_x, probes=None, method: str = "hht",
-                 dt: float | None = None, snapshot_times=(), snapshot_dir: str | None = None,
+                 dt: float | None = None, snapshot_times=(), snapshots=None,
                  name: str = "soil", model: SoilModel | None = None, alpha: float = -0.05):
         if method not in ("hht", "explicit"):
             raise ValueError(f"method must be 'hht' or 'explicit', got {method!r}")
@@ -60,8 +58,7 @@ class SoilSubsystem(Subsystem):
         self._state = np.zeros(1 + 4 * self.model.n_dofs)  # [t, q, q', q'', f]
         self._values, self._rates = np.zeros(n), np.zeros(n)
         self.snapshot_times = sorted(snapshot_times)
-        self.snapshot_dir = snapshot_dir
-        self._snapshots: list[tuple[float, str]] = []
+        self.snapshots = snapshots
 
     # -- integrators ---------------------------------------------------------------------
     def _integrator(self, dt: float | None):
@@ -163,10 +160,6 @@ class SoilSubsystem(Subsystem):
     # -- output ---------------------------------------------------------------------------
     def _snapshot(self, integ) -> None:
         t = integ.t
-        while self.snapshot_dir and self.snapshot_times and t >= self.snapshot_times[0] - 1e-12:
+        while self.snapshots and self.snapshot_times and t >= self.snapshot_times[0] - 1e-12:
             self.snapshot_times.pop(0)
-            os.makedirs(self.snapshot_dir, exist_ok=True)
-            name = f"surface_{len(self._snapshots):04d}.vtu"
-            write_surface_vtu(os.path.join(self.snapshot_dir, name), self.model, integ.x)
-            self._snapshots.append((t, name))
-            write_pvd(os.path.join(self.snapshot_dir, "surface.pvd"), self._snapshots)
+            self.snapshots.write(t, self.model, integ.x)

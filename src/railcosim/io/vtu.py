@@ -1,8 +1,25 @@
 """VTU/PVD output of the soil surface (ParaView)."""
 from __future__ import annotations
 
+import os
+
 import meshio
 import numpy as np
+
+
+class SurfaceSeries:
+    """The soil surface written to ``folder`` as ``surface_NNNN.vtu`` files and the ParaView
+    collection ``surface.pvd`` (rewritten after each file): a soil subsystem's snapshots."""
+
+    def __init__(self, folder: str):
+        self.folder, self.files = folder, []
+
+    def write(self, t: float, model, q: np.ndarray) -> None:
+        os.makedirs(self.folder, exist_ok=True)
+        name = f"surface_{len(self.files):04d}.vtu"
+        write_surface_vtu(os.path.join(self.folder, name), model, q)
+        self.files.append((t, name))
+        write_pvd(os.path.join(self.folder, "surface.pvd"), self.files)
 
 
 def write_surface_vtu(path: str, model, q: np.ndarray) -> None:

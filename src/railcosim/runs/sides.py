@@ -25,6 +25,7 @@ from ..cosim.split import make_split
 from ..cosim.structural import StructuralSubsystem
 from ..cosim.subsystem import Subsystem
 from ..io.soil_cache import cached_soil_model
+from ..io.vtu import SurfaceSeries
 from ..model.build import build_system
 from ..model.foundation import add_equivalent_foundation
 from ..model.soil import soil_model
@@ -57,7 +58,8 @@ def soil_subsystem(case, out: str | Path | None = None, names=None) -> Renamed:
     snap_dir = snapshot_dir(case, out) if out is not None else None
     params = f.soil_params()
     soil = SoilSubsystem(params, x, case.soil_probes(), method=f.method, dt=f.dt,
-                         snapshot_times=f.snapshot_times, snapshot_dir=snap_dir,
+                         snapshot_times=f.snapshot_times,
+                         snapshots=SurfaceSeries(snap_dir) if snap_dir else None,
                          model=_soil_model(params, tuple(x)), alpha=f.hht_alpha)
     return Renamed(soil, names or SOIL_NAMES)
 
