@@ -195,12 +195,13 @@ def run(
         console.print(f"removed {resume} (resumed into {result})", highlight=False)
     from .io.results import open_result
     with open_result(result) as ds:
-        f = ds["contact_force"].values
+        f = ds["contact_force"].values if "contact_force" in ds else None  # a foreign FMU
         msg = ds.attrs.get("status_message", "")
         warning = ds.attrs.get("warning")
     moved = "" if result == out else f" (not {out}: it appeared during the run)"
-    say(f"wrote {result}{moved} in {wall:.2f} s wall; contact force "
-        f"{f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; {escape(msg)}", highlight=False)
+    force = ("" if f is None else
+             f"contact force {f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; ")
+    say(f"wrote {result}{moved} in {wall:.2f} s wall; {force}{escape(msg)}", highlight=False)
     if warning:
         err_console.print("warning: " + escape(warning), highlight=False)
     if plot:
