@@ -63,7 +63,8 @@ class Record:
     @classmethod
     def allocate(cls, idx: np.ndarray, n_contacts: int, capacity: int) -> "Record":
         """Buffers of ``capacity`` rows, fewer (at least one) if they would exceed
-        ``RECORD_BYTES``: the kernel returns when the buffer is full, the rows are the same."""
+        ``RECORD_BYTES``: the kernel returns when the buffer is full and the caller empties it,
+        as with a smaller ``capacity`` (each restart changes the round-off, ~1e-12 relative)."""
         row_bytes = 8 * (len(idx) + 1 + 2 * n_contacts)
         capacity = min(capacity, max(RECORD_BYTES // row_bytes, 1))
         return cls(np.asarray(idx, np.int64), np.zeros((capacity, len(idx))),
