@@ -101,3 +101,17 @@ def test_densely_supported_rail_approaches_winkler():
     w = rail_w(s, x)
     near = np.abs(xn - 10.0) < 4.0
     assert np.max(np.abs(w - ref)[near]) < 5e-4 * ref.max()
+
+
+def test_static_start_that_does_not_converge_is_a_divergence():
+    """A static start that cannot converge is reported as a divergence (exit 3), not a crash."""
+    from railcosim.cosim.master import Master
+    from railcosim.errors import CoSimulationDiverged, SubsystemDiverged
+    from railcosim.runs.sides import build_sides
+    c = case()
+    s = assemble(build_system(c), ["vehicle", "rail", "sleepers"])
+    with pytest.raises(SubsystemDiverged, match="static equilibrium"):
+        static_equilibrium(s, s.load, np.zeros(len(s.contacts)), 0.0, maxit=1)
+    cc = case("solver.method='cosim'", "cosim.coupling='X-X'")
+    with pytest.raises(CoSimulationDiverged, match="static start"):
+        Master(build_sides(cc), "jacobi").initialize(0.0, maxit=1, tol=1e-300)

@@ -274,7 +274,9 @@ class Master:
         it, res = self._fixed_point(statics, u[idx].copy(), Aitken(1.0), maxit, tol,
                                     [slice(None)])
         if res > tol:
-            raise RuntimeError(f"co-simulation static start did not converge in {maxit} iterations")
+            raise CoSimulationDiverged(SubsystemDiverged(
+                "static start", t0, f"coupling fixed point not converged in {maxit} iterations",
+                res), self.config)
         statics(u[idx].copy())
         for sub, inp in zip(self.subs, views, strict=False):
             sub.set_inputs(inp)

@@ -12,6 +12,7 @@ import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 
+from ..errors import SubsystemDiverged
 from ..model.assembly import Structure
 from ..model.beam import hermite_shape
 from . import newmark_kernel as nk
@@ -254,7 +255,8 @@ def static_equilibrium(s: Structure, load: np.ndarray, prescribed: np.ndarray, t
     """Static state ``K x + sum_c b_c f_c(x) = load`` with Hertz contacts (Newton).
 
     ``prescribed[c]`` is the outside end (wheel displacement or rail deflection) for a contact
-    held here, or the force of a prescribed-force contact.  Returns ``(x, contact_forces)``.
+    held here, or the force of a prescribed-force contact.  Returns ``(x, contact_forces)``;
+    raises :class:`~railcosim.errors.SubsystemDiverged` when Newton does not converge.
     """
     n, m = s.n, len(s.contacts)
     B = np.zeros((m, n))
@@ -302,7 +304,7 @@ def static_equilibrium(s: Structure, load: np.ndarray, prescribed: np.ndarray, t
         if np.max(np.abs(dx)) <= tol * max(np.max(np.abs(x)), 1e-30) and it > 0:
             break
     else:
-        raise RuntimeError("static equilibrium: Newton did not converge")
+        raise SubsystemDiverged("static equilibrium", t, "Newton did not converge")
     delta = B @ x + offset
     f = np.where(hertz, Kh * np.maximum(delta, 0.0) ** 1.5, prescribed if m else 0.0)
     return x, f
