@@ -29,18 +29,16 @@ class Acceleration:
             raise ValueError(f"relaxation: {relaxation!r}; allowed 0 < relaxation <= 1")
         self.relaxation = float(relaxation)
         self.scale: np.ndarray | None = None
-        self.passes = 0
 
     def start(self, scale: np.ndarray | None = None) -> None:
         """Begin a new fixed-point problem (a macro step or the static start)."""
-        self.scale, self.passes = scale, 0
+        self.scale = scale
         self._start()
 
     def next(self, x: np.ndarray, gx: np.ndarray) -> np.ndarray:
         """The next guess after the pass ``gx = G(x)`` (same shapes)."""
         if x.shape != gx.shape:
             raise ValueError(f"acceleration: x {x.shape} and G(x) {gx.shape} differ")
-        self.passes += 1
         return self._impl(x, gx)
 
     def _scaled(self, v: np.ndarray) -> np.ndarray:

@@ -181,6 +181,7 @@ def _fmu_interface(case, side: str) -> dict[str, str]:
     cfg = getattr(case.cosim, side)
     md = open_fmu(cfg.fmu)
     own = build_side(in_process(case), side)  # what the partner expects of this side
+    own.terminate()  # only its interface is used
     var_map = dict(cfg.fmu_map) or {
         name: f"{k}[{i + 1}]" for arrays in (own.inputs, own.outputs)
         for k, n in arrays.items() for i, name in enumerate(fmi_names(k, n))}
