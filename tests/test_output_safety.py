@@ -393,3 +393,18 @@ def test_divergence_says_limit_or_nan(tmp_path):
     assert re.search(r"the contact force exceeded its limit \(9\.8\d+e\+04 N > "
                      r"solver.force_limit_factor x static load = 9\.81\d*e\+04 N\)", text), text
     assert "NaN" not in text
+
+
+def test_fmu_and_reproduce_never_write_onto_an_input_or_a_file(tmp_path):
+    """`fmu -o CASE --overwrite` keeps the case file; `reproduce --out FILE` is one line."""
+    from railcosim.cli import app
+    case = tmp_path / "c.toml"
+    case.write_text('title = "mine"\n')
+    res = CliRunner().invoke(app, ["fmu", str(case), "--side", "upper", "-o", str(case),
+                                   "--overwrite"])
+    assert res.exit_code == 2 and "Traceback" not in res.output, res.output
+    assert case.read_text() == 'title = "mine"\n'
+    afile = tmp_path / "afile"
+    afile.write_text("x")
+    res = CliRunner().invoke(app, ["reproduce", "fig8", "--quick", "--out", str(afile)])
+    assert res.exit_code == 2 and "not a folder" in res.output and afile.read_text() == "x"

@@ -158,7 +158,7 @@ def run(
     if plot:
         _output(out.with_suffix(".png"), ".png", overwrite, protect=(case_file,))
     if c.foundation.type == "soil":
-        _snapshot_folder(snapshot_dir(c, out), overwrite)
+        _snapshot_folder(snapshot_dir(c, out), overwrite or resume is not None)  # resumed: its own
     say = _say(quiet)
     say(f"[bold]railcosim[/bold] {escape(describe(c))}")
     t0 = time.perf_counter()
@@ -364,7 +364,7 @@ def stability(
     result = stability_map(c, Hs, positions, orders, log=console.print, jobs=jobs)
     for line in summary(result):
         console.print(escape(line), highlight=False)
-    nc, png = write_map(result, out)
+    nc, png = _plot(write_map, result, out)
     console.print(f"wrote {nc} and {png} in {result.wall:.1f} s wall")
 
 
@@ -382,6 +382,15 @@ def reproduce(figure: str = typer.Argument(..., metavar="FIGURE",
     if quick and fine:
         _fail("--quick and --fine exclude each other (coarser vs the paper's soil size); "
               "give one")
+    if out.exists() and not out.is_dir():
+        _fail(f"--out: {out} is a file, not a folder")
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        check_folder(out)
+    except OutputError as exc:
+        _fail(str(exc))
+    except OSError as exc:
+        _fail(f"--out: cannot create {out} ({exc.strerror or exc})")
     for line in reproduce_figure(figure, out, quick=quick, log=console.print, fine=fine):
         console.print(line, highlight=False)
 
@@ -476,13 +485,13 @@ def fmu(case: str = typer.Argument(..., help="case file"),
     from .transport.fmu_export import export_fmu
     c = _load(case, set_)
     problem = (f"--side: unknown {side!r}; one of {', '.join(SIDES)}" if side not in SIDES else
-               f"--fmi: {fmi}; allowed: 2 or 3" if fmi not in (2, 3) else
-               f"--out: {out} exists (--overwrite to replace it)" if out.exists() and not overwrite
-               else f"--out: {out} must be a file in an existing folder"
-               if out.is_dir() or not out.parent.is_dir() else None)
+               f"--fmi: {fmi}; allowed: 2 or 3" if fmi not in (2, 3) else None)
     if problem:
-        err_console.print(f"[red]error[/red] {escape(problem)}", highlight=False)
-        raise typer.Exit(2)
+        _fail(problem)
+    try:
+        check_output(out, out.suffix.lower() or ".fmu", overwrite, (resolve_case(case),))
+    except OutputError as exc:
+        _fail(f"--out: {exc}")
     own = in_process(c)
     sub = build_side(own, side)
     export_fmu(own.model_dump(mode="json"), side, sub, out, overwrite=overwrite,

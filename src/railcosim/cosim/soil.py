@@ -151,6 +151,8 @@ class SoilSubsystem(Subsystem):
             raise ValueError(f"state of shape {np.shape(state)}, expected {(k + 2 * n,)}")
         state = np.array(state, dtype=float)
         self._state, self._values, self._rates = state[:k], state[k:k + n], state[k + n:]
+        # snapshots before the restored time are not written again (a resumed run)
+        self.snapshot_times = [t for t in self.snapshot_times if t > state[0] + 1e-12]
 
     def energy(self) -> float:
         """Kinetic + strain energy 1/2 v^T M v + 1/2 x^T (K + K_b) x [J]."""

@@ -159,7 +159,9 @@ def written(path, overwrite: bool = False) -> Iterator[Path]:
     except BaseException:
         tmp.unlink(missing_ok=True)
         raise
-    commit(tmp, path, keep_existing=False, overwrite=overwrite)
+    final = commit(tmp, path, keep_existing=False, overwrite=overwrite)
+    if final != path:  # the target appeared during the write: never replaced
+        raise OutputError(f"{path} appeared meanwhile; the new file is {final}")
 
 
 def _encode_attrs(attrs: Mapping) -> dict:

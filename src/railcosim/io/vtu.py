@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import re
 
 import meshio
 import numpy as np
@@ -9,10 +10,15 @@ import numpy as np
 
 class SurfaceSeries:
     """The soil surface written to ``folder`` as ``surface_NNNN.vtu`` files and the ParaView
-    collection ``surface.pvd`` (rewritten after each file): a soil subsystem's snapshots."""
+    collection ``surface.pvd`` (rewritten after each file): a soil subsystem's snapshots.  The
+    entries of an existing ``surface.pvd`` (a resumed run) are kept and numbered on from."""
 
     def __init__(self, folder: str):
-        self.folder, self.files = folder, []
+        self.folder = folder
+        pvd = os.path.join(folder, "surface.pvd")
+        text = open(pvd).read() if os.path.isfile(pvd) else ""
+        self.files = [(float(t), f) for t, f in
+                      re.findall(r'timestep="([^"]+)" file="([^"]+)"', text)]
 
     def write(self, t: float, model, q: np.ndarray) -> None:
         os.makedirs(self.folder, exist_ok=True)

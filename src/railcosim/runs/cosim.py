@@ -81,7 +81,7 @@ def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]
                             "coupling passes in the macro step", dtype="i4"),
                    Variable("coupling_residual", (), "1",
                             "relative coupling residual at the end of the macro step")]
-    n = len(next(iter(master.coupling_values().values())))
+    n = len(next(iter((values or master.coupling_values()).values())))
     return Recording(series=tuple(series)), {dim: n}
 
 
@@ -215,37 +215,36 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
         interval, digest = case.output.checkpoint_interval, case_digest(case)
         stage(progress, "time stepping")
         clock["checkpoint"] = time.monotonic()
-        signals = DeferredInterrupt()
-        try:
-            signals.__enter__()
-            k = k0
-            stepper = (adaptive_steps(case, master, k0, counters) if c.adaptive
-                       else fixed_steps(master, steps, k0, every, snap_steps))
-            for k, step, sample_now, snapshot_now in stepper:
-                counters["above_tolerance"] += sum(r.above_tolerance_steps for r in step.reports)
-                watch.check(k, step)
-                if sample_now:
-                    sample(master.t, step, k)
-                if snapshot_now:
-                    snapshot(master.t)
-                if interval and (signals.pending is not None
-                                 or time.monotonic() - clock["checkpoint"] >= interval):
-                    flush()
-                    write_checkpoint(ckpt, master.save_state(), k, counters, digest)
-                    clock["checkpoint"] = time.monotonic()
-                if signals.pending is not None:  # interrupted: resumable from the checkpoint
-                    signals.deliver()
-                if progress and time.monotonic() - clock["progress"] >= PROGRESS_EVERY:
-                    clock["progress"] = time.monotonic()
-                    progress(master.t)
-        except CoSimulationDiverged as exc:
-            w.set_status("diverged", str(exc))
-            raise
-        finally:  # whatever stops the run, what was computed reaches the file
-            signals.__exit__()
-            flush()
+        with DeferredInterrupt() as signals:  # a signal waits for the end of the macro step
+            try:
+                k = k0
+                stepper = (adaptive_steps(case, master, k0, counters) if c.adaptive
+                           else fixed_steps(master, steps, k0, every, snap_steps))
+                for k, step, sample_now, snapshot_now in stepper:
+                    counters["above_tolerance"] += sum(r.above_tolerance_steps
+                                                       for r in step.reports)
+                    watch.check(k, step)
+                    if sample_now:
+                        sample(master.t, step, k)
+                    if snapshot_now:
+                        snapshot(master.t)
+                    if interval and (signals.pending is not None
+                                     or time.monotonic() - clock["checkpoint"] >= interval):
+                        flush()
+                        write_checkpoint(ckpt, master.save_state(), k, counters, digest)
+                        clock["checkpoint"] = time.monotonic()
+                    if signals.pending is not None:  # interrupted: resumable from the checkpoint
+                        signals.deliver()
+                    if progress and time.monotonic() - clock["progress"] >= PROGRESS_EVERY:
+                        clock["progress"] = time.monotonic()
+                        progress(master.t)
+            except CoSimulationDiverged as exc:
+                w.set_status("diverged", str(exc))
+                raise
+            finally:  # whatever stops the run, what was computed reaches the file
+                flush()
         warnings = (tolerance_warning(counters["above_tolerance"], case.solver.dt,
-                                      case.solver.levels), watch.warning(H))
+                                      case.solver.levels), watch.warning())
         done = (f"{k} macro steps ({counters['rejected']} rejected)" if c.adaptive
                 else f"{n_macro} macro steps")
         w.set_status("completed", f"{label}; {done}",

@@ -13,8 +13,8 @@ Checked every macro step on the master's coupling vector (no copies), and on the
 * **unconverged iterations** — macro steps ending with the coupling residual above
   ``cosim.iterations.tolerance`` (``cosim.iterations.max`` passes reached).
 
-The counts and the first macro step of each live in the driver's ``counters`` (checkpointed,
-so a resumed run keeps them).
+The counts and the time of the first of each (integer ns: the counters are integers) live in
+the driver's ``counters`` (checkpointed, so a resumed run keeps them).
 """
 from __future__ import annotations
 
@@ -45,8 +45,8 @@ class Watch:
             return
         self._last[key] = k
         self.c[key] += 1
-        if self.c[f"first_{key}"] < 0:
-            self.c[f"first_{key}"] = k
+        if self.c[f"first_{key}"] < 0:  # the master's time: macro steps may vary (adaptive)
+            self.c[f"first_{key}"] = int(round(self.m.t * 1e9))
 
     def check(self, k: int, step) -> None:
         """After macro step ``k`` (its :class:`~railcosim.cosim.master.MacroReport`)."""
@@ -75,12 +75,12 @@ class Watch:
         c["contact_outside"] += int(np.any(np.abs(f - self.static) > BAND * self.static))
         c["contact_peak"] = max(c["contact_peak"], int(round(float(np.max(f)))))
 
-    def warning(self, H: float) -> str:
+    def warning(self) -> str:
         """The warnings of the run so far ('' when none)."""
         out, c = [], self.c
         if c["contact_opened"]:
             out.append(f"the wheel/rail contact opened in {c['contact_opened']} macro steps "
-                       f"(first at t = {c['first_contact_opened'] * H:.6g} s): chatter of the "
+                       f"(first at t = {c['first_contact_opened'] * 1e-9:.6g} s): chatter of the "
                        "coupling; lower cosim.macro_step, use cosim.scheme = 'gauss_seidel' or "
                        "iterate (cosim.iterations), see railcosim stability")
         if c["contact_outside"]:
@@ -90,6 +90,6 @@ class Watch:
                        f"{c['contact_peak'] / 1e3:.0f} kN)")
         if c["unconverged"]:
             out.append(f"{c['unconverged']} macro steps ended above cosim.iterations.tolerance "
-                       f"(first at t = {c['first_unconverged'] * H:.6g} s): raise "
+                       f"(first at t = {c['first_unconverged'] * 1e-9:.6g} s): raise "
                        "cosim.iterations.max")
         return "; ".join(out)
