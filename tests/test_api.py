@@ -54,3 +54,28 @@ def test_readme_python_example_runs(capsys):
     exec(compile(code, "README.md", "exec"), {})
     out = capsys.readouterr().out
     assert "completed" in out and "rail deflection error" in out
+
+
+def test_simulate_refuses_bad_outputs_before_running(tmp_path, monkeypatch):
+    """The API checks its output as the CLI does, before any computation: the extension, a
+    missing folder, the case file itself, a soil run's snapshot folder holding files."""
+    import railcosim.runs as runs
+
+    def never(*args, **kwargs):
+        raise AssertionError("the run started")
+    monkeypatch.setattr(runs, "simulate", never)
+    case_file = tmp_path / "c.nc"  # a case file named like a result: never written over
+    case_file.write_text('title = "x"\n')
+    c = railcosim.load_case(case_file)
+    for out, match in ((tmp_path / "r.txt", "must end in .nc"),
+                       (tmp_path / "no" / "r.nc", "no such folder"),
+                       (case_file, "input file")):
+        with pytest.raises(OutputError, match=match):
+            railcosim.simulate(c, out)
+    assert case_file.read_text() == 'title = "x"\n'
+    soil = railcosim.load_case("paper/wheel_soft_GS", set={"foundation.snapshot_times": [0.1]})
+    (tmp_path / "s_soil").mkdir()
+    (tmp_path / "s_soil" / "keep.vtu").write_text("keep")
+    with pytest.raises(OutputError, match="soil snapshots"):
+        railcosim.simulate(soil, tmp_path / "s.nc")
+    assert (tmp_path / "s_soil" / "keep.vtu").read_text() == "keep"

@@ -34,7 +34,7 @@ from .io.case import Case, load_case, resolve_case, shipped_cases
 from .io.progress import ProgressReport
 from .io.results import RESULT_SUFFIX, OutputError, check_folder, check_output, written
 from .reproduce import FIGURES
-from .runs import check_runnable, simulate
+from .runs import check_outputs, check_runnable, simulate
 from .transport.client import TransportError
 
 EXIT_TRANSPORT = 5  # a remote side or worker process failed or fell silent
@@ -70,23 +70,6 @@ def _output(path: Path, suffix: str, overwrite: bool, protect=()) -> Path:
         return check_output(path, suffix, overwrite, protect)
     except OutputError as exc:
         _fail(str(exc))
-
-
-def _snapshot_folder(folder: Optional[str], overwrite: bool) -> None:
-    """Exit 2 if the snapshot ``folder`` is a file, or holds files and not ``overwrite``."""
-    if folder is None:
-        return
-    folder = Path(folder)
-    if folder.exists() and not folder.is_dir():
-        _fail(f"{folder} (soil snapshots) is a file; choose another -o")
-    if folder.is_dir() and any(folder.iterdir()) and not overwrite:
-        _fail(f"{folder} (soil snapshots) holds files; use --overwrite to replace them, or "
-              "another -o name")
-    if folder.is_dir():
-        try:
-            check_folder(folder)
-        except OutputError as exc:
-            _fail(str(exc))
 
 
 class Terminated(KeyboardInterrupt):
@@ -143,7 +126,6 @@ def run(
     quiet: bool = typer.Option(False, "--quiet", "-q", help="print only errors and warnings"),
 ):
     """Run a case and write the netCDF result (and a PNG plot)."""
-    from .runs.soil import snapshot_dir
     state = None
     if resume is not None:
         c, state = _resumed(resume, case, set_)
@@ -154,11 +136,10 @@ def run(
         c = _load(case, set_ + (["cosim.processes=true"] if processes else []))
     out = out or Path("railcosim_result.nc")
     case_file = resolve_case(case) if case is not None else None
-    _output(out, RESULT_SUFFIX, overwrite, protect=(case_file,))
-    if plot:
-        _output(out.with_suffix(".png"), ".png", overwrite, protect=(case_file,))
-    if c.foundation.type == "soil":
-        _snapshot_folder(snapshot_dir(c, out), overwrite or resume is not None)  # resumed: its own
+    try:
+        check_outputs(c, out, overwrite, (case_file,), png=plot, resumed=resume is not None)
+    except OutputError as exc:
+        _fail(str(exc))
     say = _say(quiet)
     say(f"[bold]railcosim[/bold] {escape(describe(c))}")
     t0 = time.perf_counter()

@@ -19,7 +19,14 @@ from importlib import resources
 from pathlib import Path
 from typing import Annotated, Any, Literal, get_args
 
-from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
+from pydantic import (
+    BaseModel,
+    Field,
+    PrivateAttr,
+    ValidationError,
+    field_validator,
+    model_validator,
+)
 
 from ..errors import CaseError
 from ..model.parameters import (
@@ -252,6 +259,7 @@ class Cosim(Params):
 
 class Case(Params):
     title: str = ""
+    _source: Path | None = PrivateAttr(default=None)  # the case file read, never written over
     vehicle: Vehicle = Field(default_factory=WheelParams)
     motion: Motion = Field(default_factory=Motion)
     track: TrackParams = Field(default_factory=TrackParams)
@@ -639,7 +647,9 @@ def load_case(path: str | Path | None = None, overrides: list[str] | None = None
             changed.append(f"{key}={value}")
     if changed and isinstance(data.get("title", ""), str):  # the title says what was changed
         data["title"] = (data.get("title", "") + " [set: " + ", ".join(changed) + "]").lstrip()
-    return case_from_dict(data)
+    case = case_from_dict(data)
+    case._source = resolve_case(path) if path is not None else None
+    return case
 
 
 def n_steps(duration: float, dt: float) -> int:

@@ -17,7 +17,7 @@ import numpy as np
 import xarray as xr
 from matplotlib.figure import Figure
 
-from railcosim.io.results import OutputError, opened_result, written
+from railcosim.io.results import opened_result, refuse_existing, written
 
 _SCALE = {
     ("N", "kN"): 1e-3, ("kN", "kN"): 1.0,
@@ -171,8 +171,7 @@ def save_figure(fig: Figure, out_png, overwrite: bool = False) -> Path:
     """Write ``fig`` to ``out_png`` atomically (:func:`~railcosim.io.results.written`); an
     existing file is an :class:`~railcosim.io.results.OutputError` unless ``overwrite``."""
     out_png = Path(out_png)
-    if out_png.exists() and not overwrite:
-        raise OutputError(f"{out_png} exists; use --overwrite to replace it")
+    refuse_existing(out_png, overwrite)
     out_png.parent.mkdir(parents=True, exist_ok=True)
     with written(out_png, overwrite) as tmp:
         fig.savefig(tmp, dpi=110, format="png")

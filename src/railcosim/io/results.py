@@ -105,10 +105,17 @@ def check_output(path, suffix: str, overwrite: bool = False, protect=()) -> Path
     for other in protect:
         if other is not None and path.resolve() == Path(other).resolve():
             raise OutputError(f"{path} is an input file of the run; choose another name")
-    if path.exists() and not overwrite:
-        raise OutputError(f"{path} exists; use --overwrite to replace it, or another -o name")
+    refuse_existing(path, overwrite)
     check_folder(path.parent)
     return path
+
+
+def refuse_existing(path, overwrite: bool, what: str = "") -> None:
+    """:class:`OutputError` if ``path`` exists and not ``overwrite``."""
+    path = Path(path)
+    if path.exists() and not overwrite:
+        raise OutputError(f"{path} {what or 'exists'}; use --overwrite to replace it, or choose "
+                          "another name")
 
 
 def check_folder(folder) -> None:
@@ -213,9 +220,7 @@ class ResultWriter:
         if clash:
             raise ValueError(f"reserved attribute names: {sorted(clash)}")
         self.path = Path(path)
-        if self.path.exists() and not overwrite:
-            raise OutputError(f"{self.path} exists; use --overwrite to replace it, or another "
-                              "-o name")
+        refuse_existing(self.path, overwrite)
         self.overwrite = bool(overwrite)
         self.partial = partial_path(self.path)
         self.final_path: Path | None = None

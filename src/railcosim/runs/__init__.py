@@ -17,6 +17,31 @@ def check_runnable(case) -> None:
             raise CaseError(errors)
 
 
+def check_outputs(case, out, overwrite: bool = False, protect=(), png: bool = False,
+                  resumed: bool = False) -> None:
+    """Everything a run of ``case`` into ``out`` will write may be written, else
+    :class:`~railcosim.io.results.OutputError` (before any computation): the ``.nc`` result,
+    its ``.png`` plot with ``png``, and a soil run's snapshot folder (empty, or ``overwrite``;
+    a ``resumed`` run continues its own).  ``protect``: input files never written over."""
+    from ..io.results import RESULT_SUFFIX, OutputError, check_folder, check_output, refuse_existing
+    out = Path(out)
+    check_output(out, RESULT_SUFFIX, overwrite, protect)
+    if png:
+        check_output(out.with_suffix(".png"), ".png", overwrite, protect)
+    if case.foundation.type != "soil":
+        return
+    from .sides import snapshot_dir
+    folder = snapshot_dir(case, out)
+    if folder is None or not Path(folder).exists():
+        return
+    folder = Path(folder)
+    if not folder.is_dir():
+        raise OutputError(f"{folder} (soil snapshots) is a file; choose another result name")
+    if any(folder.iterdir()):
+        refuse_existing(folder, overwrite or resumed, "(soil snapshots) holds files")
+    check_folder(folder)
+
+
 def simulate(case, out: str | Path, progress=None, overwrite: bool = False,
              resume=None) -> Path:
     """Monolithic, co-simulated or two-step run of ``case``; returns the result path.
