@@ -154,11 +154,14 @@ QUICK_MARK = "--quick: coarser steps than the paper (micro-step 1e-5 s), trends 
 
 
 def _save(fig, path: Path, quick: bool) -> None:
-    """Write ``fig``; a ``--quick`` figure says so at its top (red)."""
+    """Write ``fig`` atomically (a figure of an earlier ``reproduce`` is replaced only once the
+    new one is complete); a ``--quick`` figure says so at its top (red)."""
     if quick:
         title = fig.get_suptitle()
         fig.suptitle(f"{title}\n{QUICK_MARK}" if title else QUICK_MARK, color="firebrick")
-    fig.savefig(path, dpi=120)
+    from .io.results import written
+    with written(path, overwrite=True) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
 
 
 # -- figures ---------------------------------------------------------------------------------
