@@ -58,18 +58,18 @@ def test_readme_python_example_runs(capsys):
 
 def test_simulate_refuses_bad_outputs_before_running(tmp_path, monkeypatch):
     """The API checks its output as the CLI does, before any computation: the extension, a
-    missing folder, the case file itself, a soil run's snapshot folder holding files."""
+    missing folder, an existing file, a soil run's snapshot folder holding files."""
     import railcosim.runs as runs
 
     def never(*args, **kwargs):
         raise AssertionError("the run started")
     monkeypatch.setattr(runs, "simulate", never)
-    case_file = tmp_path / "c.nc"  # a case file named like a result: never written over
+    case_file = tmp_path / "c.toml"
     case_file.write_text('title = "x"\n')
     c = railcosim.load_case(case_file)
-    for out, match in ((tmp_path / "r.txt", "must end in .nc"),
+    for out, match in ((case_file, "must end in .nc"),
                        (tmp_path / "no" / "r.nc", "no such folder"),
-                       (case_file, "input file")):
+                       (tmp_path, "is a folder")):
         with pytest.raises(OutputError, match=match):
             railcosim.simulate(c, out)
     assert case_file.read_text() == 'title = "x"\n'

@@ -98,15 +98,15 @@ def simulate(case: Case, out: str | Path | None = None,
     Raises
     ------
     railcosim.io.results.OutputError
-        Before any computation, when ``out`` may not be written: not ``.nc``, a folder, the
-        case's own file, an existing file without ``overwrite``, an unwritable folder.
+        Before any computation, when ``out`` may not be written: not ``.nc`` (so never a case
+        file), a folder, an existing file without ``overwrite``, an unwritable folder.
     railcosim.errors.SubsystemDiverged
         When the run diverged (the partial result is in ``out`` when given).
     """
     from .runs import check_outputs
     from .runs import simulate as _simulate
     if out is not None:
-        check_outputs(case, out, overwrite, protect=(case._source,))
+        check_outputs(case, out, overwrite)
         return open_result(_simulate(case, Path(out), progress, overwrite))
     with tempfile.TemporaryDirectory(prefix="railcosim-") as tmp:
         return open_result(_simulate(case, Path(tmp) / "result.nc", progress))

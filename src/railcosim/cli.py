@@ -48,8 +48,10 @@ SET = typer.Option([], "--set", metavar="KEY=VALUE", help="override a case field
 EXIT_IO = 4
 
 
-def _fail(message: str, code: int = 2):
-    err_console.print(f"[red]error[/red] {escape(message)}", highlight=False)
+def _fail(message: str | list[str], code: int = 2):
+    """Print ``message`` (one line, or one line per item) as an error and exit ``code``."""
+    for line in [message] if isinstance(message, str) else message:
+        err_console.print(f"[red]error[/red] {escape(line)}", highlight=False)
     raise typer.Exit(code)
 
 
@@ -59,9 +61,7 @@ def _load(case: Optional[str], overrides: list[str]) -> Case:
         check_runnable(c)
         return c
     except CaseError as exc:
-        for line in exc.errors:
-            err_console.print(f"[red]error[/red] {escape(line)}", highlight=False)
-        raise typer.Exit(2) from None
+        _fail(exc.errors)
 
 
 def _output(path: Path, suffix: str, overwrite: bool, protect=()) -> Path:
@@ -208,9 +208,7 @@ def _resumed(result: Path, case: Optional[str], overrides: list[str]):
     try:
         return load_resume(result)
     except CaseError as exc:
-        for line in exc.errors:
-            err_console.print(f"[red]error[/red] {escape(line)}", highlight=False)
-        raise typer.Exit(2) from None
+        _fail(exc.errors)
 
 
 def _plot(fn, *args):
@@ -448,8 +446,7 @@ def keygen(folder: Path = typer.Argument(..., help="folder for the key files"),
     try:
         public, secret = make_keys(folder, name)
     except (ValueError, OSError) as exc:
-        err_console.print(f"[red]error[/red] {escape(str(exc))}", highlight=False)
-        raise typer.Exit(2) from None
+        _fail(str(exc))
     console.print(f"wrote {public} (public) and {secret} (secret)", highlight=False)
 
 

@@ -22,7 +22,6 @@ from typing import Annotated, Any, Literal, get_args
 from pydantic import (
     BaseModel,
     Field,
-    PrivateAttr,
     ValidationError,
     field_validator,
     model_validator,
@@ -259,7 +258,6 @@ class Cosim(Params):
 
 class Case(Params):
     title: str = ""
-    _source: Path | None = PrivateAttr(default=None)  # the case file read, never written over
     vehicle: Vehicle = Field(default_factory=WheelParams)
     motion: Motion = Field(default_factory=Motion)
     track: TrackParams = Field(default_factory=TrackParams)
@@ -647,9 +645,7 @@ def load_case(path: str | Path | None = None, overrides: list[str] | None = None
             changed.append(f"{key}={value}")
     if changed and isinstance(data.get("title", ""), str):  # the title says what was changed
         data["title"] = (data.get("title", "") + " [set: " + ", ".join(changed) + "]").lstrip()
-    case = case_from_dict(data)
-    case._source = resolve_case(path) if path is not None else None
-    return case
+    return case_from_dict(data)
 
 
 def n_steps(duration: float, dt: float) -> int:
