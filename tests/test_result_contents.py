@@ -19,10 +19,23 @@ def run(tmp_path, name, *sets, case=None):
 @pytest.fixture(scope="module")
 def mono(tmp_path_factory):
     tmp = tmp_path_factory.mktemp("mono")
-    return (run(tmp, "all", "output.significant_digits=15"),
+    return (run(tmp, "all", "output.sleepers='all'"),
             run(tmp, "some", "output.sleepers=[3, 40]", "output.velocities=true",
                 "output.accelerations=true", "output.element_forces=true",
                 "output.significant_digits=15"))
+
+
+def test_default_sleepers_every_tenth_exactly(mono, tmp_path):
+    """The default records sleepers 0, 10, ..., 80: the same values, bit for bit, as 'all'."""
+    full, _ = mono
+    default = run(tmp_path, "default")
+    assert default.recorded_sleeper.values.tolist() == list(range(0, 81, 10))
+    np.testing.assert_array_equal(default.sleeper_displacement.values, full.sleeper_displacement
+                                  .sel(recorded_sleeper=default.recorded_sleeper).values)
+    for name in ("contact_force", "wheel_displacement", "rail_deflection", "sleeper_deflection"):
+        np.testing.assert_array_equal(default[name].values, full[name].values)
+    assert load_case(None, ["output.sleepers='every 25'"]).recording_options()["sleepers"] == [
+        0, 25, 50, 75]
 
 
 def test_sleeper_choice_and_rates(mono):

@@ -38,6 +38,7 @@ MAX_MACRO_STEPS = 10**7  # co-simulation macro steps (the driver lists them)
 BUFFER_GB = 2.0  # memory of the rows buffered before writing (output.flush_rows)
 ROW_EXTRA = 10  # values per buffered row besides the sleepers (vehicle, contacts, time)
 MAX_REPR = 60  # characters of a rejected value shown in a message
+EVERY = re.compile(r"every ([0-9]+)")  # output.sleepers = "every N"
 
 Vehicle = Annotated[WheelParams | HalfCarParams, Field(discriminator="type")]
 VEHICLES = {"wheel": WheelParams, "halfcar": HalfCarParams}
@@ -136,8 +137,9 @@ class Solver(Params):
 class Output(Params):
     """What is recorded: time series every ``dt``, rail deflection at ``snapshot_times``."""
 
-    sleepers: Literal["all"] | list[int] = Field(
-        "all", description="sleepers whose motion is recorded: 'all' or a list of indices")
+    sleepers: Literal["all"] | str | list[int] = Field(
+        "every 10", description="sleepers whose motion is recorded: 'all', 'every N' (indices "
+        "0, N, 2N, ...; the snapshots hold every sleeper) or a list of indices")
     velocities: bool = Field(False, description="also record wheel, vehicle and sleeper "
                              "velocities")
     accelerations: bool = Field(False, description="also record their accelerations")
@@ -147,7 +149,7 @@ class Output(Params):
                            "(coupling_*) at every row")
     significant_digits: int | None = Field(
         None, ge=3, le=15, description="float results rounded to this many significant digits "
-        "before compression, for smaller files (8: the default case's 10.9 MB become 3.9 MB); "
+        "before compression, for smaller files (8: the default case's 1.8 MB become 0.75 MB); "
         "none: lossless")
 
     dt: float = Field(1e-5, gt=0, le=3600, description="recording interval [s] (at least one step)")
@@ -158,11 +160,15 @@ class Output(Params):
         60.0, ge=0, le=86400, description="co-simulation: wall-clock seconds between "
         "checkpoints for --resume (0: none)")
 
-    def recording_options(self) -> dict:
-        """Keyword arguments of :class:`~railcosim.cosim.structural.StructureRecording`."""
-        return {"sleepers": None if self.sleepers == "all" else self.sleepers,
-                "velocities": self.velocities, "accelerations": self.accelerations,
-                "element_forces": self.element_forces}
+    def sleeper_indices(self, n_sleepers: int) -> list[int] | None:
+        """The recorded sleepers of a track of ``n_sleepers`` (None: all; [] if ``sleepers``
+        is not a valid choice)."""
+        if self.sleepers == "all":
+            return None
+        if isinstance(self.sleepers, list):
+            return self.sleepers
+        every = EVERY.fullmatch(self.sleepers)
+        return list(range(0, n_sleepers, int(every[1]))) if every and int(every[1]) else []
 
 
 class SubsystemSolver(Params):
@@ -282,6 +288,13 @@ class Case(Params):
         return dict(dt_max=dt, adaptive=adaptive, levels=s.levels, atol=s.atol, rtol=s.rtol,
                     force_limit=s.force_limit_factor * self.static_wheel_load)
 
+    def recording_options(self) -> dict:
+        """Keyword arguments of :class:`~railcosim.cosim.structural.StructureRecording`."""
+        o = self.output
+        return {"sleepers": o.sleeper_indices(self.track.n_sleepers),
+                "velocities": o.velocities, "accelerations": o.accelerations,
+                "element_forces": o.element_forces}
+
     @property
     def wheelbase(self) -> float:
         return self.vehicle.axle_spacing if isinstance(self.vehicle, HalfCarParams) else 0.0
@@ -391,11 +404,12 @@ class Case(Params):
         errors = self._time_errors() + self._buffer_errors()
         s = self.solver
         n_sl = self.track.n_sleepers
-        if self.output.sleepers != "all" and (
-                not self.output.sleepers or len(set(self.output.sleepers)) < len(
-                    self.output.sleepers) or not all(0 <= i < n_sl for i in self.output.sleepers)):
-            errors.append(f"output.sleepers: {self.output.sleepers} (allowed: 'all' or distinct "
-                          f"indices 0 .. {n_sl - 1} = track.n_sleepers - 1)")
+        chosen = self.output.sleeper_indices(n_sl)
+        if chosen is not None and (not chosen or len(set(chosen)) < len(chosen)
+                                   or not all(0 <= i < n_sl for i in chosen)):
+            errors.append(f"output.sleepers: {self.output.sleepers!r} (allowed: 'all', 'every N' "
+                          f"with N >= 1, or distinct indices 0 .. {n_sl - 1} = "
+                          "track.n_sleepers - 1)")
         x0 = self.x_front_at_zero
         x_end = x0 + self.motion.speed * s.t_end
         L = self.track.length

@@ -85,7 +85,7 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
     integ = Newmark(s, **case.integrator_options())
     integ.set_state(0.0, x0, np.zeros(s.n), np.zeros(s.n), f0)
     integ.c_delta[:] = (f0 / integ.c_K) ** (2 / 3)
-    sr = StructureRecording(system, s, contacts=True, **case.output.recording_options())
+    sr = StructureRecording(system, s, contacts=True, **case.recording_options())
     rec = Record.allocate(sr.dofs, m, case.output.flush_rows)
     e_limit = s.energy_limit
     dt, t_end = case.solver.dt, case.solver.t_end

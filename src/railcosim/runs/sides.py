@@ -68,7 +68,7 @@ def track_subsystem(case, system=None) -> StructuralSubsystem:
     """The vehicle/track side over the soil: every part, the ballast held (role X)."""
     system = system or build_system(case, foundation="soil")
     return StructuralSubsystem("upper", system, ("vehicle", "rail", "sleepers"), "ballast", "X",
-                               "T", record=case.output.recording_options(),
+                               "T", record=case.recording_options(),
                                **case.integrator_options(case.cosim.upper))
 
 
@@ -111,7 +111,7 @@ def _equivalent_track(case, k: np.ndarray, c: np.ndarray) -> StructuralSubsystem
     add_equivalent_foundation(system, k, c, np.zeros_like(k),
                               np.arange(case.track.n_sleepers) * case.track.sleeper_spacing)
     return StructuralSubsystem("upper", system, ("vehicle", "rail", "sleepers", "footings"),
-                               "foundation", "X", "T", record=case.output.recording_options(),
+                               "foundation", "X", "T", record=case.recording_options(),
                                **case.integrator_options(case.cosim.upper))
 
 
@@ -130,7 +130,7 @@ def structural_side(case, side: str, system=None) -> StructuralSubsystem:
     sub = StructuralSubsystem(side, system, split.upper_parts if upper else split.lower_parts,
                               split.group, split.upper_role if upper else split.lower_role,
                               split.lower_role if upper else split.upper_role,
-                              record=case.output.recording_options(),
+                              record=case.recording_options(),
                               **case.integrator_options(c.upper if upper else c.lower))
     s, x, _ = monolithic_static(system)
     index = {lab: i for i, lab in enumerate(s.labels)}
