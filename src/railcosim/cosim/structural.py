@@ -408,7 +408,7 @@ class StructuralSubsystem(Subsystem):
     def record(self) -> dict[str, np.ndarray]:
         integ = self.integ
         return {k: np.array(v) for k, v in self._recording.series(
-            integ.t, integ.vec[2:].ravel()[self._recording.dofs], integ.c_force,
+            integ.t, integ.stacked(self._recording.dofs), integ.c_force,
             integ.c_delta).items()}
 
     def snapshot(self) -> dict[str, np.ndarray]:

@@ -178,7 +178,7 @@ class Newmark:
         if base != self._base:
             self._base = base
             self.col_key[:] = -1
-            self.ctl[2] = 0
+            self.ctl[nk.LEVEL] = 0
         return self._factors[base]
 
     # -- state -------------------------------------------------------------------------------
@@ -191,14 +191,18 @@ class Newmark:
 
     def state(self) -> np.ndarray:
         return np.concatenate([[self.t], self.x, self.v, self.a, self.c_force, self.c_delta,
-                               [self.ctl[2], self.ctl[5]]])
+                               [self.ctl[nk.LEVEL], self.ctl[nk.GOOD_STEPS]]])
+
+    def stacked(self, entries: np.ndarray) -> np.ndarray:
+        """``entries`` of the stacked state ``[x, v, a]`` (what the kernel records)."""
+        return self.vec[nk.VEC_X:].ravel()[entries]
 
     def restore(self, z: np.ndarray) -> None:
         n, m = self.s.n, len(self.c_force)
         self.t = float(z[0])
         parts = np.split(z[1:], np.cumsum([n, n, n, m, m]))
         self.x[:], self.v[:], self.a[:], self.c_force[:], self.c_delta[:] = parts[:5]
-        self.ctl[2], self.ctl[5] = int(parts[5][0]), int(parts[5][1])
+        self.ctl[nk.LEVEL], self.ctl[nk.GOOD_STEPS] = int(parts[5][0]), int(parts[5][1])
 
     # -- stepping ----------------------------------------------------------------------------
     def advance(self, duration: float, record: Record | None = None,
@@ -225,19 +229,20 @@ class Newmark:
                           args)
         *_, ticks, every, tick, args = self._last
         ctl = self.ctl
-        ctl[0], ctl[1], ctl[3], ctl[4], ctl[6] = 0, ticks, self.n_levels, self.adaptive, every
+        ctl[nk.TICKS], ctl[nk.TICKS_STOP], ctl[nk.REC_EVERY] = 0, ticks, every
+        ctl[nk.N_LEVELS], ctl[nk.ADAPTIVE] = self.n_levels, self.adaptive
         t_start = self.t
-        self.sc[3], self.sc[4] = t_start, tick
-        accepted0 = int(self.clock[2])
+        self.sc[nk.SC_T_START], self.sc[nk.SC_TICK] = t_start, tick
+        accepted0 = int(self.clock[nk.ACCEPTED])
         status = nk.advance(*args)
-        self.t = t_start + ctl[0] * tick
+        self.t = t_start + ctl[nk.TICKS] * tick
         if status == nk.BUFFER_FULL:
-            return int(self.clock[2]) - accepted0  # caller flushes and calls again
+            return int(self.clock[nk.ACCEPTED]) - accepted0  # caller flushes and calls again
         if status != nk.DONE:
             raise IntegrationError(status, self.t, force_limit_text(self.c_force, self.force_limit)
                                    if status == nk.FORCE_LIMIT else None)
         self.t = t_start + duration
-        return int(self.clock[2]) - accepted0
+        return int(self.clock[nk.ACCEPTED]) - accepted0
 
 
 def tolerance_warning(count: int, dt_max: float, levels: int) -> str:

@@ -38,6 +38,15 @@ FAST = {"contract", "arcp", "nsz", "reassoc", "afn"}
 GROW_AFTER = 8
 GROW_BELOW = 0.05
 NEWTON_MAXIT = 60
+# slots of the packed arrays of ``advance`` (compile-time constants in the kernel)
+VEC_F0, VEC_F1, VEC_X, VEC_V, VEC_A = range(5)  # vec: loads f0 + f1 tau, state x, v, a
+(CF_X0, CF_SPEED, CF_K, CF_P0, CF_P1, CF_FORCE, CF_DELTA) = range(7)  # cf, per contact
+CI_WHEEL, CI_RAIL, CI_MODE = range(3)  # ci, per contact
+NEWTON_ITS, REJECTED, ACCEPTED, ABOVE_TOL = range(4)  # clock (accumulated)
+(TICKS, TICKS_STOP, LEVEL, N_LEVELS, ADAPTIVE, GOOD_STEPS, REC_EVERY,
+ SINCE_CHECK) = range(8)  # ctl
+(SC_BETA, SC_RAIL_X0, SC_RAIL_L, SC_T_START, SC_TICK, SC_ATOL, SC_RTOL,
+ SC_FORCE_LIMIT) = range(8)  # sc
 
 
 @njit(cache=True, fastmath=FAST)
@@ -214,6 +223,25 @@ def contact_geometry(c, t, c_x0, c_speed, rail_x0, rail_L, n_el, N):
     return e
 
 
+@njit(cache=True, fastmath=FAST)
+def compression(c, x, tau, ci, cf, Ns, e, rail_dofs):
+    """Compression ``delta_c = b_c . x + prescribed ends`` (m) of contact ``c`` over the rail
+    element ``e`` (shape functions ``Ns[c]``): the wheel DOF, or the prescribed wheel end
+    ``p0 + p1 tau`` of a Hertz contact without it, minus the rail under the wheel, or the
+    prescribed rail end.  0 for a prescribed-force contact without wheel and rail."""
+    d = 0.0
+    if ci[CI_WHEEL, c] >= 0:
+        d = x[ci[CI_WHEEL, c]]
+    elif ci[CI_MODE, c] == 0:
+        d = cf[CF_P0, c] + cf[CF_P1, c] * tau
+    if ci[CI_RAIL, c]:
+        for s in range(4):
+            d -= Ns[c, s] * x[rail_dofs[e, s]]
+    elif ci[CI_MODE, c] == 0:
+        d -= cf[CF_P0, c] + cf[CF_P1, c] * tau
+    return d
+
+
 @njit(cache=True)
 def _refresh_columns(c, e, level, c_wheel, c_rail, rail_dofs, lrow, lcol, cols, col_key, unit):
     """Columns ``A^-1 e_k`` for the wheel DOF (slot 0) and the rail DOFs of element ``e``."""
@@ -321,12 +349,12 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
       ``[t, forces, compressions]`` into ``rec_tfy``;
     * ``work``: a ``(5, n + 2w)`` zeroed scratch array (rows: r, x_new, p, q, unit).
     """
-    f0, f1, x, v, a = vec[0], vec[1], vec[2], vec[3], vec[4]
-    c_x0, c_speed, c_K, c_p0, c_p1 = cf[0], cf[1], cf[2], cf[3], cf[4]
-    c_force, c_delta = cf[5], cf[6]
-    c_wheel, c_rail, c_mode = ci[0], ci[1], ci[2]
-    beta, rail_x0, rail_L, t_start = sc[0], sc[1], sc[2], sc[3]
-    tick, atol, rtol, force_limit = sc[4], sc[5], sc[6], sc[7]
+    f0, f1, x, v, a = vec[VEC_F0], vec[VEC_F1], vec[VEC_X], vec[VEC_V], vec[VEC_A]
+    c_x0, c_speed, c_K = cf[CF_X0], cf[CF_SPEED], cf[CF_K]
+    c_p0, c_p1, c_force, c_delta = cf[CF_P0], cf[CF_P1], cf[CF_FORCE], cf[CF_DELTA]
+    c_wheel, c_rail, c_mode = ci[CI_WHEEL], ci[CI_RAIL], ci[CI_MODE]
+    beta, rail_x0, rail_L, t_start = sc[SC_BETA], sc[SC_RAIL_X0], sc[SC_RAIL_L], sc[SC_T_START]
+    tick, atol, rtol, force_limit = sc[SC_TICK], sc[SC_ATOL], sc[SC_RTOL], sc[SC_FORCE_LIMIT]
     n = x.shape[0]
     m = c_wheel.shape[0]
     rec_t = rec_tfy[:, 0]
@@ -350,16 +378,16 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
     wdx = np.zeros(m)
     hertz = c_mode == 0
     cap = rec_t.shape[0]
-    n_levels = ctl[3]
-    adaptive = ctl[4]
-    rec_every = ctl[6]
+    n_levels = ctl[N_LEVELS]
+    adaptive = ctl[ADAPTIVE]
+    rec_every = ctl[REC_EVERY]
     pq_level = -1
-    while ctl[0] < ctl[1]:
+    while ctl[TICKS] < ctl[TICKS_STOP]:
         if rec_every > 0 and rec_count[0] >= cap:
             return BUFFER_FULL
-        level = ctl[2]
+        level = ctl[LEVEL]
         step = 1 << (n_levels - 1 - level)  # ticks; the dyadic grid always lands on ticks_stop
-        t_new = t_start + (ctl[0] + step) * tick
+        t_new = t_start + (ctl[TICKS] + step) * tick
         tau = t_new - t_start
         a0, a1, a2, a3 = coef[level, 0], coef[level, 1], coef[level, 2], coef[level, 3]
         a4, a5, dt, gamma = coef[level, 4], coef[level, 5], coef[level, 6], coef[level, 7]
@@ -395,15 +423,8 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
                     _refresh_columns(c, elem[c], level, c_wheel, c_rail, rail_dofs,
                                      lrow, lcol, cols, col_key, unit)
             for c in range(m):
-                d = 0.0
-                if hertz[c]:
-                    d = xn[c_wheel[c]] if c_wheel[c] >= 0 else c_p0[c] + c_p1[c] * tau
-                    if c_rail[c]:
-                        for s in range(4):
-                            d -= Ns[c, s] * xn[rail_dofs[elem[c], s]]
-                    else:
-                        d -= c_p0[c] + c_p1[c] * tau
-                dlin[c] = d
+                dlin[c] = compression(c, xn, tau, ci, cf, Ns, elem[c], rail_dofs) if hertz[c] \
+                    else 0.0
             for c in range(m):
                 for dd in range(m):
                     g = 0.0
@@ -433,7 +454,7 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
             if its < 0:
                 newton_ok = False
             else:
-                clock[0] += its
+                clock[NEWTON_ITS] += its
                 for c in range(m):
                     if not hertz[c] or fw[c] == 0.0:
                         continue
@@ -456,53 +477,43 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
             err = emax / (atol + rtol * xmax)
         if (not newton_ok) or not err <= 1.0:  # also rejects a NaN estimate
             if adaptive and level + 1 < n_levels:
-                ctl[2] = level + 1
-                ctl[5] = 0
-                clock[1] += 1
+                ctl[LEVEL] = level + 1
+                ctl[GOOD_STEPS] = 0
+                clock[REJECTED] += 1
                 continue
             if not newton_ok:
                 return NEWTON_FAILED
-            clock[3] += 1  # adaptive at the finest level: accepted above the tolerance
+            clock[ABOVE_TOL] += 1  # adaptive at the finest level: accepted above the tolerance
         newmark_update(x, v, a, xn, a0, a1, a2, a3, a4, a5, dt, gamma, p, q, b)
         for c in range(m):
             if hertz[c]:
                 c_force[c] = fw[c]
-            d = 0.0
-            if c_wheel[c] >= 0:
-                d = x[c_wheel[c]]
-            elif c_mode[c] == 0:
-                d = c_p0[c] + c_p1[c] * tau
-            if c_rail[c]:
-                for s in range(4):
-                    d -= Ns[c, s] * x[rail_dofs[elem[c], s]]
-            elif c_mode[c] == 0:
-                d -= c_p0[c] + c_p1[c] * tau
-            c_delta[c] = d
+            c_delta[c] = compression(c, x, tau, ci, cf, Ns, elem[c], rail_dofs)
             if not (c_force[c] < force_limit):  # also catches NaN
                 return FORCE_LIMIT
-        ctl[0] += step
-        clock[2] += 1
+        ctl[TICKS] += step
+        clock[ACCEPTED] += 1
         if adaptive:
             if err < GROW_BELOW:
-                ctl[5] += 1
+                ctl[GOOD_STEPS] += 1
             else:
-                ctl[5] = 0
-            if ctl[5] >= GROW_AFTER and level > 0 and (ctl[0] % (2 * step)) == 0:
-                ctl[2] = level - 1
-                ctl[5] = 0
-        ctl[7] += 1
-        if ctl[7] >= 64:
-            ctl[7] = 0
+                ctl[GOOD_STEPS] = 0
+            if ctl[GOOD_STEPS] >= GROW_AFTER and level > 0 and (ctl[TICKS] % (2 * step)) == 0:
+                ctl[LEVEL] = level - 1
+                ctl[GOOD_STEPS] = 0
+        ctl[SINCE_CHECK] += 1
+        if ctl[SINCE_CHECK] >= 64:
+            ctl[SINCE_CHECK] = 0
             s = 0.0
             for i in range(n):
                 s += x[i] + v[i]
             if not math.isfinite(s):
                 return NON_FINITE
-        if rec_every > 0 and ctl[0] % rec_every == 0:
+        if rec_every > 0 and ctl[TICKS] % rec_every == 0:
             k = rec_count[0]
             rec_t[k] = t_new
             for j in range(rec_idx.shape[0]):  # entries of the stacked state [x, v, a]
-                rec_x[k, j] = vec[2 + rec_idx[j] // n, rec_idx[j] % n]
+                rec_x[k, j] = vec[VEC_X + rec_idx[j] // n, rec_idx[j] % n]
             for c in range(m):
                 rec_f[k, c] = c_force[c]
                 rec_y[k, c] = c_delta[c]

@@ -100,7 +100,7 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
         recorder = Recorder(w, [sr.declaration])
         # the t = 0 row opens the record buffer: the writes then fill whole file chunks
         rec.t[0], rec.f[0], rec.delta[0] = 0.0, f0, integ.c_delta
-        rec.x[0] = integ.vec[2:].ravel()[sr.dofs]
+        rec.x[0] = integ.stacked(sr.dofs)
         rec.count[0] = 1
         if 0 in snaps:
             recorder.snapshot(0.0, sr.snapshot(x0))
@@ -134,7 +134,8 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
             raise
         finally:  # whatever stops the run, what was computed reaches the file
             flush()
-        w.set_status("completed", f"t_end = {t_end} s; accepted steps {int(integ.clock[2])}, "
-                     f"rejected {int(integ.clock[1])}, Newton iterations {int(integ.clock[0])}",
-                     tolerance_warning(integ.clock[3], integ.dt_max, integ.n_levels))
+        newton, rejected, accepted, above = integ.clock.tolist()
+        w.set_status("completed", f"t_end = {t_end} s; accepted steps {accepted}, "
+                     f"rejected {rejected}, Newton iterations {newton}",
+                     tolerance_warning(above, integ.dt_max, integ.n_levels))
     return w.final_path
