@@ -32,13 +32,14 @@ def main(overrides: list[str]) -> None:
     case = load_case(None, overrides)
     s, x0, f0 = monolithic_static(build_system(case))
     nm = Newmark(s, **case.integrator_options())
-    writes = [0.0]
+    writes = [0.0, 0.0]  # wall, CPU
     write = results.ResultWriter._write
 
     def timed_write(self, *args):
-        t = time.perf_counter()
+        t, c = time.perf_counter(), time.process_time()
         write(self, *args)
         writes[0] += time.perf_counter() - t
+        writes[1] += time.process_time() - c
 
     results.ResultWriter._write = timed_write
     stepping, solver, in_writes, cpu = [], [], [], []
@@ -49,13 +50,13 @@ def main(overrides: list[str]) -> None:
             c0, t0 = time.process_time(), time.perf_counter()
             nm.advance(case.solver.t_end)
             c1, t1 = time.process_time(), time.perf_counter()
-            writes[0] = 0.0
+            writes[:] = 0.0, 0.0
             simulate(case, out, overwrite=True)
             c2, t2 = time.process_time(), time.perf_counter()
             if k:
                 stepping.append(t1 - t0)
                 solver.append(t2 - t1)
-                in_writes.append(writes[0])
+                in_writes.append(tuple(writes))
                 cpu.append((c1 - c0, c2 - c1))
         size = os.path.getsize(out)
     n_steps = int(nm.clock[2]) // (REPEATS + 1)
@@ -63,10 +64,11 @@ def main(overrides: list[str]) -> None:
           f"Python {platform.python_version()}; load {os.getloadavg()[0]:.2f}")
     print(f"case overrides: {overrides or 'none'}; {n_steps} steps")
     print(f"  stepping best {min(stepping):.3f} s, whole run in the solver best {min(solver):.3f} s"
-          f" (writes {min(in_writes):.3f} s): ratio {min(solver) / min(stepping):.3f}")
+          f" (writes {min(w for w, _ in in_writes):.3f} s): ratio "
+          f"{min(solver) / min(stepping):.3f}")
     step_cpu, solver_cpu = (min(c) for c in zip(*cpu, strict=True))
-    print(f"  CPU time: stepping best {step_cpu:.3f} s, solver best {solver_cpu:.3f} s: ratio "
-          f"{solver_cpu / step_cpu:.3f}")
+    print(f"  CPU time: stepping best {step_cpu:.3f} s, solver best {solver_cpu:.3f} s (writes "
+          f"{min(c for _, c in in_writes):.3f} s): ratio {solver_cpu / step_cpu:.3f}")
     print(f"  medians: stepping {np.median(stepping):.3f} s, solver {np.median(solver):.3f} s")
     print(f"  result file {size / 1e6:.2f} MB")
 

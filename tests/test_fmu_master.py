@@ -33,8 +33,8 @@ def example():
 
 @pytest.mark.parametrize("split,coupling,probe", [
     ("wheel_rail", "X-T", ("upper", "record.wheel_displacement[1]", "wheel_displacement", 0)),
-    ("rail_sleeper", "X-X", ("lower", "record.sleeper_displacement[5]",  # sleeper 40, the 5th
-                             "sleeper_displacement", 4)),  # recorded (output.sleepers 'every 10')
+    ("rail_sleeper", "X-X", ("lower", "record.sleeper_displacement[3]",  # sleeper 40, the 3rd
+                             "sleeper_displacement", 2)),  # recorded (output.sleepers 'every 20')
 ])
 def test_fmpy_container_reproduces_railcosim_jacobi(tmp_path, split, coupling, probe):
     from fmpy import simulate_fmu

@@ -26,16 +26,17 @@ def mono(tmp_path_factory):
 
 
 def test_default_sleepers_every_tenth_exactly(mono, tmp_path):
-    """The default records sleepers 0, 10, ..., 80: the same values, bit for bit, as 'all'."""
+    """The default records sleepers 0, 20, ..., 80: the same values, bit for bit, as 'all'."""
     full, _ = mono
     default = run(tmp_path, "default")
-    assert default.recorded_sleeper.values.tolist() == list(range(0, 81, 10))
+    assert default.recorded_sleeper.values.tolist() == [0, 20, 40, 60, 80]
     np.testing.assert_array_equal(default.sleeper_displacement.values, full.sleeper_displacement
                                   .sel(recorded_sleeper=default.recorded_sleeper).values)
     for name in ("contact_force", "wheel_displacement", "rail_deflection", "sleeper_deflection"):
         np.testing.assert_array_equal(default[name].values, full[name].values)
-    assert load_case(None, ["output.sleepers='every 25'"]).recording_options()["sleepers"] == [
-        0, 25, 50, 75]
+    every = load_case(None, ["output.sleepers='every 25'", "track.n_sleepers=100",
+                             "output.snapshot_times=[]"]).recording_options()["sleepers"]
+    assert every == [24, 49, 74, 99]  # from the middle sleeper, 49
 
 
 def test_sleeper_choice_and_rates(mono):

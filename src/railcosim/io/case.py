@@ -138,8 +138,9 @@ class Output(Params):
     """What is recorded: time series every ``dt``, rail deflection at ``snapshot_times``."""
 
     sleepers: Literal["all"] | str | list[int] = Field(
-        "every 10", description="sleepers whose motion is recorded: 'all', 'every N' (indices "
-        "0, N, 2N, ...; the snapshots hold every sleeper) or a list of indices")
+        "every 20", description="sleepers whose motion is recorded: 'all', 'every N' (the "
+        "middle sleeper and every N-th from it; the snapshots hold every sleeper) or a list of "
+        "indices")
     velocities: bool = Field(False, description="also record wheel, vehicle and sleeper "
                              "velocities")
     accelerations: bool = Field(False, description="also record their accelerations")
@@ -149,7 +150,7 @@ class Output(Params):
                            "(coupling_*) at every row")
     significant_digits: int | None = Field(
         None, ge=3, le=15, description="float results rounded to this many significant digits "
-        "before compression, for smaller files (8: the default case's 1.8 MB become 0.75 MB); "
+        "before compression, for smaller files (8: the default case's 1.3 MB become 0.59 MB); "
         "none: lossless")
 
     dt: float = Field(1e-5, gt=0, le=3600, description="recording interval [s] (at least one step)")
@@ -162,13 +163,17 @@ class Output(Params):
 
     def sleeper_indices(self, n_sleepers: int) -> list[int] | None:
         """The recorded sleepers of a track of ``n_sleepers`` (None: all; [] if ``sleepers``
-        is not a valid choice)."""
+        is not a valid choice); "every N": the middle one, ``(n_sleepers - 1) // 2``, and every
+        N-th from it."""
         if self.sleepers == "all":
             return None
         if isinstance(self.sleepers, list):
             return self.sleepers
         every = EVERY.fullmatch(self.sleepers)
-        return list(range(0, n_sleepers, int(every[1]))) if every and int(every[1]) else []
+        if not every or not int(every[1]):
+            return []
+        step = int(every[1])
+        return list(range((n_sleepers - 1) // 2 % step, n_sleepers, step))
 
 
 class SubsystemSolver(Params):

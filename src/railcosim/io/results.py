@@ -388,7 +388,8 @@ class ResultWriter:
             if value is not None and np.shape(value) != (n, *self._buffers[name].shape[1:]):
                 raise ValueError(f"{name!r}: shape {np.shape(value)}, expected "
                                  f"{(n, *self._buffers[name].shape[1:])}")
-        self.flush()
+        if self._n_buffered:  # rows appended one by one first
+            self.flush()
         self._write(times, {k: v for k, v in values.items() if v is not None})
 
     def write_snapshot(self, t: float, values: dict) -> None:
