@@ -137,7 +137,8 @@ def test_record_buffer_is_bounded_in_bytes(monkeypatch):
 def test_byte_bounded_buffer_equals_fewer_flush_rows(tmp_path, monkeypatch):
     """A buffer cut to k rows by the byte budget gives the rows of ``output.flush_rows = k``
     (each refill restarts the kernel: round-off differs from 2000 rows by ~4e-12)."""
-    run = ("solver.t_end=0.002", "output.dt=1e-5", "output.snapshot_times=[0.001]")
+    run = ("solver.t_end=0.002", "output.dt=1e-5", "output.snapshot_times=[0.001]",
+           "output.sleepers='all'")
     run_monolithic(case(*run, "output.flush_rows=7"), tmp_path / "rows.nc")
     monkeypatch.setattr(newmark, "RECORD_BYTES", 7 * 8 * 85)  # 7 rows of 85 values
     run_monolithic(case(*run), tmp_path / "bytes.nc")

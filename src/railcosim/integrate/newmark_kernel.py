@@ -423,8 +423,8 @@ def advance(Md, Cd, lrow, lcol, coef, err_mask, vec, cf, ci, rail_dofs, cols, co
                     _refresh_columns(c, elem[c], level, c_wheel, c_rail, rail_dofs,
                                      lrow, lcol, cols, col_key, unit)
             for c in range(m):
-                dlin[c] = compression(c, xn, tau, ci, cf, Ns, elem[c], rail_dofs) if hertz[c] \
-                    else 0.0
+                dlin[c] = (compression(c, xn, tau, ci, cf, Ns, elem[c], rail_dofs)
+                           if hertz[c] else 0.0)
             for c in range(m):
                 for dd in range(m):
                     g = 0.0
