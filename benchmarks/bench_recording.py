@@ -16,7 +16,7 @@ import sys
 import tempfile
 import time
 
-REPEATS = 3
+REPEATS = 5
 
 
 def main(overrides: list[str]) -> None:
