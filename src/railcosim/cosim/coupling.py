@@ -13,6 +13,11 @@ exchanged values (Lagrange polynomial through them).  A subsystem receives
 the extrapolated line itself; for order 2 the chord of the extrapolated parabola, whose slope is
 the parabola's at mid-step (exact at both ends of the step, ``b s (H - s)`` off inside it for a
 parabola ``a + c s + b s^2``).
+
+:func:`parabola` gives Gauss–Seidel's quadratic interpolation (``interpolation = 2``) of an
+earlier subsystem's outputs over ``[t, t + H]``: through ``u(t - H')`` (the previous exchange),
+``u(t)`` and the fresh ``u(t + H)``, passed as rates and second derivatives to subsystems whose
+``input_order`` is 2.
 """
 from __future__ import annotations
 
@@ -89,19 +94,21 @@ class Layout:
 
 
 class Extrapolation:
-    """Polynomial prediction of order 0, 1 or 2 of the coupling values (module docstring)."""
+    """Polynomial prediction of order 0, 1 or 2 of the coupling values (module docstring),
+    from a history of the last ``max(order, depth) + 1`` exchanged values (``depth``: what
+    others read, e.g. Gauss–Seidel's quadratic interpolation)."""
 
-    def __init__(self, order: int):
+    def __init__(self, order: int, depth: int = 0):
         if order not in (0, 1, 2):
             raise ValueError(f"extrapolation: order {order!r}; one of 0, 1, 2")
-        self.order = order
+        self.order, self.depth = order, max(order, depth)
         self.times: list[float] = []
         self.values: list[np.ndarray] = []
 
     def reset(self, t0: float, u0: np.ndarray) -> None:
         """At rest before ``t0``: a constant history, at the spacing of the next macro step."""
-        self.times = [t0] + [math.nan] * self.order
-        self.values = [u0.copy() for _ in range(self.order + 1)]
+        self.times = [t0] + [math.nan] * self.depth
+        self.values = [u0.copy() for _ in range(self.depth + 1)]
 
     def push(self, t: float, u: np.ndarray) -> None:
         """Record the exchanged values ``u`` at ``t`` (most recent first)."""
@@ -110,8 +117,8 @@ class Extrapolation:
 
     def predict(self, t_end: float, index: np.ndarray) -> np.ndarray:
         """Extrapolated values of the entries ``index`` at ``t_end`` (order >= 1: the master
-        holds the values of order 0 itself and pushes no history for it)."""
-        ts = list(self.times)
+        holds the values of order 0 itself and, without ``depth``, pushes no history)."""
+        ts = self.times[:self.order + 1]
         for j in range(1, len(ts)):  # the constant history before the start
             if math.isnan(ts[j]):
                 ts[j] = ts[j - 1] - (t_end - ts[0])
@@ -129,3 +136,14 @@ class Extrapolation:
         if "history_t" in state:
             self.times = [float(t) for t in state["history_t"]]
             self.values = [np.array(state[f"history/{j}"], float) for j in range(len(self.times))]
+
+
+def parabola(t_prev: float, u_prev: np.ndarray, t: float, u0: np.ndarray, H: float,
+             u1: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """``(rate, second)`` at ``t`` of the parabola ``u0 + s rate + s^2 / 2 second`` through
+    ``(t_prev, u_prev)``, ``(t, u0)``, ``(t + H, u1)``; ``t_prev`` NaN: at rest before ``t``
+    (``u_prev = u0`` at ``t - H``, the constant history of :meth:`Extrapolation.reset`)."""
+    h0 = H if math.isnan(t_prev) else t - t_prev
+    d1, d0 = (u1 - u0) / H, (u0 - u_prev) / h0  # divided differences
+    half = (d1 - d0) / (H + h0)
+    return d1 - half * H, 2.0 * half

@@ -9,7 +9,9 @@ the same name of exactly one other), every macro step ``H``; the values live in 
   :class:`Jacobi`: every subsystem steps from the values at ``t`` (every ``start_step`` issued
   before the first ``wait_step``, so subsystems in separate processes step concurrently), then
   they exchange; :class:`GaussSeidel`: in order, each with the freshest outputs of those before
-  it (held at ``t + H``, or interpolated over ``[t, t + H]`` with ``interpolation = 1``);
+  it (held at ``t + H``, or interpolated over ``[t, t + H]``: linearly with
+  ``interpolation = 1``, quadratically through the previous exchange with ``2``,
+  :func:`~railcosim.cosim.coupling.parabola`);
 * a **predictor** (:class:`~railcosim.cosim.coupling.Extrapolation`, order 0, 1, 2) gives the
   inputs a scheme extrapolates (all for Jacobi, those from later subsystems for Gauss–Seidel);
 * an **acceleration** (:mod:`~railcosim.cosim.acceleration`) iterates the macro step to its
@@ -31,7 +33,7 @@ import numpy as np
 
 from ..errors import CoSimulationDiverged, SubsystemDiverged
 from .acceleration import IQNILS, Acceleration, Aitken
-from .coupling import Extrapolation, Layout
+from .coupling import Extrapolation, Layout, parabola
 from .subsystem import StepReport, Subsystem
 
 SCHEMES = ("jacobi", "gauss_seidel")
@@ -110,7 +112,12 @@ class GaussSeidel(Scheme):
         m, subs = self.m, self.m.subs
         reports = []
         for j, sub in enumerate(subs):
-            if self.interpolation and j:  # from u(t) to the fresh value at t + H
+            if self.interpolation == 2 and j:  # through u(t - H'), u(t), the fresh u(t + H)
+                f, p = self._fresh[j], m.predictor
+                m.rate[f], m.second[f] = parabola(p.times[1], p.values[1][f], t, m.u0[f], H,
+                                                  m.u[f])
+                sub.set_inputs(m.u0_views[j], m.rate_views[j], m.second_views[j])
+            elif self.interpolation and j:  # from u(t) to the fresh value at t + H
                 f = self._fresh[j]
                 m.rate[f] = (m.u[f] - m.u0[f]) / H
                 sub.set_inputs(m.u0_views[j], m.rate_views[j])
@@ -151,9 +158,10 @@ class Master:
         Description used in divergence messages (scheme, split, type, H).
     extrapolation : 0 | 1 | 2
         Order of the prediction of the extrapolated inputs (:mod:`.coupling`).
-    interpolation : 0 | 1
+    interpolation : 0 | 1 | 2
         Gauss–Seidel: the later subsystems receive the earlier ones' outputs held at ``t + H``
-        (0) or varying linearly over ``[t, t + H]`` (1).
+        (0), varying linearly over ``[t, t + H]`` (1) or quadratically, through the previous
+        exchange too (2: the receiving subsystems' ``input_order`` must be 2).
     max_iterations, tolerance, acceleration :
         Passes per macro step (1: the explicit scheme), relative tolerance of the residual,
         the :class:`~railcosim.cosim.acceleration.Acceleration` (default IQN-ILS).
@@ -167,8 +175,8 @@ class Master:
             raise ValueError(f"scheme: unknown {scheme!r}; one of {SCHEMES}")
         if feedthrough not in FEEDTHROUGH:
             raise ValueError(f"feedthrough: unknown {feedthrough!r}; one of {FEEDTHROUGH}")
-        if interpolation not in (0, 1):
-            raise ValueError(f"interpolation: {interpolation!r}; one of 0, 1")
+        if interpolation not in (0, 1, 2):
+            raise ValueError(f"interpolation: {interpolation!r}; one of 0, 1, 2")
         if max_iterations < 1:
             raise ValueError(f"max_iterations: {max_iterations!r}; allowed >= 1")
         if len(subsystems) < 2:
@@ -176,13 +184,15 @@ class Master:
         self.subs = subsystems
         self.scheme, self.feedthrough, self.config = scheme, feedthrough, config
         self.layout = lay = Layout(subsystems)
-        self.u, self.u0, self.rate = lay.buffer(), lay.buffer(), lay.buffer()
+        self.u, self.u0, self.rate, self.second = (lay.buffer() for _ in range(4))
         self.u_views, self.u0_views = lay.views(self.u), lay.views(self.u0)
-        self.rate_views = lay.views(self.rate)
-        self.predictor = Extrapolation(extrapolation)
+        self.rate_views, self.second_views = lay.views(self.rate), lay.views(self.second)
+        self.predictor = Extrapolation(extrapolation, depth=1 if interpolation == 2 else 0)
         self.max_iterations, self.tolerance = int(max_iterations), float(tolerance)
         self.acceleration = acceleration or IQNILS()
         self._scheme = self._make_scheme(interpolation)
+        if interpolation == 2 and scheme == "gauss_seidel":
+            self._check_input_order()
         # u(t) kept for rates (predictor, iterations, interpolation): not by the paper's schemes
         self._keep_u0 = max_iterations > 1 or extrapolation or interpolation
         self._it = lay.index(self._scheme.iterated)
@@ -193,6 +203,13 @@ class Master:
         if self.scheme == "jacobi":
             return Jacobi(self)
         return GaussSeidel(self, interpolation)
+
+    def _check_input_order(self) -> None:
+        """Quadratic interpolation needs receivers that take second derivatives."""
+        for e in self.layout.entries:
+            if e.src < e.dst and self.subs[e.dst].input_order < 2:
+                raise ValueError(f"interpolation: 2 needs second-order inputs; "
+                                 f"{self.subs[e.dst].name} takes linear ones only")
 
     # -- helpers -----------------------------------------------------------------------------
     def gather(self, src: int, t: float, entries=None) -> None:
@@ -306,7 +323,7 @@ class Master:
         except SubsystemDiverged as exc:
             raise CoSimulationDiverged(exc, self.config) from exc
         self.t = t + H
-        if self.predictor.order:
+        if self.predictor.depth:
             self.predictor.push(self.t, self.u)
         return rep
 
@@ -339,7 +356,7 @@ class Master:
         for i, (sub, inputs) in enumerate(zip(self.subs, self.u_views, strict=False)):
             out[f"state/{i}"] = np.asarray(sub.save_state(), float).copy()
             out.update({f"inputs/{i}/{k}": np.array(v, float) for k, v in inputs.items()})
-        if self.predictor.order:
+        if self.predictor.depth:
             out.update(self.predictor.state())
         return out
 

@@ -26,8 +26,15 @@ class Renamed(Subsystem):
     def start_from(self, t0: float, inputs, x0: np.ndarray) -> None:
         self.sub.start_from(t0, self._in(inputs), x0)
 
-    def set_inputs(self, values, rates=None) -> None:
-        self.sub.set_inputs(self._in(values), self._in(rates))
+    @property
+    def input_order(self) -> int:
+        return self.sub.input_order
+
+    def set_inputs(self, values, rates=None, second=None) -> None:
+        if second is None:
+            self.sub.set_inputs(self._in(values), self._in(rates))
+        else:
+            self.sub.set_inputs(self._in(values), self._in(rates), self._in(second))
 
     def do_step(self, t: float, H: float) -> StepReport:
         return self.sub.do_step(t, H)

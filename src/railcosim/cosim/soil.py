@@ -37,6 +37,8 @@ class SoilSubsystem(Subsystem):
         :class:`railcosim.io.vtu.SurfaceSeries`: VTU files and ``surface.pvd``).
     """
 
+    input_order = 2  # the ballast forces at every micro-step end: any polynomial
+
     def __init__(self, params: SoilParams, sleeper_x, probes=None, method: str = "hht",
                  dt: float | None = None, snapshot_times=(), snapshots=None,
                  name: str = "soil", model: SoilModel | None = None, alpha: float = -0.05):
@@ -56,7 +58,7 @@ class SoilSubsystem(Subsystem):
         self._integrators: dict[float, object] = {}
         self._static_solve = None  # factor of K_r + K_b,r, kept while the start iterates
         self._state = np.zeros(1 + 4 * self.model.n_dofs)  # [t, q, q', q'', f]
-        self._values, self._rates = np.zeros(n), np.zeros(n)
+        self._values, self._rates, self._second = np.zeros(n), np.zeros(n), np.zeros(n)
         self.snapshot_times = sorted(snapshot_times)
         self.snapshots = snapshots
 
@@ -90,7 +92,7 @@ class SoilSubsystem(Subsystem):
         """Static equilibrium (K + K_b) q = f under the given ballast forces, zero velocity
         (K + K_b factorised once for the iterations of the co-simulation start)."""
         self._values = np.asarray(inputs["ballast_force"], float).copy()
-        self._rates = np.zeros_like(self._values)
+        self._rates, self._second = np.zeros_like(self._values), np.zeros_like(self._values)
         f = self._load(self._values)
         if self._static_solve is None:
             self._static_solve = factorize(self.model.K)
@@ -98,10 +100,11 @@ class SoilSubsystem(Subsystem):
         zero = np.zeros_like(q)
         self._state = np.concatenate([[t0], q, zero, zero, f])
 
-    def set_inputs(self, values, rates=None) -> None:
+    def set_inputs(self, values, rates=None, second=None) -> None:
         self._values = np.asarray(values["ballast_force"], float).copy()
-        self._rates = (np.zeros_like(self._values) if not rates
-                       else np.asarray(rates["ballast_force"], float).copy())
+        self._rates, self._second = (
+            np.zeros_like(self._values) if not d else np.asarray(d["ballast_force"], float).copy()
+            for d in (rates, second))
 
     def do_step(self, t: float, H: float) -> StepReport:
         self._static_solve = None  # the start is over: free the static factor
@@ -113,7 +116,8 @@ class SoilSubsystem(Subsystem):
         integ.t = t
         integ.set_load(self._load(self._values))
         for k in range(1, n + 1):
-            integ.step(self._load(self._values + (k * H / n) * self._rates))
+            s = k * H / n
+            integ.step(self._load(self._values + s * (self._rates + s / 2 * self._second)))
             self._snapshot(integ)
         integ.t = t + H
         self._state = integ.state()
@@ -142,15 +146,17 @@ class SoilSubsystem(Subsystem):
         return {"soil_displacement": -(self._P @ self._part(0))}
 
     def save_state(self) -> np.ndarray:
-        """``[t, q, q', q'', f]`` and the held ballast forces and their rates."""
-        return np.concatenate([self._state, self._values, self._rates])
+        """``[t, q, q', q'', f]`` and the held ballast forces, their rates and second
+        derivatives."""
+        return np.concatenate([self._state, self._values, self._rates, self._second])
 
     def restore_state(self, state: np.ndarray) -> None:
         n, k = len(self._values), len(self._state)
-        if np.shape(state) != (k + 2 * n,):
-            raise ValueError(f"state of shape {np.shape(state)}, expected {(k + 2 * n,)}")
+        if np.shape(state) != (k + 3 * n,):
+            raise ValueError(f"state of shape {np.shape(state)}, expected {(k + 3 * n,)}")
         state = np.array(state, dtype=float)
-        self._state, self._values, self._rates = state[:k], state[k:k + n], state[k + n:]
+        self._state = state[:k]
+        self._values, self._rates, self._second = np.split(state[k:], 3)
         # snapshots before the restored time are not written again (a resumed run)
         self.snapshot_times = [t for t in self.snapshot_times if t > state[0] + 1e-12]
 

@@ -50,7 +50,7 @@ class StepMap:
         for e in master.layout.entries:
             size = float(np.max(np.abs(master.u[e.slice])))
             su[e.slice] = ref.get(e.name.rsplit(".", 1)[-1], size if size > 0 else 1.0)
-        self.n_hist = master.predictor.order  # past values beyond u(t) = values[0]
+        self.n_hist = master.predictor.depth  # past values beyond u(t) = values[0]
         self.scale = np.concatenate(scales + [su] * (1 + self.n_hist))
         self.w0 = self._read()
         self.n = self.w0.size

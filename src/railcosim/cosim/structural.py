@@ -198,8 +198,98 @@ class StructureRecording:
         return out
 
 
+class Cut:
+    """The coupling variables of one cut group ``group`` of the structure ``s`` (module
+    docstring): ``role`` is what this side receives, ``partner_role`` what the other side does."""
+
+    def __init__(self, name: str, s, group: str, role: str, partner_role: str):
+        if role == "T" and partner_role == "T":
+            raise ValueError("coupling: both sides cannot receive forces (T-T)")
+        self.group, self.role, self.partner_role = group, role, partner_role
+        if group == "contact":
+            self.cut_contacts = [i for i, cc in enumerate(s.contacts)
+                                 if (cc.wheel >= 0) != cc.rail]
+            if not self.cut_contacts:
+                raise ValueError(f"{name}: no contact is cut by these parts")
+            self.own = "a" if s.contacts[self.cut_contacts[0]].wheel >= 0 else "b"
+            n_el, damped = len(self.cut_contacts), False
+            self._hertz = np.array([s.contacts[i].contact.hertz_constant
+                                    for i in self.cut_contacts])
+        else:
+            springs = sorted((c for c in s.cut_springs if c.element.group == group),
+                             key=lambda c: c.element.index)
+            if not springs:
+                raise ValueError(f"{name}: no '{group}' element is cut by these parts")
+            self.own = springs[0].own
+            n_el = len(springs)
+            self.V = TipMatrix(sp.csr_matrix(  # sparse: linear in the number of elements
+                (np.concatenate([c.coef for c in springs]),
+                 (np.concatenate([c.dofs for c in springs]),
+                  np.repeat(np.arange(n_el), [len(c.dofs) for c in springs]))),
+                shape=(s.n, n_el)))
+            self.k = np.array([c.element.stiffness for c in springs])
+            self.d = np.array([c.element.damping for c in springs])
+            damped = bool(np.any(self.d > 0))
+        self.n_el, self.damped = n_el, damped
+        self.partner = partner = "b" if self.own == "a" else "a"
+        kin = ("x", "v") if damped else ("x",)
+        self.inputs = ({f"{group}.{partner}.{q}": n_el for q in kin} if role == "X"
+                       else {f"{group}.force": n_el})
+        self.outputs = ({f"{group}.{self.own}.{q}": n_el for q in kin} if partner_role == "X"
+                        else {f"{group}.force": n_el})
+
+    def apply(self, integ, now: dict, rate: dict) -> None:
+        """This cut's inputs ``now`` ramped at ``rate`` into the integrator: the prescribed
+        contact ends, or added to the loads ``f0 + f1 tau``."""
+        g = self.group
+        if g == "contact":
+            key = f"{g}.{self.partner}.x" if self.role == "X" else f"{g}.force"
+            integ.c_p0[self.cut_contacts] = now[key]
+            integ.c_p1[self.cut_contacts] = rate[key]
+        elif self.role == "X":
+            tip = f"{g}.{self.partner}"
+            integ.f0 += self.V.spread(self.k * now[f"{tip}.x"] + self.d * now.get(f"{tip}.v", 0.0))
+            integ.f1 += self.V.spread(self.k * rate[f"{tip}.x"]
+                                      + self.d * rate.get(f"{tip}.v", 0.0))
+        else:
+            sign = -1.0 if self.own == "a" else 1.0
+            integ.f0 += self.V.spread(sign * now[f"{g}.force"])
+            integ.f1 += self.V.spread(sign * rate[f"{g}.force"])
+
+    def own_x(self, integ, s) -> np.ndarray:
+        """Displacement of the own tips (m)."""
+        if self.group != "contact":
+            return self.V.read(integ.x)
+        if self.own == "a":
+            return np.array([integ.x[s.contacts[i].wheel] for i in self.cut_contacts])
+        xs = []
+        for i in self.cut_contacts:
+            N, dofs, _ = contact_vector(s, i, integ.t)
+            xs.append(N @ integ.x[dofs])
+        return np.array(xs)
+
+    def element_force(self, integ, s, input_now) -> np.ndarray:
+        """Force of the held cut elements from the own state and the current inputs (N)."""
+        tip = f"{self.group}.{self.partner}"
+        sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
+        delta = sign * (self.own_x(integ, s) - input_now(f"{tip}.x"))
+        if self.group == "contact":
+            return self._hertz * np.maximum(delta, 0.0) ** 1.5
+        if not self.damped:
+            return self.k * delta
+        return self.k * delta + self.d * sign * (self.V.read(integ.v) - input_now(f"{tip}.v"))
+
+    def get_outputs(self, integ, s, input_now) -> dict[str, np.ndarray]:
+        if self.partner_role == "T":
+            return {f"{self.group}.force": self.element_force(integ, s, input_now)}
+        out = {f"{self.group}.{self.own}.x": self.own_x(integ, s)}
+        if self.damped:  # velocities of the own tips (m/s; contacts have no damping)
+            out[f"{self.group}.{self.own}.v"] = self.V.read(integ.v)
+        return out
+
+
 class StructuralSubsystem(Subsystem):
-    """Parts of ``system`` with the elements of ``group`` cut.
+    """Parts of ``system`` with the elements of ``group`` (and of ``cuts``) cut.
 
     Parameters
     ----------
@@ -211,54 +301,35 @@ class StructuralSubsystem(Subsystem):
         static equilibrium under the inputs.
     record : dict
         Keyword arguments of :class:`StructureRecording` (``sleepers``, ``velocities``, ...).
+    cuts : tuple of (group, role, partner_role)
+        Further cut groups, towards other subsystems (a track between vehicle and soil).
     integrator : dict
         Keyword arguments of :class:`~railcosim.integrate.newmark.Newmark` (``dt_max``, ...).
+
+    Inputs vary up to quadratically over a macro step (:attr:`input_order` 2); a quadratic
+    one is passed to the integrator as its chord over each micro-step, so that Newmark meets
+    it exactly at every step end.
     """
+
+    input_order = 2
 
     def __init__(self, name: str, system: System, parts: tuple[str, ...], group: str,
                  role: str, partner_role: str, start: np.ndarray | None = None,
-                 record: dict | None = None, **integrator):
-        if role == "T" and partner_role == "T":
-            raise ValueError("coupling: both sides cannot receive forces (T-T)")
+                 record: dict | None = None, cuts: tuple = (), **integrator):
         self.name = name
-        self.group, self.role, self.partner_role = group, role, partner_role
-        self.s = s = assemble(system, list(parts), {group: role})
+        all_cuts = ((group, role, partner_role), *cuts)
+        roles = {g: r for g, r, _ in all_cuts}
+        self.s = s = assemble(system, list(parts), roles)
         self.integ = Newmark(s, **integrator)
-        self.springs = sorted((c for c in s.cut_springs if c.element.group == group),
-                              key=lambda c: c.element.index)
-        self.cut_contacts = [i for i, cc in enumerate(s.contacts) if (cc.wheel >= 0) != cc.rail]
-        if group == "contact":
-            if not self.cut_contacts:
-                raise ValueError(f"{name}: no contact is cut by these parts")
-            self.own = "a" if s.contacts[self.cut_contacts[0]].wheel >= 0 else "b"
-            n_el, damped = len(self.cut_contacts), False
-            self._hertz = np.array([s.contacts[i].contact.hertz_constant
-                                    for i in self.cut_contacts])
-        else:
-            if not self.springs:
-                raise ValueError(f"{name}: no '{group}' element is cut by these parts")
-            self.own = self.springs[0].own
-            n_el = len(self.springs)
-            self.V = TipMatrix(sp.csr_matrix(  # sparse: linear in the number of elements
-                (np.concatenate([c.coef for c in self.springs]),
-                 (np.concatenate([c.dofs for c in self.springs]),
-                  np.repeat(np.arange(n_el), [len(c.dofs) for c in self.springs]))),
-                shape=(s.n, n_el)))
-            self.k = np.array([c.element.stiffness for c in self.springs])
-            self.d = np.array([c.element.damping for c in self.springs])
-            damped = bool(np.any(self.d > 0))
-        self.n_el, self.damped = n_el, damped
-        partner = "b" if self.own == "a" else "a"
-        kin = ("x", "v") if damped else ("x",)
-        self.inputs = ({f"{group}.{partner}.{q}": n_el for q in kin} if role == "X"
-                       else {f"{group}.force": n_el})
-        self.outputs = ({f"{group}.{self.own}.{q}": n_el for q in kin} if partner_role == "X"
-                        else {f"{group}.force": n_el})
+        self.cuts = [Cut(name, s, *c) for c in all_cuts]
+        self.inputs = {k: n for c in self.cuts for k, n in c.inputs.items()}
+        self.outputs = {k: n for c in self.cuts for k, n in c.outputs.items()}
         self.feedthrough = tuple(k for k in self.outputs if k.endswith(".force"))
-        self._partner = partner
         self._u: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
         self._r: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
+        self._c: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
         self._zero = {k: np.zeros(n) for k, n in self.inputs.items()}  # shared, never written
+        self._quadratic = False
         self._t_set = self._t_applied = 0.0
         self._calls = 0
         self.start = None if start is None else np.array(start, float)
@@ -267,75 +338,41 @@ class StructuralSubsystem(Subsystem):
                                              **(record or {}))
 
     # -- inputs ------------------------------------------------------------------------------
-    def set_inputs(self, values, rates=None) -> None:
+    def set_inputs(self, values, rates=None, second=None) -> None:
         for k in self.inputs:
             self._u[k] = np.asarray(values[k], float).copy()
             self._r[k] = (self._zero[k] if rates is None
                           else np.asarray(rates[k], float).copy())
+            self._c[k] = (self._zero[k] if second is None
+                          else np.asarray(second[k], float).copy())
+        self._quadratic = second is not None and any(np.any(c) for c in self._c.values())
         self._t_set = self.integ.t
         self._apply_inputs()
 
-    def _apply_inputs(self) -> None:
+    def _apply_inputs(self, h: float = 0.0) -> None:
         """Loads / prescribed contact ends of the integrator from the inputs at its time
-        (the kernel ramps them from the start of each ``advance``)."""
-        integ, s, g = self.integ, self.s, self.group
+        (the kernel ramps them from the start of each ``advance``; over the next ``h`` s, the
+        chord of a quadratic input)."""
+        integ = self.integ
         self._t_applied = integ.t
+        tau = integ.t - self._t_set
         now = {k: self._input_now(k) for k in self.inputs}
-        if g == "contact":
-            key = f"{g}.{self._partner}.x" if self.role == "X" else f"{g}.force"
-            integ.c_p0[self.cut_contacts] = now[key]
-            integ.c_p1[self.cut_contacts] = self._r[key]
-            return
-        if self.role == "X":
-            u, r = now[f"{g}.{self._partner}.x"], self._r[f"{g}.{self._partner}.x"]
-            ud = now.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
-            rd = self._r.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
-            integ.f0[:] = s.load + self.V.spread(self.k * u + self.d * ud)
-            integ.f1[:] = self.V.spread(self.k * r + self.d * rd)
-        else:
-            sign = -1.0 if self.own == "a" else 1.0
-            integ.f0[:] = s.load + self.V.spread(sign * now[f"{g}.force"])
-            integ.f1[:] = self.V.spread(sign * self._r[f"{g}.force"])
+        rate = ({k: self._r[k] + self._c[k] * (tau + h / 2) for k in self.inputs}
+                if self._quadratic else self._r)
+        integ.f0[:] = self.s.load
+        integ.f1[:] = 0.0
+        for cut in self.cuts:
+            cut.apply(integ, now, rate)
 
     def _input_now(self, key: str) -> np.ndarray:
-        return self._u[key] + self._r[key] * (self.integ.t - self._t_set)
+        tau = self.integ.t - self._t_set
+        return self._u[key] + tau * (self._r[key] + tau / 2 * self._c[key])
 
     # -- outputs -----------------------------------------------------------------------------
-    def _own_x(self) -> np.ndarray:
-        """Displacement of the own tips (m)."""
-        x, s = self.integ.x, self.s
-        if self.group != "contact":
-            return self.V.read(x)
-        if self.own == "a":
-            return np.array([x[s.contacts[i].wheel] for i in self.cut_contacts])
-        xs = []
-        for i in self.cut_contacts:
-            N, dofs, _ = contact_vector(s, i, self.integ.t)
-            xs.append(N @ x[dofs])
-        return np.array(xs)
-
-    def _own_v(self) -> np.ndarray:
-        """Velocity of the own tips of cut spring–dampers (m/s; contacts have no damping)."""
-        return self.V.read(self.integ.v)
-
-    def element_force(self) -> np.ndarray:
-        """Force of the held cut elements from the own state and the current inputs (N)."""
-        ux = self._input_now(f"{self.group}.{self._partner}.x")
-        sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
-        delta = sign * (self._own_x() - ux)
-        if self.group == "contact":
-            return self._hertz * np.maximum(delta, 0.0) ** 1.5
-        if not self.damped:
-            return self.k * delta
-        uv = self._input_now(f"{self.group}.{self._partner}.v")
-        return self.k * delta + self.d * sign * (self._own_v() - uv)
-
     def get_outputs(self) -> dict[str, np.ndarray]:
-        if self.partner_role == "T":
-            return {f"{self.group}.force": self.element_force()}
-        out = {f"{self.group}.{self.own}.x": self._own_x()}
-        if self.damped:
-            out[f"{self.group}.{self.own}.v"] = self._own_v()
+        out = {}
+        for cut in self.cuts:
+            out.update(cut.get_outputs(self.integ, self.s, self._input_now))
         return out
 
     # -- integration -------------------------------------------------------------------------
@@ -374,7 +411,13 @@ class StructuralSubsystem(Subsystem):
             self._apply_inputs()
         newton0, rejected0, accepted0, above0 = integ.clock.tolist()
         try:
-            integ.advance(H)
+            if self._quadratic:  # the chord over each micro-step
+                n = max(int(np.ceil(H / integ.dt_max - 1e-9)), 1)
+                for _ in range(n):
+                    self._apply_inputs(H / n)
+                    integ.advance(H / n)
+            else:
+                integ.advance(H)
         except IntegrationError as exc:
             raise SubsystemDiverged(self.name, exc.time, exc.quantity) from exc
         self._calls += 1
@@ -388,18 +431,19 @@ class StructuralSubsystem(Subsystem):
                           above_tolerance_steps=above - above0)
 
     def save_state(self) -> np.ndarray:
-        return np.concatenate([self.integ.state(), [self._t_set],
-                               *self._u.values(), *self._r.values()])
+        return np.concatenate([self.integ.state(), [self._t_set], *self._u.values(),
+                               *self._r.values(), *self._c.values()])
 
     def restore_state(self, state: np.ndarray) -> None:
         k = len(self.integ.state())
         self.integ.restore(state[:k])
         self._t_set = float(state[k])
         pos = k + 1
-        for store in (self._u, self._r):
+        for store in (self._u, self._r, self._c):
             for key, n in self.inputs.items():
                 store[key] = state[pos:pos + n].copy()
                 pos += n
+        self._quadratic = any(np.any(c) for c in self._c.values())
         self._apply_inputs()
 
     def recording(self) -> Recording:

@@ -2,9 +2,10 @@
 
 A subsystem is a black box for the master: it exchanges plain ``numpy`` float64 arrays, named in
 :attr:`Subsystem.inputs` and :attr:`Subsystem.outputs`, and integrates itself over a macro step
-``[t, t + H]`` with its inputs held (zero-order hold) or varied linearly (``rates``, for
-extrapolation).  Nothing in this contract relies on shared Python objects, so a subsystem can
-live in another process or on another machine behind the same calls (``railcosim.transport``).
+``[t, t + H]`` with its inputs held (zero-order hold), varied linearly (``rates``, for
+extrapolation) or, where :attr:`Subsystem.input_order` is 2, quadratically (``second``).
+Nothing in this contract relies on shared Python objects, so a subsystem can live in another
+process or on another machine behind the same calls (``railcosim.transport``).
 
 States and call order (cf. FMI 2.0 co-simulation, libcosim's ``slave.hpp``)::
 
@@ -96,12 +97,16 @@ class Subsystem(ABC):
     feedthrough : tuple[str, ...]
         Outputs that depend on the current inputs (direct feed-through, e.g. the force an X
         side evaluates from the kinematics it receives); the master orders the exchange by it.
+    input_order : int
+        Highest time derivative of the inputs :meth:`set_inputs` honours: 1 (``rates``) or 2
+        (``second`` too; cf. FMI's input derivatives).
     """
 
     name: str
     inputs: dict[str, int]
     outputs: dict[str, int]
     feedthrough: tuple[str, ...] = ()
+    input_order: int = 1
 
     @abstractmethod
     def initialize(self, t0: float, inputs: dict[str, np.ndarray]) -> None:
@@ -117,9 +122,12 @@ class Subsystem(ABC):
 
     @abstractmethod
     def set_inputs(
-        self, values: dict[str, np.ndarray], rates: dict[str, np.ndarray] | None = None
+        self, values: dict[str, np.ndarray], rates: dict[str, np.ndarray] | None = None,
+        second: dict[str, np.ndarray] | None = None,
     ) -> None:
-        """Inputs from the current time ``t`` on: ``u(t + s) = values + s * rates``."""
+        """Inputs from the current time ``t`` on: ``u(t + s) = values + s * rates
+        + s^2 / 2 * second`` (``second``, the second derivatives, only where
+        :attr:`input_order` is 2)."""
 
     @abstractmethod
     def do_step(self, t: float, H: float) -> StepReport:

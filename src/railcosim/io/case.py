@@ -21,6 +21,7 @@ from typing import Annotated, Any, Literal, get_args
 
 from pydantic import BaseModel, Field, ValidationError, field_validator, model_validator
 
+from ..cosim.split import THREE
 from ..errors import CaseError
 from ..model.parameters import (
     ContactParams,
@@ -200,7 +201,9 @@ class Iterations(Params):
 class Cosim(Params):
     """Applied-force co-simulation (paper §3)."""
 
-    split: Literal["wheel_rail", "rail_sleeper", "sleeper_soil"] = "wheel_rail"
+    split: Literal["wheel_rail", "rail_sleeper", "sleeper_soil", "wheel_rail+sleeper_soil"] = Field(
+        "wheel_rail", description="the cut element group(s); 'wheel_rail+sleeper_soil': vehicle "
+        "| track | soil, the contact (cosim.coupling) and the ballast (X-T) cut together")
     coupling: Literal["X-X", "X-T", "T-X"] = Field(
         "X-T", description="what the upper / lower subsystem receives: X kinematics, T force")
     scheme: Literal["jacobi", "gauss_seidel"] = "jacobi"
@@ -211,8 +214,9 @@ class Cosim(Params):
         "macro step ('held') or with the partner's kinematics at the exchange time ('exchange')")
     extrapolation: Literal[0, 1, 2] = Field(0, description="order of the inputs' prediction "
                                             "over the macro step (Jacobi, GS's first)")
-    interpolation: Literal[0, 1] = Field(0, description="Gauss-Seidel: the second's inputs held "
-                                         "at t + H (0) or linear over [t, t + H] (1)")
+    interpolation: Literal[0, 1, 2] = Field(
+        0, description="Gauss-Seidel: the second's inputs held at t + H (0), linear over "
+        "[t, t + H] (1) or quadratic through the previous exchange too (2)")
     iterations: Iterations = Field(default_factory=Iterations)
     adaptive: bool = Field(False, description="adaptive macro step from macro_step on, in "
                            "ticks of H_min")
@@ -240,6 +244,20 @@ class Cosim(Params):
         for name in ("server_key", "client_key"):
             if getattr(self, name) is not None and not Path(getattr(self, name)).is_file():
                 raise ValueError(f"cosim.{name}: no file {getattr(self, name)}")
+        return self
+
+    @property
+    def in_process(self) -> bool:
+        """Railcosim's own subsystems in this process (no worker, server or FMU side)."""
+        return not (self.processes or any(getattr(self, k).address or getattr(self, k).fmu
+                                          for k in ("upper", "lower")))
+
+    @model_validator(mode="after")
+    def _second_order_inputs(self) -> "Cosim":
+        if self.interpolation == 2 and self.scheme == "gauss_seidel" and not self.in_process:
+            raise ValueError("cosim.interpolation: 2 passes second derivatives, which only "
+                             "railcosim's in-process subsystems take (allowed: 0 or 1 with "
+                             "cosim.processes, a side's address or fmu)")
         return self
 
     @model_validator(mode="after")
@@ -410,10 +428,18 @@ class Case(Params):
             if c.split == "sleeper_soil" and c.coupling != "X-T":
                 errors.append("cosim.coupling: the soil receives the ballast forces: 'X-T' "
                               "(allowed with split 'sleeper_soil')")
-            if c.split == "sleeper_soil" and self.foundation.type != "soil":
-                errors.append("cosim.split: 'sleeper_soil' needs foundation.type = 'soil'")
-            if c.split != "sleeper_soil" and self.foundation.type == "soil":
-                errors.append("cosim.split: with a soil foundation the split is 'sleeper_soil'")
+            soil_split = c.split in ("sleeper_soil", THREE)
+            if soil_split and self.foundation.type != "soil":
+                errors.append(f"cosim.split: '{c.split}' needs foundation.type = 'soil'")
+            if not soil_split and self.foundation.type == "soil":
+                errors.append("cosim.split: with a soil foundation the split is 'sleeper_soil' "
+                              f"or '{THREE}'")
+            if c.split == THREE and c.coupling == "T-X":
+                errors.append(f"cosim.coupling: with split '{THREE}' the vehicle receives the "
+                              "rail's motion, its static start needs it (allowed: 'X-T', 'X-X')")
+            if c.split == THREE and not c.in_process:
+                errors.append(f"cosim.split: '{THREE}' runs its three subsystems in this "
+                              "process (allowed: no cosim.processes, side address or fmu)")
         if self.foundation.type == "soil":
             errors += self._soil_errors()
         elif s.method == "two_step":

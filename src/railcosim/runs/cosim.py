@@ -9,7 +9,6 @@ import numpy as np
 from ..cosim.acceleration import make_acceleration
 from ..cosim.adaptive import MacroStepControl
 from ..cosim.master import Master
-from ..cosim.split import make_split
 from ..cosim.subsystem import Recording, Variable
 from ..errors import CoSimulationDiverged
 from ..integrate.newmark import tolerance_warning
@@ -25,7 +24,8 @@ from .watch import Watch
 
 FLUSH_SECONDS = 5.0  # buffered rows reach the disk at least this often
 PROGRESS_EVERY = 0.2  # s of wall time between progress reports
-GROUP_DIM = {"contact": "contact", "railpad": "sleeper", "ballast": "sleeper"}
+GROUP_DIM = {"contact": "contact", "railpad": "sleeper", "ballast": "sleeper",
+             "foundation": "sleeper"}  # the coupling arrays of each cut group, by name
 
 
 def config_label(case) -> str:
@@ -65,10 +65,10 @@ def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]
     ...; unless ``output.coupling = false``), each subsystem's micro-steps and Newton
     iterations per macro step, and with iterations their passes and final residual per macro
     step; the lengths of the coupling dimensions."""
-    c = case.cosim
-    dim = GROUP_DIM[make_split(c.split, c.coupling).group]
-    values = master.coupling_values() if case.output.coupling else {}
-    series = [Variable(f"coupling_{k.replace('.', '_')}", (dim,),
+    every = master.coupling_values()
+    dims = {GROUP_DIM[k.split(".")[0]]: len(v) for k, v in every.items()}
+    values = every if case.output.coupling else {}
+    series = [Variable(f"coupling_{k.replace('.', '_')}", (GROUP_DIM[k.split(".")[0]],),
                        "N" if k.endswith("force") else ("m/s" if k.endswith(".v") else "m"),
                        f"coupling variable {k} (held input)") for k in sorted(values)]
     for who in [s.name for s in master.subs]:
@@ -81,8 +81,7 @@ def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]
                             "coupling passes in the macro step", dtype="i4"),
                    Variable("coupling_residual", (), "1",
                             "relative coupling residual at the end of the macro step")]
-    n = len(next(iter((values or master.coupling_values()).values())))
-    return Recording(series=tuple(series)), {dim: n}
+    return Recording(series=tuple(series)), dims
 
 
 def fixed_steps(master, steps: list[float], k0: int, every: int, snap_steps):

@@ -72,6 +72,23 @@ def track_subsystem(case, system=None) -> StructuralSubsystem:
                                **case.integrator_options(case.cosim.upper))
 
 
+def three_subsystems(case, out: str | Path | None = None) -> list[Subsystem]:
+    """``[vehicle, track, soil]`` of the split in three (``cosim.split =
+    "wheel_rail+sleeper_soil"``, in process): the contact cut with ``cosim.coupling``
+    (vehicle: ``cosim.upper``'s integrator options, track: ``cosim.lower``'s), the ballast held
+    by the track (X) towards the soil (T)."""
+    c = case.cosim
+    system = build_system(case, foundation="soil")
+    split, record = make_split(c.split, c.coupling), case.output.recording_options()
+    vehicle = StructuralSubsystem("vehicle", system, split.upper_parts, "contact",
+                                  split.upper_role, split.lower_role, record=record,
+                                  **case.integrator_options(c.upper))
+    track = StructuralSubsystem("track", system, split.lower_parts, "contact", split.lower_role,
+                                split.upper_role, record=record, cuts=(("ballast", "X", "T"),),
+                                **case.integrator_options(c.lower))
+    return [vehicle, track, soil_subsystem(case, out)]
+
+
 def equivalent_foundation(case, tol: float = 1e-4,
                           maxit: int = 20) -> tuple[np.ndarray, np.ndarray]:
     """Stiffness k [N/m] and dashpot c [N s/m] of every footing of the two-step model's
@@ -235,6 +252,14 @@ def fmu_side(case, side: str) -> Subsystem:
 
     var_map = _fmu_interface(case, side)
     return FmuSubsystem(getattr(case.cosim, side).fmu, side, var_map, case.cosim.macro_step)
+
+
+def three_guess(case, subs: list[Subsystem]) -> list[dict[str, np.ndarray]]:
+    """Start inputs of ``subs`` (the split in three, any order) for the master's static fixed
+    point: the ballast forces of the rigid-foundation statics, zeros for the rest."""
+    (forces,) = start_guess(case)[1].values()
+    return [{k: forces if k == "ballast.force" else np.zeros(n) for k, n in sub.inputs.items()}
+            for sub in subs]
 
 
 def start_guess(case) -> list[dict[str, np.ndarray]] | None:

@@ -11,11 +11,12 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..cosim.master import OneWay
+from ..cosim.split import THREE
 from .connect import connect_sides
 from .cosim import drive, make_master
 from .monolithic import Progress, stage
 from .resume import Resume
-from .sides import integration_order, snapshot_dir, start_guess
+from .sides import integration_order, snapshot_dir, start_guess, three_guess, three_subsystems
 
 __all__ = ["run_soil_cosim", "run_two_step", "snapshot_dir"]
 
@@ -24,15 +25,24 @@ SOIL_STAGE = "soil model (mesh and assembly, or the on-disk cache)"
 
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
                    overwrite: bool = False, resume: Resume | None = None) -> Path:
-    """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
+    """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T), or vehicle, track and
+    soil (the split in three, Gauss–Seidel in the order vehicle, track, soil or, with
+    ``cosim.first = "lower"``, the reverse)."""
     stage(progress, SOIL_STAGE)
-    upper, lower = connect_sides(case, out)
-    order = integration_order(case, upper, lower)
-    guess = start_guess(case)  # [upper's inputs, lower's inputs]
+    if case.cosim.split == THREE:
+        subs = three_subsystems(case, out)
+        order = subs[::-1] if case.cosim.scheme == "gauss_seidel" and \
+            case.cosim.first == "lower" else subs
+        guess = three_guess(case, order)
+    else:
+        subs = connect_sides(case, out)
+        order = integration_order(case, *subs)
+        guess = start_guess(case)  # [upper's inputs, lower's inputs]
+        guess = guess if order[0] is subs[0] else guess[::-1]
     master = make_master(case, order)
     stage(progress, "static start (soil factorisation, coupling fixed point)")
-    n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
-    return drive(case, out, master, [upper, lower], progress, overwrite, resume,
+    n_iter = master.initialize(0.0, guess)
+    return drive(case, out, master, subs, progress, overwrite, resume,
                  static_start_iterations=n_iter)
 
 

@@ -1,0 +1,136 @@
+"""The split in three, vehicle | track | soil (``cosim.split = 'wheel_rail+sleeper_soil'``): the
+contact and the ballast cut together, the master over three subsystems connected by name.
+
+On the small mesh of test_soil_coupling (21 sleepers, soil radius 12 m) against the monolithic
+vehicle/track/soil Newmark run at the same step (dt = 0.2 ms everywhere): the static start is
+the monolithic one; iterated to convergence at H = dt the macro step is the monolithic Newmark
+step (every cut element with both ends at t + H), so the runs agree to the iteration
+tolerance, for Jacobi and Gauss–Seidel (vehicle, track, soil); explicit Gauss–Seidel converges
+as H decreases, and the extra contact cut costs accuracy against the two-way sleeper/soil
+co-simulation at the same H.
+"""
+import numpy as np
+import pytest
+
+from helpers import case
+from railcosim.cosim.master import Master
+from railcosim.cosim.rename import Renamed
+from railcosim.cosim.soil import SoilSubsystem
+from railcosim.model.build import build_system
+from railcosim.model.soil import soil_model
+from railcosim.reference.monolithic_soil import run_track_soil
+from railcosim.runs.cosim import make_master
+from railcosim.runs.sides import (
+    SOIL_NAMES,
+    start_guess,
+    three_guess,
+    three_subsystems,
+    track_subsystem,
+)
+from test_soil_coupling import BASE, DT
+
+pytestmark = pytest.mark.slow  # the soil: about 0.1 s per step on the shared machine
+
+T = 0.0064  # s: 32 steps of dt
+THREE = ("cosim.split='wheel_rail+sleeper_soil'",)
+
+
+def probe_sets(c):
+    return (f"foundation.probes=[{{name='under', x={10 * c.track.sleeper_spacing}}}]",)
+
+
+@pytest.fixture(scope="module")
+def reference():
+    """The monolithic run: soil displacement under sleeper 10 and the contact force."""
+    c = case(*BASE, f"solver.t_end={T}")
+    x = c.track.centred_sleeper_x
+    model = soil_model(c.foundation.soil_params(), x)
+    ref = run_track_soil(c, model, [("under", float(x[10]), 0.0)], DT, T)
+    return c, model, ref["soil_displacement"][:, 0], ref["contact_force"][:, 0]
+
+
+def three(c0, H, *sets):
+    """Soil displacement under sleeper 10, contact force, mean passes: the split in three."""
+    c = case(*BASE, f"solver.t_end={T}", f"cosim.macro_step={H}", *THREE, *probe_sets(c0),
+             *sets)
+    subs = three_subsystems(c)
+    master = make_master(c, subs)
+    master.initialize(0.0, three_guess(c, subs))
+    w, f, passes = [], [], []
+    for k in range(int(round(T / H)) + 1):
+        if k:
+            passes.append(master.step(H).iterations)
+        w.append(subs[2].record()["soil_displacement"][0])
+        f.append(subs[0].record()["contact_force"][0])  # the vehicle holds the contact
+    return np.array(w), np.array(f), np.mean(passes)
+
+
+def two_way(c0, model, H, scheme):
+    """The sleeper/soil co-simulation (test_soil_coupling's) of the same case."""
+    c = case(*BASE, f"solver.t_end={T}", f"cosim.macro_step={H}", f"cosim.scheme='{scheme}'")
+    x = c.track.centred_sleeper_x
+    up = track_subsystem(c, build_system(c, foundation="soil"))
+    soil = Renamed(SoilSubsystem(c.foundation.soil_params(), x, [("under", float(x[10]), 0.0)],
+                                 dt=DT, model=model, alpha=0.0), SOIL_NAMES)
+    master = Master([up, soil], scheme, "exchange")
+    master.initialize(0.0, start_guess(c))
+    w = [soil.record()["soil_displacement"][0]]
+    for _ in range(int(round(T / H))):
+        master.step(H)
+        w.append(soil.record()["soil_displacement"][0])
+    return np.array(w)
+
+
+def error(w, ref, H):
+    """Largest deviation from the monolithic run over its dynamic range (relative)."""
+    r = ref[::int(round(H / DT))]
+    return float(np.max(np.abs(w - r)) / np.ptp(ref))
+
+
+@pytest.mark.parametrize("scheme, coupling, acceleration", [
+    ("gauss_seidel", "X-T", "cosim.iterations.reuse=0"),
+    ("gauss_seidel", "X-X", "cosim.iterations.reuse=8"),
+    ("jacobi", "X-T", "cosim.iterations.reuse=0")])
+def test_iterated_split_in_three_is_monolithic(reference, scheme, coupling, acceleration):
+    """Iterated with IQN-ILS to 1e-10 at H = dt: the static start and every step within 1e-6
+    of the monolithic run's dynamic range (soil) and of the static wheel load (contact
+    force), in at most 12 passes per macro step (measured: 5 to 8)."""
+    c, _, w_ref, f_ref = reference
+    w, f, passes = three(c, DT, f"cosim.scheme='{scheme}'", f"cosim.coupling='{coupling}'",
+                         "cosim.iterations.max=40", "cosim.iterations.tolerance=1e-10",
+                         acceleration)
+    assert w[0] == pytest.approx(w_ref[0], rel=1e-9)
+    assert error(w, w_ref, DT) < 1e-6
+    assert np.max(np.abs(f[1:] - f_ref[1:])) < 1e-6 * c.static_wheel_load
+    assert passes <= 12, passes
+
+
+@pytest.fixture(scope="module")
+def explicit(reference):
+    c, model, w_ref, _ = reference
+    out = {(scheme, H): error(three(c, H, f"cosim.scheme='{scheme}'")[0], w_ref, H)
+           for scheme in ("gauss_seidel", "jacobi") for H in (DT, 2 * DT, 4 * DT)}
+    return out
+
+
+def test_explicit_split_in_three(explicit):
+    """Explicit (X-T, 'exchange'): Gauss–Seidel's error against the monolithic run grows with
+    H and is below 5 % of the dynamic range at H = dt (measured: 2.5 %, 11 %, 69 % at
+    H = 0.2, 0.4, 0.8 ms); explicit Jacobi chatters at the contact cut (the W/R X-T Jacobi
+    instability: measured 22 % to 99 %) and is less accurate than Gauss–Seidel at every H."""
+    e = [explicit["gauss_seidel", H] for H in (DT, 2 * DT, 4 * DT)]
+    assert e[0] < e[1] < e[2], e
+    assert e[0] < 0.05, e
+    assert all(explicit["jacobi", H] > explicit["gauss_seidel", H] for H in (DT, 2 * DT, 4 * DT))
+
+
+def test_against_two_way_soil_cosimulation(reference, explicit):
+    """At H = dt the two-way sleeper/soil Gauss–Seidel run is closer to the monolithic one than
+    the split in three (the contact cut adds its coupling error), and the two co-simulations
+    agree within twice the three-way's error (measured: 0.9 %, 2.5 %, 3.4 % apart)."""
+    c, model, w_ref, _ = reference
+    w2 = two_way(c, model, DT, "gauss_seidel")
+    w3 = three(c, DT, "cosim.scheme='gauss_seidel'")[0]
+    e2, e3 = error(w2, w_ref, DT), explicit["gauss_seidel", DT]
+    assert e2 < e3
+    assert np.max(np.abs(w3 - w2)) / np.ptp(w_ref) < 2 * e3
