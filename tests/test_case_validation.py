@@ -360,6 +360,6 @@ def test_long_values_are_shortened():
 
 def test_defaults_and_shipped_cases_stay_valid():
     """Every shipped case (and the defaults) is inside the ranges."""
-    for p in sorted(shipped_case("paper").glob("*.toml")):
+    for p in sorted(shipped_case("").rglob("*.toml")):
         load_case(p)
     assert np.isfinite(load_case(None).static_wheel_load)

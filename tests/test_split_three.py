@@ -134,3 +134,29 @@ def test_against_two_way_soil_cosimulation(reference, explicit):
     e2, e3 = error(w2, w_ref, DT), explicit["gauss_seidel", DT]
     assert e2 < e3
     assert np.max(np.abs(w3 - w2)) / np.ptp(w_ref) < 2 * e3
+
+
+def test_run_from_the_command_line(tmp_path):
+    """`railcosim run` of a soil case split in three: completed, the coupling variables of both
+    cuts recorded along their dimensions, the master's micro-steps of the three subsystems."""
+    from typer.testing import CliRunner
+
+    from railcosim.cli import app
+    from railcosim.io.results import open_result
+
+    out = tmp_path / "three.nc"
+    sets = [s for s in BASE if not s.startswith("cosim.split")] + [
+        *THREE, "cosim.scheme='gauss_seidel'", "cosim.macro_step=2e-4", "solver.t_end=0.002"]
+    args = ["run", "paper/wheel_medium_GS.toml", "-o", str(out), "--no-plot"]
+    for s in sets:
+        args += ["--set", s]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    with open_result(out) as ds:
+        assert ds.attrs["status"] == "completed"
+        assert "wheel_rail+sleeper_soil" in ds.attrs["cosim"]
+        assert ds["coupling_contact_force"].dims[1:] == ("contact",)
+        assert ds["coupling_ballast_force"].shape[1:] == (21,)
+        assert {f"micro_steps_{s}" for s in ("vehicle", "track", "soil")} <= set(ds)
+        f = ds["contact_force"].values
+        assert np.all(np.abs(f / 98_100 - 1) < 0.2), f  # about the static wheel load

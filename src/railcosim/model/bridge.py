@@ -8,6 +8,12 @@ bay of ``span`` from x = 0 to x = span) on two end supports (group ``support``: 
 to the ground under the end nodes, free rotations), the wheel on the beam through a Hertz
 contact; the wheel is at x = 0 at t = 0.  Gravity loads the vehicle only (the beam starts
 straight).  Displacements are positive downward, as everywhere in railcosim.
+
+:data:`SPLITS` cuts it at the suspension (body | wheel, beam) or at the contact (body, wheel |
+beam), in the form of :data:`railcosim.cosim.split.SPLITS` (upper parts, lower parts, group).
+The default contact is soft (K_Hz = 2e9 N/m^1.5, a linearised 4e7 N/m, a tyre rather than a
+steel wheel): with the rail's 92.86e9 the explicit contact split of this 20-element beam
+chatters and diverges at H >= 0.1 ms.
 """
 from __future__ import annotations
 
@@ -20,6 +26,9 @@ from .system import GROUND, HertzContact, Part, SpringDamper, System, Tip
 from .track import rail_part
 from .vehicle import VEHICLE_KEY
 
+SPLITS = {"suspension": (("body",), ("wheel", "rail"), "suspension"),
+          "contact": (("body", "wheel"), ("rail",), "contact")}
+
 
 class BiggsParams(Params):
     """The beam, the vehicle and the crossing (defaults: a 10 m steel beam, a 2.5 t vehicle
@@ -29,13 +38,13 @@ class BiggsParams(Params):
     elements: int = Field(20, ge=2, le=64, description="beam elements [-]")
     beam: RailParams = Field(default_factory=lambda: RailParams(
         young_modulus=210e9, area=0.05, second_moment=1e-3, density=7800.0))
-    support_stiffness: float = Field(1e13, gt=0, description="end supports [N/m]")
-    body_mass: float = Field(2000.0, gt=0, description="sprung mass M [kg]")
-    wheel_mass: float = Field(500.0, gt=0, description="unsprung mass m [kg]")
-    suspension_stiffness: float = Field(2e6, gt=0, description="k_s [N/m]")
-    suspension_damping: float = Field(1e4, ge=0, description="c_s [N s/m]")
-    hertz_constant: float = Field(92.86e9, gt=0, description="K_Hz [N/m^1.5]")
-    speed: float = Field(20.0, gt=0, description="v [m/s]")
+    support_stiffness: float = Field(1e13, gt=0, le=1e16, description="end supports [N/m]")
+    body_mass: float = Field(2000.0, gt=0, le=1e7, description="sprung mass M [kg]")
+    wheel_mass: float = Field(500.0, gt=0, le=1e7, description="unsprung mass m [kg]")
+    suspension_stiffness: float = Field(2e6, gt=0, le=1e12, description="k_s [N/m]")
+    suspension_damping: float = Field(1e4, ge=0, le=1e9, description="c_s [N s/m]")
+    hertz_constant: float = Field(2e9, gt=0, le=1e14, description="K_Hz [N/m^1.5]")
+    speed: float = Field(20.0, gt=0, le=1e3, description="v [m/s]")
 
     @property
     def crossing_time(self) -> float:

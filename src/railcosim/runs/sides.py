@@ -11,6 +11,8 @@ with the same case builds exactly the subsystem the master would have built in-p
   rigid-foundation ballast forces (:func:`start_guess`).
 * FMU: ``cosim.<side>.fmu`` puts an FMI 2.0 co-simulation FMU in place of that side
   (:func:`fmu_side`; checked before a run, :func:`fmu_errors`).
+* Split in three (``wheel_rail+sleeper_soil``): :func:`three_subsystems` — vehicle, track and
+  soil in this process, started by the master's static fixed point (:func:`three_guess`).
 """
 from __future__ import annotations
 
