@@ -35,7 +35,8 @@ def setup():
     return c, x, model, probes, run_track_soil(c, model, probes, DT, T)
 
 
-def cosim(setup, H, scheme, one_way=False):
+def cosim(setup, H, scheme, one_way=False, t_end=T):
+    """Soil displacement at the first probe every H until ``t_end``."""
     c0, x, model, probes, _ = setup
     c = case(*BASE, f"cosim.macro_step={H}", f"cosim.scheme='{scheme}'")
     up = track_subsystem(c, build_system(c, foundation="soil"))
@@ -44,7 +45,7 @@ def cosim(setup, H, scheme, one_way=False):
     master = OneWay([up, soil]) if one_way else Master([up, soil], scheme, "exchange")
     master.initialize(0.0, _start(c))
     w = [soil.record()["soil_displacement"][0]]
-    for _ in range(int(round(T / H))):
+    for _ in range(int(round(t_end / H))):
         master.step(H)
         w.append(soil.record()["soil_displacement"][0])
     return np.array(w)

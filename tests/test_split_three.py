@@ -9,25 +9,20 @@ tolerance, for Jacobi and Gauss–Seidel (vehicle, track, soil); explicit Gauss�
 as H decreases, and the extra contact cut costs accuracy against the two-way sleeper/soil
 co-simulation at the same H.
 """
+import re
+
 import numpy as np
 import pytest
 
 from helpers import case
-from railcosim.cosim.master import Master
-from railcosim.cosim.rename import Renamed
-from railcosim.cosim.soil import SoilSubsystem
-from railcosim.model.build import build_system
 from railcosim.model.soil import soil_model
 from railcosim.reference.monolithic_soil import run_track_soil
 from railcosim.runs.cosim import make_master
 from railcosim.runs.sides import (
-    SOIL_NAMES,
-    start_guess,
     three_guess,
     three_subsystems,
-    track_subsystem,
 )
-from test_soil_coupling import BASE, DT
+from test_soil_coupling import BASE, DT, cosim
 
 pytestmark = pytest.mark.slow  # the soil: about 0.1 s per step on the shared machine
 
@@ -63,22 +58,6 @@ def three(c0, H, *sets):
         w.append(subs[2].record()["soil_displacement"][0])
         f.append(subs[0].record()["contact_force"][0])  # the vehicle holds the contact
     return np.array(w), np.array(f), np.mean(passes)
-
-
-def two_way(c0, model, H, scheme):
-    """The sleeper/soil co-simulation (test_soil_coupling's) of the same case."""
-    c = case(*BASE, f"solver.t_end={T}", f"cosim.macro_step={H}", f"cosim.scheme='{scheme}'")
-    x = c.track.centred_sleeper_x
-    up = track_subsystem(c, build_system(c, foundation="soil"))
-    soil = Renamed(SoilSubsystem(c.foundation.soil_params(), x, [("under", float(x[10]), 0.0)],
-                                 dt=DT, model=model, alpha=0.0), SOIL_NAMES)
-    master = Master([up, soil], scheme, "exchange")
-    master.initialize(0.0, start_guess(c))
-    w = [soil.record()["soil_displacement"][0]]
-    for _ in range(int(round(T / H))):
-        master.step(H)
-        w.append(soil.record()["soil_displacement"][0])
-    return np.array(w)
 
 
 def error(w, ref, H):
@@ -117,11 +96,12 @@ def test_explicit_split_in_three(explicit):
     """Explicit (X-T, 'exchange'): Gauss–Seidel's error against the monolithic run grows with
     H and is below 5 % of the dynamic range at H = dt (measured: 2.5 %, 11 %, 69 % at
     H = 0.2, 0.4, 0.8 ms); explicit Jacobi chatters at the contact cut (the W/R X-T Jacobi
-    instability: measured 22 % to 99 %) and is less accurate than Gauss–Seidel at every H."""
+    instability: measured 99 %, 73 %, 22 %), far less accurate than Gauss–Seidel at H = dt."""
     e = [explicit["gauss_seidel", H] for H in (DT, 2 * DT, 4 * DT)]
     assert e[0] < e[1] < e[2], e
     assert e[0] < 0.05, e
-    assert all(explicit["jacobi", H] > explicit["gauss_seidel", H] for H in (DT, 2 * DT, 4 * DT))
+    assert all(explicit["jacobi", H] > 0.1 for H in (DT, 2 * DT, 4 * DT))
+    assert explicit["jacobi", DT] > 10 * explicit["gauss_seidel", DT]
 
 
 def test_against_two_way_soil_cosimulation(reference, explicit):
@@ -129,7 +109,8 @@ def test_against_two_way_soil_cosimulation(reference, explicit):
     the split in three (the contact cut adds its coupling error), and the two co-simulations
     agree within twice the three-way's error (measured: 0.9 %, 2.5 %, 3.4 % apart)."""
     c, model, w_ref, _ = reference
-    w2 = two_way(c, model, DT, "gauss_seidel")
+    x = c.track.centred_sleeper_x
+    w2 = cosim((c, x, model, [("under", float(x[10]), 0.0)], None), DT, "gauss_seidel", t_end=T)
     w3 = three(c, DT, "cosim.scheme='gauss_seidel'")[0]
     e2, e3 = error(w2, w_ref, DT), explicit["gauss_seidel", DT]
     assert e2 < e3
@@ -137,20 +118,18 @@ def test_against_two_way_soil_cosimulation(reference, explicit):
 
 
 def test_run_from_the_command_line(tmp_path):
-    """`railcosim run` of a soil case split in three: completed, the coupling variables of both
-    cuts recorded along their dimensions, the master's micro-steps of the three subsystems."""
+    """`railcosim run` of the shipped case split in three (2 ms of it): completed, the
+    coupling variables of both cuts recorded along their dimensions, the micro-steps of the
+    three subsystems, the contact force about the static wheel load."""
     from typer.testing import CliRunner
 
     from railcosim.cli import app
     from railcosim.io.results import open_result
 
     out = tmp_path / "three.nc"
-    sets = [s for s in BASE if not s.startswith("cosim.split")] + [
-        *THREE, "cosim.scheme='gauss_seidel'", "cosim.macro_step=2e-4", "solver.t_end=0.002"]
-    args = ["run", "paper/wheel_medium_GS.toml", "-o", str(out), "--no-plot"]
-    for s in sets:
-        args += ["--set", s]
-    res = CliRunner().invoke(app, args)
+    sets = ("solver.t_end=0.002", "output.snapshot_times=[]", "solver.dt=2e-5")
+    res = CliRunner().invoke(app, ["run", "beyond/wheel_medium_three_GS", "-o", str(out),
+                                   "--no-plot", *[a for s in sets for a in ("--set", s)]])
     assert res.exit_code == 0, res.output
     with open_result(out) as ds:
         assert ds.attrs["status"] == "completed"
@@ -159,4 +138,28 @@ def test_run_from_the_command_line(tmp_path):
         assert ds["coupling_ballast_force"].shape[1:] == (21,)
         assert {f"micro_steps_{s}" for s in ("vehicle", "track", "soil")} <= set(ds)
         f = ds["contact_force"].values
-        assert np.all(np.abs(f / 98_100 - 1) < 0.2), f  # about the static wheel load
+        assert np.all(np.abs(f / 98_100 - 1) < 0.2), f
+
+
+@pytest.mark.parametrize("sets, words", [
+    (("cosim.coupling='T-X'",), "cosim.coupling: with split 'wheel_rail+sleeper_soil'"),
+    (("cosim.processes=true",), "runs its three subsystems in this process"),
+    (("foundation.type='rigid'",), "'wheel_rail+sleeper_soil' needs foundation.type = 'soil'")])
+def test_case_validation(sets, words):
+    from railcosim.errors import CaseError
+    with pytest.raises(CaseError, match=re.escape(words)):
+        case(*BASE, *THREE, *sets)
+
+
+@pytest.mark.parametrize("command", ["serve", "fmu"])
+def test_two_sided_commands_refuse_three(tmp_path, command):
+    """`serve` and `fmu` take one side of a split in two: one line, exit code 2."""
+    from typer.testing import CliRunner
+
+    from railcosim.cli import app
+
+    args = [command, "beyond/wheel_medium_three_GS", "--side", "upper"]
+    res = CliRunner().invoke(app, args + (["-o", str(tmp_path / "x.fmu")] if command == "fmu"
+                                          else []))
+    assert res.exit_code == 2 and "three subsystems" in res.output and "Traceback" not in \
+        res.output, res.output

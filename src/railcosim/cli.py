@@ -481,11 +481,13 @@ def fmu(case: str = typer.Argument(..., help="case file"),
         fmi: int = typer.Option(2, "--fmi", help="FMI version: 2 (pythonfmu) or 3 (pythonfmu3)")):
     """Write an FMI co-simulation FMU of one side of a case's split (pythonfmu; it runs in a
     Python with railcosim installed)."""
-    from .runs.sides import SIDES, build_side, in_process, static_inputs
+    from .cosim.split import THREE
+    from .runs.sides import SIDES, THREE_SIDES, build_side, in_process, static_inputs
     from .transport.fmu_export import export_fmu
     c = _load(case, set_)
     problem = (f"--side: unknown {side!r}; one of {', '.join(SIDES)}" if side not in SIDES else
-               f"--fmi: {fmi}; allowed: 2 or 3" if fmi not in (2, 3) else None)
+               f"--fmi: {fmi}; allowed: 2 or 3" if fmi not in (2, 3) else
+               THREE_SIDES if c.cosim.split == THREE else None)
     if problem:
         _fail(problem)
     try:

@@ -23,7 +23,7 @@ import numpy as np
 
 from ..cosim.rename import Renamed
 from ..cosim.soil import SoilSubsystem
-from ..cosim.split import make_split
+from ..cosim.split import THREE, make_split
 from ..cosim.structural import StructuralSubsystem
 from ..cosim.subsystem import Subsystem
 from ..io.soil_cache import cached_soil_model
@@ -34,6 +34,8 @@ from ..model.soil import soil_model
 from .monolithic import monolithic_static
 
 SIDES = ("upper", "lower")
+THREE_SIDES = (f"cosim.split: '{THREE}' has three subsystems, run in one process; a side to "
+               "serve or export needs a split in two")
 SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast.b.x",
               "footing_velocity": "ballast.b.v"}
 EQUIVALENT_NAMES = {k: v.replace("ballast", "foundation") for k, v in SOIL_NAMES.items()}
@@ -163,6 +165,8 @@ def build_side(case, side: str, out: str | Path | None = None, system=None) -> S
     case's rigid-foundation system, if already built)."""
     if side not in SIDES:
         raise ValueError(f"side: unknown {side!r}; one of {SIDES}")
+    if case.cosim.split == THREE:
+        raise ValueError(THREE_SIDES)
     if getattr(case.cosim, side).fmu:
         return fmu_side(case, side)
     if case.foundation.type != "soil":
