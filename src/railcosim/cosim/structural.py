@@ -325,6 +325,7 @@ class StructuralSubsystem(Subsystem):
         self.inputs = {k: n for c in self.cuts for k, n in c.inputs.items()}
         self.outputs = {k: n for c in self.cuts for k, n in c.outputs.items()}
         self.feedthrough = tuple(k for k in self.outputs if k.endswith(".force"))
+        self._loads = any(c.group != "contact" for c in self.cuts)
         self._u: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
         self._r: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
         self._c: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
@@ -359,14 +360,17 @@ class StructuralSubsystem(Subsystem):
         now = {k: self._input_now(k) for k in self.inputs}
         rate = ({k: self._r[k] + self._c[k] * (tau + h / 2) for k in self.inputs}
                 if self._quadratic else self._r)
-        integ.f0[:] = self.s.load
-        integ.f1[:] = 0.0
+        if self._loads:  # the spring groups add to the loads; a contact sets its own ends
+            integ.f0[:] = self.s.load
+            integ.f1[:] = 0.0
         for cut in self.cuts:
             cut.apply(integ, now, rate)
 
     def _input_now(self, key: str) -> np.ndarray:
         tau = self.integ.t - self._t_set
-        return self._u[key] + tau * (self._r[key] + tau / 2 * self._c[key])
+        if self._quadratic:
+            return self._u[key] + tau * (self._r[key] + tau / 2 * self._c[key])
+        return self._u[key] + self._r[key] * tau
 
     # -- outputs -----------------------------------------------------------------------------
     def get_outputs(self) -> dict[str, np.ndarray]:
