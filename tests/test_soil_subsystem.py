@@ -42,7 +42,7 @@ def test_presets():
 
     from railcosim.io.case import load_case, shipped_cases
     soil_cases = [(n, t) for n, t in shipped_cases() if re.search(r"_(soft|medium|stiff)_", n)]
-    assert len(soil_cases) == 18
+    assert len([n for n, _ in soil_cases if n.startswith("paper/")]) == 18
     for name, title in soil_cases:
         e_title = float(re.search(r"E = (\d+) MPa", title).group(1)) * 1e6
         f = load_case(name).foundation
