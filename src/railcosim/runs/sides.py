@@ -11,6 +11,8 @@ with the same case builds exactly the subsystem the master would have built in-p
   rigid-foundation ballast forces (:func:`start_guess`).
 * FMU: ``cosim.<side>.fmu`` puts an FMI 2.0 co-simulation FMU in place of that side
   (:func:`fmu_side`; checked before a run, :func:`fmu_errors`).
+* Split in three (``wheel_rail+sleeper_soil``): :func:`three_subsystems` — vehicle, track and
+  soil in this process, started by the master's static fixed point (:func:`three_guess`).
 """
 from __future__ import annotations
 
@@ -21,7 +23,7 @@ import numpy as np
 
 from ..cosim.rename import Renamed
 from ..cosim.soil import SoilSubsystem
-from ..cosim.split import make_split
+from ..cosim.split import THREE, make_split
 from ..cosim.structural import StructuralSubsystem
 from ..cosim.subsystem import Subsystem
 from ..io.soil_cache import cached_soil_model
@@ -32,6 +34,8 @@ from ..model.soil import soil_model
 from .monolithic import monolithic_static
 
 SIDES = ("upper", "lower")
+THREE_SIDES = (f"cosim.split: '{THREE}' has three subsystems, run in one process; a side to "
+               "serve or export needs a split in two")
 SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast.b.x",
               "footing_velocity": "ballast.b.v"}
 EQUIVALENT_NAMES = {k: v.replace("ballast", "foundation") for k, v in SOIL_NAMES.items()}
@@ -70,6 +74,23 @@ def track_subsystem(case, system=None) -> StructuralSubsystem:
     return StructuralSubsystem("upper", system, ("vehicle", "rail", "sleepers"), "ballast", "X",
                                "T", record=case.recording_options(),
                                **case.integrator_options(case.cosim.upper))
+
+
+def three_subsystems(case, out: str | Path | None = None) -> list[Subsystem]:
+    """``[vehicle, track, soil]`` of the split in three (``cosim.split =
+    "wheel_rail+sleeper_soil"``, in process): the contact cut with ``cosim.coupling``
+    (vehicle: ``cosim.upper``'s integrator options, track: ``cosim.lower``'s), the ballast held
+    by the track (X) towards the soil (T)."""
+    c = case.cosim
+    system = build_system(case, foundation="soil")
+    split, record = make_split(c.split, c.coupling), case.output.recording_options()
+    vehicle = StructuralSubsystem("vehicle", system, split.upper_parts, "contact",
+                                  split.upper_role, split.lower_role, record=record,
+                                  **case.integrator_options(c.upper))
+    track = StructuralSubsystem("track", system, split.lower_parts, "contact", split.lower_role,
+                                split.upper_role, record=record, cuts=(("ballast", "X", "T"),),
+                                **case.integrator_options(c.lower))
+    return [vehicle, track, soil_subsystem(case, out)]
 
 
 def equivalent_foundation(case, tol: float = 1e-4,
@@ -144,6 +165,8 @@ def build_side(case, side: str, out: str | Path | None = None, system=None) -> S
     case's rigid-foundation system, if already built)."""
     if side not in SIDES:
         raise ValueError(f"side: unknown {side!r}; one of {SIDES}")
+    if case.cosim.split == THREE:
+        raise ValueError(THREE_SIDES)
     if getattr(case.cosim, side).fmu:
         return fmu_side(case, side)
     if case.foundation.type != "soil":
@@ -235,6 +258,14 @@ def fmu_side(case, side: str) -> Subsystem:
 
     var_map = _fmu_interface(case, side)
     return FmuSubsystem(getattr(case.cosim, side).fmu, side, var_map, case.cosim.macro_step)
+
+
+def three_guess(case, subs: list[Subsystem]) -> list[dict[str, np.ndarray]]:
+    """Start inputs of ``subs`` (the split in three, any order) for the master's static fixed
+    point: the ballast forces of the rigid-foundation statics, zeros for the rest."""
+    (forces,) = start_guess(case)[1].values()
+    return [{k: forces if k == "ballast.force" else np.zeros(n) for k, n in sub.inputs.items()}
+            for sub in subs]
 
 
 def start_guess(case) -> list[dict[str, np.ndarray]] | None:
