@@ -103,9 +103,11 @@ def latency(n: int) -> None:
         ctx.term()
         p.wait()
         print(f"{address:28s} bare pyzmq round trip        {_percentiles(samples)}")
-        for hb in ("none", "1.0"):
+        for hb, shm in (("none", False), ("1.0", False), ("1.0", True)):
+            if shm and not address.startswith("ipc"):
+                continue
             p = _child("echo", address, hb)
-            r = RemoteSubsystem(address, "lower", {}, timeout=10)
+            r = RemoteSubsystem(address, "lower", {}, timeout=10, shm=shm)
             r.initialize(0.0, {"contact.b.x": np.zeros(1)})
             u, t, H, samples = {"contact.b.x": np.ones(1)}, 0.0, 1e-4, []
             for i in range(n + 200):
@@ -116,9 +118,11 @@ def latency(n: int) -> None:
                 if i >= 200:
                     samples.append(time.perf_counter() - t0)
                 t += H
+            via = "shared memory" if r.channel is not None else "zmq"
             r.terminate()
             p.wait()
-            print(f"{address:28s} W/R exchange, heartbeat {hb:4s} {_percentiles(samples)}")
+            print(f"{address:28s} W/R exchange, heartbeat {hb:4s} {via:13s} "
+                  f"{_percentiles(samples)}")
 
 
 def overhead(n_steps: int) -> None:

@@ -51,6 +51,7 @@ class Layout:
                 pos += n
         self.entries, self.size = entries, pos
         self.by_src = [[e for e in entries if e.src == j] for j in range(len(subsystems))]
+        self._targets = [[(e.name, e.slice) for e in by] for by in self.by_src]
 
     def buffer(self) -> np.ndarray:
         return np.zeros(self.size)
@@ -84,8 +85,9 @@ class Layout:
             if not math.isfinite(v.sum()):
                 raise CoSimulationDiverged(
                     SubsystemDiverged(self.subs[src].name, t, f"coupling variable {k}"), config)
-        for e in self.by_src[src] if entries is None else entries:
-            buf[e.slice] = out[e.name]
+        for name, where in (self._targets[src] if entries is None
+                            else [(e.name, e.slice) for e in entries]):
+            buf[where] = out[name]
 
 
 class Extrapolation:

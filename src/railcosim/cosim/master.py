@@ -69,15 +69,23 @@ class Jacobi(Scheme):
         subs = master.subs
         self._order = sorted(range(len(subs)), key=lambda i: bool(subs[i].feedthrough))
         self._dsts = [sorted({e.dst for e in master.layout.by_src[i]}) for i in range(len(subs))]
+        # start_step/wait_step only where they can overlap (overridden: another process)
+        self._local = [s.do_step if type(s).start_step is Subsystem.start_step else None
+                       for s in subs]
+        self._remote = [i for i, f in enumerate(self._local) if f is None]
 
     def _impl(self, t, H, rates):
         m, subs = self.m, self.m.subs
         if rates:
             for sub, u0, r in zip(subs, m.u0_views, m.rate_views, strict=False):
                 sub.set_inputs(u0, r)
-        for s in subs:  # all steps under way (concurrent when remote) before any wait
-            s.start_step(t, H)
-        reports = [s.wait_step() for s in subs]
+        remote = self._remote
+        for i in remote:  # all steps under way (concurrent when remote) before any wait
+            subs[i].start_step(t, H)
+        reports = [None if self._local[i] is None else self._local[i](t, H)
+                   for i in range(len(subs))]  # the in-process ones meanwhile
+        for i in remote:
+            reports[i] = subs[i].wait_step()
         if m.feedthrough == "held":
             for i in range(len(subs)):
                 m.gather(i, t + H)

@@ -20,6 +20,7 @@ import scipy.sparse as sp
 
 from ..errors import SubsystemDiverged
 from ..integrate.newmark import IntegrationError, Newmark, contact_vector, static_equilibrium
+from ..integrate.newmark_kernel import contact_geometry
 from ..model.assembly import assemble
 from ..model.system import System
 from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
@@ -37,6 +38,21 @@ def _csr_matvec(indptr, indices, data, x):
             acc += data[k] * x[indices[k]]
         y[i] = acc
     return y
+
+
+@numba.njit(cache=True)
+def _rail_points(x, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cuts, out):
+    """Rail deflection under the wheels ``cuts`` at ``t`` (Hermite interpolation, the
+    kernel's geometry) into ``out``; returns -1, or the position in ``cuts`` of a wheel off
+    the rail."""
+    N = np.empty(4)
+    for j in range(cuts.size):
+        e = contact_geometry(cuts[j], t, c_x0, c_speed, rail_x0, rail_L, rail_dofs.shape[0], N)
+        if e < 0:
+            return j
+        d = rail_dofs[e]
+        out[j] = N[0] * x[d[0]] + N[1] * x[d[1]] + N[2] * x[d[2]] + N[3] * x[d[3]]
+    return -1
 
 
 class TipMatrix:
@@ -256,9 +272,12 @@ class StructuralSubsystem(Subsystem):
                         else {f"{group}.force": n_el})
         self.feedthrough = tuple(k for k in self.outputs if k.endswith(".force"))
         self._partner = partner
+        # inputs held (values at _t_set, rates), written in place: no per-step allocation
         self._u: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
         self._r: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
-        self._zero = {k: np.zeros(n) for k, n in self.inputs.items()}  # shared, never written
+        self._cut = np.array(self.cut_contacts, np.int64)
+        self._key = (f"{group}.{partner}.x" if role == "X" else f"{group}.force")
+        self._wheels = np.array([s.contacts[i].wheel for i in self.cut_contacts], np.int64)
         self._t_set = self._t_applied = 0.0
         self._calls = 0
         self.start = None if start is None else np.array(start, float)
@@ -268,10 +287,12 @@ class StructuralSubsystem(Subsystem):
 
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None) -> None:
-        for k in self.inputs:
-            self._u[k] = np.asarray(values[k], float).copy()
-            self._r[k] = (self._zero[k] if rates is None
-                          else np.asarray(rates[k], float).copy())
+        for k, u in self._u.items():
+            u[:] = values[k]
+            if rates is None:
+                self._r[k].fill(0.0)
+            else:
+                self._r[k][:] = rates[k]
         self._t_set = self.integ.t
         self._apply_inputs()
 
@@ -280,12 +301,11 @@ class StructuralSubsystem(Subsystem):
         (the kernel ramps them from the start of each ``advance``)."""
         integ, s, g = self.integ, self.s, self.group
         self._t_applied = integ.t
-        now = {k: self._input_now(k) for k in self.inputs}
         if g == "contact":
-            key = f"{g}.{self._partner}.x" if self.role == "X" else f"{g}.force"
-            integ.c_p0[self.cut_contacts] = now[key]
-            integ.c_p1[self.cut_contacts] = self._r[key]
+            integ.c_p0[self._cut] = self._input_now(self._key)
+            integ.c_p1[self._cut] = self._r[self._key]
             return
+        now = {k: self._input_now(k) for k in self.inputs}
         if self.role == "X":
             u, r = now[f"{g}.{self._partner}.x"], self._r[f"{g}.{self._partner}.x"]
             ud = now.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
@@ -307,12 +327,14 @@ class StructuralSubsystem(Subsystem):
         if self.group != "contact":
             return self.V.read(x)
         if self.own == "a":
-            return np.array([x[s.contacts[i].wheel] for i in self.cut_contacts])
-        xs = []
-        for i in self.cut_contacts:
-            N, dofs, _ = contact_vector(s, i, self.integ.t)
-            xs.append(N @ x[dofs])
-        return np.array(xs)
+            return x[self._wheels]
+        integ, out = self.integ, np.empty(self.n_el)
+        off = _rail_points(x, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0, s.rail_L,
+                           integ.t, self._cut, out)
+        if off >= 0:
+            raise ValueError(f"contact {self.cut_contacts[off]} is off the rail at t = "
+                             f"{integ.t:.7g} s")
+        return out
 
     def _own_v(self) -> np.ndarray:
         """Velocity of the own tips of cut spring–dampers (m/s; contacts have no damping)."""
@@ -372,7 +394,7 @@ class StructuralSubsystem(Subsystem):
             raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {integ.t} s")
         if integ.t != self._t_applied:  # a second step on the same inputs: ramp on from here
             self._apply_inputs()
-        newton0, rejected0, accepted0, above0 = integ.clock.tolist()
+        c0 = integ.clock.tolist()  # newton iterations, rejected, accepted, above tolerance
         try:
             integ.advance(H)
         except IntegrationError as exc:
@@ -382,10 +404,8 @@ class StructuralSubsystem(Subsystem):
             ke = self.s.kinetic_energy(integ.v)
             if not ke <= self.s.energy_limit:
                 raise SubsystemDiverged(self.name, integ.t, "kinetic energy [J]", ke)
-        newton, rejected, accepted, above = integ.clock.tolist()
-        return StepReport(micro_steps=accepted - accepted0, newton_iterations=newton - newton0,
-                          rejected_steps=rejected - rejected0,
-                          above_tolerance_steps=above - above0)
+        c1 = integ.clock.tolist()
+        return StepReport(c1[2] - c0[2], c1[0] - c0[0], c1[1] - c0[1], c1[3] - c0[3])
 
     def save_state(self) -> np.ndarray:
         return np.concatenate([self.integ.state(), [self._t_set],
@@ -398,7 +418,7 @@ class StructuralSubsystem(Subsystem):
         pos = k + 1
         for store in (self._u, self._r):
             for key, n in self.inputs.items():
-                store[key] = state[pos:pos + n].copy()
+                store[key][:] = state[pos:pos + n]
                 pos += n
         self._apply_inputs()
 

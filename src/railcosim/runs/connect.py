@@ -123,7 +123,8 @@ def start_workers(case, out: str | Path | None = None) -> list[Subsystem]:
         for side in SIDES:
             address = _ready(procs[side], side, max(case.cosim.timeout, WORKER_START))
             sides.append(RemoteSubsystem(address, side, side_fields(case, side),
-                                         timeout=case.cosim.timeout, process=procs[side]))
+                                         timeout=case.cosim.timeout, process=procs[side],
+                                         shm=True))
             del procs[side]  # owned by its proxy from now on
     except BaseException:
         for s in sides:

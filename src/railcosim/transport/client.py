@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import time
 import weakref
+from pathlib import Path
 
 import numpy as np
 import zmq
@@ -34,6 +35,10 @@ from .protocol import (
 )
 from .security import ClientAuth, check_address, secure_client
 from .server import fields_hash
+from .shm import AVAILABLE as SHM_AVAILABLE
+from .shm import FLAG_RATES, FLAG_VALUES, REP, REQ, Channel
+
+SPIN_CLIENT = 2e-3  # s a master waiting for a shared-memory step reply spins before blocking
 
 MONITOR = zmq.EVENT_CONNECTED | zmq.EVENT_DISCONNECTED | zmq.EVENT_CONNECT_RETRIED | getattr(
     zmq, "EVENT_HANDSHAKE_FAILED_AUTH", 0) | getattr(zmq, "EVENT_HANDSHAKE_FAILED_PROTOCOL", 0)
@@ -68,6 +73,8 @@ def _close(ctx, sock, monitor, process, link: dict, cleanups: list) -> None:
             sock.send_multipart(encode("terminate", link["seq"]), flags=zmq.NOBLOCK)
         except zmq.ZMQError:
             pass
+    if link.get("channel") is not None:
+        link.pop("channel").close()
     sock.close(linger=500)
     monitor.close(linger=0)
     ctx.term()
@@ -85,11 +92,13 @@ class RemoteSubsystem(Subsystem):
     """The subsystem of ``side`` served at ``address`` (checked against ``case_fields``).
 
     ``process``: a local worker (``subprocess.Popen``) this proxy owns; reaped (killed if need
-    be) by :meth:`terminate` or when the proxy is collected.
+    be) by :meth:`terminate` or when the proxy is collected.  ``shm``: over ``ipc://``, ask for
+    the shared-memory data path of the steps (:mod:`railcosim.transport.shm`).
     """
 
     def __init__(self, address: str, side: str, case_fields: dict[str, str], *,
-                 timeout: float = 60.0, auth: ClientAuth | None = None, process=None):
+                 timeout: float = 60.0, auth: ClientAuth | None = None, process=None,
+                 shm: bool = False):
         self.address, self.side, self.timeout = check_address(address), side, float(timeout)
         self.t: float | None = None
         self._acks, self._pending, self._deferred = [], None, None
@@ -114,8 +123,30 @@ class RemoteSubsystem(Subsystem):
                  "timeout": self.timeout}
         if auth is not None and auth.token:
             hello["token"] = auth.token
+        self.channel: Channel | None = None
+        if shm and SHM_AVAILABLE and self.address.startswith("ipc://"):
+            hello["shm"] = True
         h = self._call("hello", **hello).header
         self._declare(h)
+        if "shm" in hello and isinstance(h.get("shm"), dict):
+            self._attach(h["shm"])
+
+    def _attach(self, d: dict) -> None:
+        """Map the server's shared-memory file (checked: where and how large), then remove
+        its names; on any failure the steps go over the socket."""
+        sock_path = self.address[len("ipc://"):]
+        try:
+            path, bells = str(d["path"]), [str(b) for b in d["doorbells"]]
+            folders = {"/dev/shm", str(Path(sock_path).parent)}
+            if (str(Path(path).parent) not in folders or len(bells) != 2
+                    or not all(b.startswith(sock_path + ".") for b in bells)):
+                raise ValueError(f"shared memory at {path} {bells}")
+            ch = Channel(path, (bells[0], bells[1]), sum(self.inputs.values()),
+                         sum(self.outputs.values()), create=False)
+        except (KeyError, TypeError, ValueError, OSError):
+            return
+        ch.unlink()
+        self.channel = self._link["channel"] = ch
 
     def _declare(self, h: dict) -> None:
         try:
@@ -147,13 +178,20 @@ class RemoteSubsystem(Subsystem):
         self._flush_inputs()
         return self._receive(self._send(call, arrays, **fields))
 
-    def _receive(self, seq: int):
-        """The reply to ``seq`` (acknowledgements of pipelined calls read on the way)."""
+    def _receive(self, seq: int, ch: Channel | None = None):
+        """The reply to ``seq`` (acknowledgements of pipelined calls read on the way); with
+        ``ch``, a step answered in shared memory (None returned when it is there)."""
         deadline = time.monotonic() + self.timeout
         poller = zmq.Poller()
         poller.register(self.sock, zmq.POLLIN)
         poller.register(self.monitor, zmq.POLLIN)
+        if ch is not None:
+            poller.register(ch.fds[REP], zmq.POLLIN)
+            if ch.spin(REP, seq, SPIN_CLIENT):
+                return None
         while True:
+            if ch is not None and ch.ints[REP] == seq:
+                return None
             wait = deadline - time.monotonic()
             if wait <= 0:
                 raise PeerDead(self.side, self.address, self.t,
@@ -161,6 +199,8 @@ class RemoteSubsystem(Subsystem):
                                + ("" if self._link["connected"] else " (no server there, or "
                                   "authentication refused)"))
             events = dict(poller.poll(int(wait * 1000) + 1))
+            if ch is not None and ch.fds[REP] in events:
+                ch.drain(REP)
             if self.monitor in events:
                 self._event(recv_monitor_message(self.monitor))
             if self.sock not in events:
@@ -240,16 +280,44 @@ class RemoteSubsystem(Subsystem):
 
     def start_step(self, t: float, H: float) -> None:
         arrays, self._deferred, self._outputs = self._deferred, None, None
-        self._pending = (self._send("do_step", arrays, t=float(t), H=float(H)),
-                         float(t) + float(H))
+        ch = self.channel if not self._acks else None
+        if ch is None:
+            seq = self._send("do_step", arrays, t=float(t), H=float(H))
+        else:  # the shared-memory data path: payload, then the seq, then the doorbell
+            if self._closed:
+                raise TransportError(self.side, self.address, self.t, "already terminated")
+            seq = self._link["seq"]
+            self._link["seq"] += 1
+            ch.th[:] = (t, H)
+            flags = 0
+            if arrays:
+                flags = FLAG_VALUES | (FLAG_RATES if len(arrays) > len(self.inputs) else 0)
+                for prefix, flat in (("values/", ch.values), ("rates/", ch.rates)):
+                    if flags & (FLAG_RATES if prefix == "rates/" else FLAG_VALUES):
+                        pos = 0
+                        for k, n in self.inputs.items():
+                            flat[pos:pos + n] = arrays[prefix + k]
+                            pos += n
+            ch.ints[2] = flags
+            ch.ints[REQ] = seq
+            ch.ring(REQ)
+        self._pending = (seq, float(t) + float(H), ch)
 
     def wait_step(self) -> StepReport:
-        seq, t_next = self._pending
+        seq, t_next, ch = self._pending
         self._pending = None
-        msg = self._receive(seq)
+        msg = self._receive(seq, ch)
         try:
-            report = decode_report(msg.header.get("report"))
-            self._outputs = check_arrays(msg.arrays, self.outputs, "outputs", "outputs/")
+            if msg is None:  # in shared memory
+                report = StepReport(*ch.ints[4:8].tolist())
+                outputs, pos = {}, 0
+                for k, n in self.outputs.items():
+                    outputs[k] = ch.outputs[pos:pos + n].copy()
+                    pos += n
+                self._outputs = outputs
+            else:
+                report = decode_report(msg.header.get("report"))
+                self._outputs = check_arrays(msg.arrays, self.outputs, "outputs", "outputs/")
         except ProtocolError as exc:
             raise self._error(exc) from None
         self.t = t_next

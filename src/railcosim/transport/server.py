@@ -30,6 +30,7 @@ from ..errors import SubsystemDiverged
 from .protocol import (
     MAX_ARRAYS,
     MAX_HEADER,
+    REPORT_FIELDS,
     REQUESTS,
     ProtocolError,
     check_arrays,
@@ -42,6 +43,10 @@ from .protocol import (
     recording_shapes,
 )
 from .security import ServerAuth, check_bind, secure_server
+from .shm import AVAILABLE as SHM_AVAILABLE
+from .shm import FLAG_RATES, FLAG_VALUES, REP, REQ, Channel
+
+SPIN_SERVER = 50e-6  # s a server with a shared-memory session looks for the next step
 
 READY_CALLS = set(REQUESTS) - {"hello", "initialize", "start_from"}
 
@@ -82,6 +87,7 @@ class Server:
                  for n in [int(np.prod([max(x, 0) for x in s]))]]
         self.max_elements = max([self.n_state, *sub.inputs.values(), *sub.outputs.values(),
                                  *sizes, 1])
+        self.channel: Channel | None = None  # the shared-memory data path (ipc, if asked)
         self.ctx = zmq.Context()
         self.sock = self.ctx.socket(zmq.ROUTER)
         self.sock.linger = 1000
@@ -107,9 +113,23 @@ class Server:
         """Serve until the session ends; returns why ("terminated", "timeout", "parent")."""
         last = time.monotonic()
         tick = 0.5 if self.heartbeat is None else min(self.heartbeat, 0.5)
+        poller = zmq.Poller()
+        poller.register(self.sock, zmq.POLLIN)
         try:
             while True:
-                if self.sock.poll(int(tick * 1000)):
+                ch = self.channel
+                if ch is not None and len(poller.sockets) == 1:
+                    poller.register(ch.fds[REQ], zmq.POLLIN)
+                if ch is not None and (ch.spin(REQ, self.seq + 1, SPIN_SERVER)
+                                       or ch.ints[REQ] > self.seq):
+                    self._shm_step(ch)
+                    last = time.monotonic()
+                    continue
+                events = dict(poller.poll(int(tick * 1000)))
+                if ch is not None and ch.fds[REQ] in events:
+                    ch.drain(REQ)
+                    continue
+                if self.sock in events:
                     frames = self.sock.recv_multipart(copy=True)
                     if self._handle(frames):
                         return "terminated"
@@ -125,6 +145,10 @@ class Server:
             self.close()
 
     def close(self) -> None:
+        if self.channel is not None:
+            self.channel.unlink()
+            self.channel.close()
+            self.channel = None
         if self.authenticator is not None:
             self.authenticator.stop()
             self.authenticator = None
@@ -158,23 +182,76 @@ class Server:
             if msg.call == "terminate":
                 self._send(peer, encode("ok", seq))
                 return True
-            if self.broken:
-                raise ProtocolError("state", "the subsystem failed; only terminate is allowed")
-            if msg.call in READY_CALLS and not self.ready:
-                raise ProtocolError("state", f"{msg.call} before initialize or start_from")
+            self._check_state(msg.call)
             self._call(peer, msg)
-        except ProtocolError as exc:
+        except Exception as exc:
+            self._report(peer, seq, exc)
+        return False
+
+    def _check_state(self, call: str) -> None:
+        if self.broken:
+            raise ProtocolError("state", "the subsystem failed; only terminate is allowed")
+        if call in READY_CALLS and not self.ready:
+            raise ProtocolError("state", f"{call} before initialize or start_from")
+
+    def _report(self, peer: bytes, seq: int, exc: Exception) -> None:
+        """The error reply for ``exc`` raised while answering ``seq``."""
+        if isinstance(exc, ProtocolError):
             self._send(peer, error_frames(seq, exc.code, exc.message))
-        except SubsystemDiverged as exc:
+        elif isinstance(exc, SubsystemDiverged):
             self._send(peer, error_frames(seq, "diverged", str(exc), subsystem=exc.subsystem,
                                           time=float(exc.time), quantity=exc.quantity,
                                           value=None if exc.value is None else float(exc.value)))
-        except ValueError as exc:
+        elif isinstance(exc, ValueError):
             self._send(peer, error_frames(seq, "value", str(exc)))
-        except Exception as exc:  # the subsystem is unusable: report, allow terminate only
+        else:  # the subsystem is unusable: report, allow terminate only
             self.broken = True
             self._send(peer, error_frames(seq, "failed", f"{type(exc).__name__}: {exc}"))
-        return False
+
+    def _shm_step(self, ch: Channel) -> None:
+        """A ``do_step`` request in shared memory: checked like a message, answered there
+        (errors and ``busy`` on the socket)."""
+        seq, peer = int(ch.ints[REQ]), self.peer
+        try:
+            if seq != self.seq + 1:
+                raise ProtocolError("sequence", f"seq {seq} after {self.seq} (expected "
+                                    f"{self.seq + 1})")
+            self.seq = seq
+            self._check_state("do_step")
+            t, H = (float(v) for v in ch.th)
+            if not (math.isfinite(t) and math.isfinite(H)):
+                raise ProtocolError("nonfinite", f"t = {t}, H = {H} must be finite")
+            if not H > 0:
+                raise ProtocolError("value", f"H = {H} must be > 0")
+            flags = int(ch.ints[2])
+            if flags & FLAG_VALUES:
+                values = self._split(ch.values, self.sub.inputs, "values")
+                rates = (self._split(ch.rates, self.sub.inputs, "rates")
+                         if flags & FLAG_RATES else None)
+                self.sub.set_inputs(values, rates)
+            report = self._step(peer, seq, t, H)
+            out = self.sub.get_outputs()
+            pos = 0
+            for k, n in self.sub.outputs.items():
+                ch.outputs[pos:pos + n] = out[k]
+                pos += n
+            ch.ints[4:8] = [getattr(report, f) for f in REPORT_FIELDS]
+            ch.ints[REP] = seq  # last: the payload is complete
+            ch.ring(REP)
+        except Exception as exc:
+            ch.ints[REQ] = self.seq  # consumed (or refused): not seen again
+            self._report(peer, seq, exc)
+
+    @staticmethod
+    def _split(flat: np.ndarray, declared: dict[str, int], what: str) -> dict[str, np.ndarray]:
+        """Copies of the declared arrays in ``flat`` (checked finite)."""
+        if not np.isfinite(flat).all():
+            raise ProtocolError("nonfinite", f"{what} have non-finite values")
+        out, pos = {}, 0
+        for k, n in declared.items():
+            out[k] = flat[pos:pos + n].copy()
+            pos += n
+        return out
 
     def _hello(self, peer: bytes, msg) -> None:
         h = msg.header
@@ -195,10 +272,17 @@ class Server:
         if isinstance(t, (int, float)) and not isinstance(t, bool) and t > 0:
             self.timeout = max(self.timeout, float(t))
         s = self.sub
+        shm = {}
+        if h.get("shm") is True and SHM_AVAILABLE and self.address.startswith("ipc://"):
+            if self.channel is None:
+                self.channel = Channel.create(self.address[len("ipc://"):],
+                                              sum(s.inputs.values()), sum(s.outputs.values()))
+            self.channel.ints[:] = 0
+            shm = {"shm": self.channel.declaration()}
         self._send(peer, encode("hello", 0, name=s.name, side=self.side, inputs=s.inputs,
                                 outputs=s.outputs, feedthrough=list(s.feedthrough),
                                 state_size=self.n_state, max_elements=self.max_elements,
-                                heartbeat=self.heartbeat, recording=self.recording))
+                                heartbeat=self.heartbeat, recording=self.recording, **shm))
 
     def _call(self, peer: bytes, msg) -> None:
         s, h, call, seq = self.sub, msg.header, msg.call, msg.seq
