@@ -6,9 +6,12 @@
    round trip of a bare pyzmq DEALER/ROUTER message (the machine's floor).
 2. Overhead of worker processes (``cosim.processes``) against in-process: W/R X–T,
    Gauss–Seidel (and Jacobi), H = 1e-4 s, micro-step 1e-6 s; time of ``Master.step`` only.
-3. ``--soil``: Jacobi over two worker processes on the sleeper/soil split (half-car, coarse
-   medium soil), stepping both sides concurrently (``start_step`` on both, then ``wait_step``),
-   against each side stepping alone.
+3. The master's cost per macro step where the sides' own work is smallest: H = micro-step
+   = 1e-6 s, in-process, W/R X–T Jacobi and R/S X–T Gauss–Seidel (wall and CPU time).
+4. ``--soil``: Jacobi on the sleeper/soil split (half-car, coarse medium soil) in-process and
+   over two worker processes stepping concurrently (``start_step`` on both, then
+   ``wait_step``; the soil worker on all cores but one, :func:`railcosim.runs.connect.worker_env`),
+   against each side stepping alone in the same configuration.
 
 Run:  python benchmarks/bench_transport.py [--quick] [--soil]
 """
@@ -155,38 +158,74 @@ def overhead(n_steps: int) -> None:
               f"{times[True] / times[False]:.3f} (best of 3 x {n_steps} steps)")
 
 
+def master_cost(n_steps: int) -> None:
+    from railcosim.cosim.master import Master
+    from railcosim.io.case import load_case
+    from railcosim.runs.sides import build_sides
+    for split, scheme in (("wheel_rail", "jacobi"), ("rail_sleeper", "gauss_seidel")):
+        case = load_case(None, ["solver.method='cosim'", f"cosim.split='{split}'",
+                                "cosim.coupling='X-T'", f"cosim.scheme='{scheme}'",
+                                "cosim.macro_step=1e-6"])
+        m = Master(build_sides(case), scheme, case.cosim.feedthrough)
+        m.initialize(0.0)
+        for _ in range(1000):  # warm-up
+            m.step(1e-6)
+        wall, cpu = [], []
+        for _ in range(5):
+            t0, c0 = time.perf_counter(), time.thread_time()
+            for _ in range(n_steps):
+                m.step(1e-6)
+            wall.append((time.perf_counter() - t0) / n_steps)
+            cpu.append((time.thread_time() - c0) / n_steps)
+        print(f"one macro step, {split} X-T {scheme}, H = dt = 1e-6 s: {min(wall) * 1e6:.1f} µs "
+              f"wall, {min(cpu) * 1e6:.1f} µs CPU (best of 5 x {n_steps})")
+
+
+def _alone(sides, t: float, H: float, n_steps: int) -> dict[str, float]:
+    """Seconds per step of each side stepping alone (its inputs held), best of 2."""
+    out = {}
+    for s in sides:
+        best = []
+        for r in range(2):
+            t0 = time.perf_counter()
+            for k in range(n_steps):
+                s.do_step(t + (r * n_steps + k) * H, H)
+            best.append((time.perf_counter() - t0) / n_steps)
+        out[s.name] = min(best)
+    return out
+
+
 def jacobi_soil(n_steps: int) -> None:
+    """Jacobi on the soil split, in-process (sequential) and in two worker processes
+    (concurrent); each side alone measured in the same configuration (after the Jacobi steps,
+    from where they ended)."""
     from railcosim.cosim.master import Master
     from railcosim.io.case import load_case
     from railcosim.runs.connect import connect_sides
     from railcosim.runs.sides import start_guess
     over = ["foundation.target_frequency=15", "cosim.scheme='jacobi'".replace("'", '"')]
-    case = load_case("paper/halfcar_medium_J", over)
-    H = case.cosim.macro_step
-    alone = {}
     for procs in (False, True):
         case = load_case("paper/halfcar_medium_J", over + [f"cosim.processes={str(procs).lower()}"])
+        H = case.cosim.macro_step
         upper, lower = connect_sides(case)
         m = Master([upper, lower], "jacobi", case.cosim.feedthrough)
         m.initialize(0.0, start_guess(case))
-        t = 0.0
-        if not procs:  # each side alone (its inputs held)
-            for s in (upper, lower):
-                t0 = time.perf_counter()
-                for k in range(n_steps):
-                    s.do_step(t + k * H, H)
-                alone[s.name] = (time.perf_counter() - t0) / n_steps
-            print(f"soil split, {lower.recording().attrs['soil_dofs']} soil DOFs, H = {H:g} s: "
-                  "alone "
-                  + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in alone.items()))
-        else:
+        for _ in range(3):  # warm-up
+            m.step(H)
+        best = []
+        for _ in range(2):
             t0 = time.perf_counter()
-            for _ in range(n_steps):  # Jacobi: start_step on both sides, then wait_step
+            for _ in range(n_steps):
                 m.step(H)
-            wall = (time.perf_counter() - t0) / n_steps
-            print(f"Jacobi over two processes: {wall * 1e3:.2f} ms per macro step = "
-                  f"{wall / max(alone.values()):.2f} x the slower side alone, "
-                  f"{wall / sum(alone.values()):.2f} x both in sequence")
+            best.append((time.perf_counter() - t0) / n_steps)
+        wall = min(best)
+        alone = _alone([upper, lower], m.t, H, max(n_steps // 2, 1))
+        where = "two worker processes" if procs else "in-process (sequential)"
+        print(f"soil split, {lower.recording().attrs['soil_dofs']} soil DOFs, H = {H:g} s, "
+              f"{where}: Jacobi {wall * 1e3:.2f} ms per macro step; alone "
+              + ", ".join(f"{k} {v * 1e3:.2f} ms" for k, v in alone.items())
+              + f": {wall / max(alone.values()):.2f} x the slower side, "
+              f"{wall / sum(alone.values()):.2f} x both in sequence (best of 2 x {n_steps})")
         for s in (upper, lower):
             s.terminate()
 
@@ -204,6 +243,7 @@ def main() -> None:
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
     latency(500 if quick else N_EXCHANGE)
     overhead(100 if quick else 500)
+    master_cost(2000 if quick else 20000)
     if "--soil" in sys.argv:
         jacobi_soil(5 if quick else 20)
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")

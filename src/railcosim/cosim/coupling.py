@@ -82,7 +82,7 @@ class Layout:
         each checked finite (else :class:`CoSimulationDiverged` naming it and ``t``)."""
         out = self.subs[src].get_outputs()
         for k, v in out.items():
-            if not math.isfinite(v.sum()):
+            if not math.isfinite(np.add.reduce(v, None)):  # = v.sum(), without its wrapper
                 raise CoSimulationDiverged(
                     SubsystemDiverged(self.subs[src].name, t, f"coupling variable {k}"), config)
         for name, where in (self._targets[src] if entries is None

@@ -279,6 +279,7 @@ class StructuralSubsystem(Subsystem):
         self._key = (f"{group}.{partner}.x" if role == "X" else f"{group}.force")
         self._wheels = np.array([s.contacts[i].wheel for i in self.cut_contacts], np.int64)
         self._t_set = self._t_applied = 0.0
+        self._held = True  # the rates are zero
         self._calls = 0
         self.start = None if start is None else np.array(start, float)
         # X-T: the contact force of the X side (the T side receives it), both sides in X-X
@@ -293,6 +294,7 @@ class StructuralSubsystem(Subsystem):
                 self._r[k].fill(0.0)
             else:
                 self._r[k][:] = rates[k]
+        self._held = rates is None
         self._t_set = self.integ.t
         self._apply_inputs()
 
@@ -311,11 +313,17 @@ class StructuralSubsystem(Subsystem):
             ud = now.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
             rd = self._r.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
             integ.f0[:] = s.load + self.V.spread(self.k * u + self.d * ud)
-            integ.f1[:] = self.V.spread(self.k * r + self.d * rd)
+            if self._held:  # = the spread of zero rates (+0.0 everywhere)
+                integ.f1.fill(0.0)
+            else:
+                integ.f1[:] = self.V.spread(self.k * r + self.d * rd)
         else:
             sign = -1.0 if self.own == "a" else 1.0
             integ.f0[:] = s.load + self.V.spread(sign * now[f"{g}.force"])
-            integ.f1[:] = self.V.spread(sign * self._r[f"{g}.force"])
+            if self._held:
+                integ.f1.fill(0.0)
+            else:
+                integ.f1[:] = self.V.spread(sign * self._r[f"{g}.force"])
 
     def _input_now(self, key: str) -> np.ndarray:
         return self._u[key] + self._r[key] * (self.integ.t - self._t_set)
@@ -420,6 +428,7 @@ class StructuralSubsystem(Subsystem):
             for key, n in self.inputs.items():
                 store[key][:] = state[pos:pos + n]
                 pos += n
+        self._held = not any(r.any() for r in self._r.values())
         self._apply_inputs()
 
     def recording(self) -> Recording:

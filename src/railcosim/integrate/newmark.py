@@ -211,7 +211,8 @@ class Newmark:
         full (call again to continue).  Returns the number of accepted steps.
         """
         rec = record if record is not None else self._no_record
-        if self._last is None or self._last[:3] != (duration, record_every, id(rec)):
+        last = self._last
+        if last is None or last[0] != duration or last[1] != record_every or last[2] is not rec:
             n_base = max(int(np.ceil(duration / self.dt_max - 1e-9)), 1)
             lrow, lcol, coef = self._factor(duration / n_base)
             base = coef[0, 6]
@@ -220,16 +221,19 @@ class Newmark:
             args = (*self.mc, lrow, lcol, coef, self.err_mask, self.vec, self.cf, self.ci,
                     self.s.rail_dofs, self.cols, self.col_key, self.clock, self.ctl, self.sc,
                     rec.idx, rec.x, rec.tfy, rec.count, self.work)
-            # macro steps repeat: keep the set-up (``rec`` is held, so its id stays its own)
-            self._last = (duration, record_every, id(rec), rec, n_base * per, every, base / per,
-                          args)
-        *_, ticks, every, tick, args = self._last
+            # macro steps repeat: keep the set-up and the entries only it writes (ticks to go,
+            # levels, adaptivity, recording interval, tick length)
+            self.ctl[1], self.ctl[3], self.ctl[4], self.ctl[6] = (n_base * per, self.n_levels,
+                                                                  self.adaptive, every)
+            self.sc[4] = base / per
+            last = self._last = (duration, record_every, rec, base / per, args,
+                                 _compiled(nk.advance, args))
+        tick, args, kernel = last[3], last[4], last[5]
         ctl = self.ctl
-        ctl[0], ctl[1], ctl[3], ctl[4], ctl[6] = 0, ticks, self.n_levels, self.adaptive, every
-        t_start = self.t
-        self.sc[3], self.sc[4] = t_start, tick
+        ctl[0] = 0
+        t_start = self.sc[3] = self.t
         accepted0 = int(self.clock[2])
-        status = nk.advance(*args)
+        status = kernel(*args)
         self.t = t_start + ctl[0] * tick
         if status == nk.BUFFER_FULL:
             return int(self.clock[2]) - accepted0  # caller flushes and calls again
@@ -238,6 +242,17 @@ class Newmark:
                                    if status == nk.FORCE_LIMIT else None)
         self.t = t_start + duration
         return int(self.clock[2]) - accepted0
+
+
+def _compiled(dispatcher, args):
+    """The machine code of ``dispatcher`` for exactly these argument types: calling it skips
+    numba's type dispatch (~0.4 µs of a call with 20 arrays), safe as ``args`` stay these
+    arrays (the dispatcher itself if that overload is not found)."""
+    sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+    if sig not in dispatcher.overloads:
+        dispatcher.compile(sig)
+    result = dispatcher.overloads.get(sig)
+    return getattr(result, "entry_point", dispatcher)
 
 
 def tolerance_warning(count: int, dt_max: float, levels: int) -> str:

@@ -107,6 +107,22 @@ def connect_sides(case, out: str | Path | None = None) -> list[Subsystem]:
     return sides
 
 
+def worker_env(case, side: str) -> dict[str, str]:
+    """The environment of ``side``'s worker.  With Jacobi both sides step at once, so their
+    thread pools share the cores: the FE soil (MKL PARDISO, OpenMP) gets all but one, the
+    other side one (an oversubscribed OpenMP team stalls at each barrier: the soil split ran
+    1.5x its slower side with both on 2 threads).  Gauss-Seidel sides step in turn and keep
+    every core.  A user's ``OMP_NUM_THREADS`` / ``MKL_NUM_THREADS`` are kept."""
+    env = dict(os.environ)
+    if case.cosim.scheme == "jacobi":
+        cores = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (
+            os.cpu_count() or 1)
+        soil = case.foundation.type == "soil" and side == "lower"
+        for var in ("OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+            env.setdefault(var, str(max(cores - 1, 1) if soil else 1))
+    return env
+
+
 def start_workers(case, out: str | Path | None = None) -> list[Subsystem]:
     """Both sides in worker processes (built concurrently), connected over ipc."""
     folder = Path(tempfile.mkdtemp(prefix="railcosim-"))
@@ -119,7 +135,8 @@ def start_workers(case, out: str | Path | None = None) -> list[Subsystem]:
                    f"ipc://{folder / side}", str(os.getpid())]
             if out is not None:
                 cmd.append(str(out))
-            procs[side] = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL)
+            procs[side] = subprocess.Popen(cmd, stdout=subprocess.PIPE, stdin=subprocess.DEVNULL,
+                                           env=worker_env(case, side))
         for side in SIDES:
             address = _ready(procs[side], side, max(case.cosim.timeout, WORKER_START))
             sides.append(RemoteSubsystem(address, side, side_fields(case, side),
