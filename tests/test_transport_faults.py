@@ -12,32 +12,40 @@ import numpy as np
 import pytest
 
 from railcosim.transport.client import PeerDead, RemoteSubsystem
+from railcosim.transport.shm import AVAILABLE as SHM_AVAILABLE
 from transport_fake import FIELDS
 from transport_util import env, fake_server, start, stop, wait_exit
 
 CASE = "paper/wheel_rigid_cosim_WR_XT_GS"
 
 
-def _remote(address, timeout):
-    r = RemoteSubsystem(address, "lower", FIELDS, timeout=timeout)
+def _remote(address, timeout, shm=False):
+    """A client of the fake server; ``shm``: its steps over the shared-memory data path."""
+    r = RemoteSubsystem(address, "lower", FIELDS, timeout=timeout, shm=shm)
+    assert (r.channel is not None) == (shm and SHM_AVAILABLE)
     r.initialize(0.0, {"u": np.ones(2)})
     return r
 
 
-def test_busy_heartbeats_extend_the_timeout(tmp_path):
+VIA = pytest.mark.parametrize("shm", [False, True], ids=["socket", "shared-memory"])
+
+
+@VIA
+def test_busy_heartbeats_extend_the_timeout(tmp_path, shm):
     proc, address = fake_server(f"ipc://{tmp_path}/s", "--sleep", "1.5", "--heartbeat", "0.2")
     try:
-        r = _remote(address, 0.7)
+        r = _remote(address, 0.7, shm)
         assert r.do_step(0.0, 1.0).micro_steps == 1  # 1.5 s > timeout, but busy every 0.2 s
         r.terminate()
     finally:
         stop(proc)
 
 
-def test_silent_server_is_dead_after_the_timeout(tmp_path):
+@VIA
+def test_silent_server_is_dead_after_the_timeout(tmp_path, shm):
     proc, address = fake_server(f"ipc://{tmp_path}/s", "--sleep", "3")
     try:
-        r = _remote(address, 0.5)
+        r = _remote(address, 0.5, shm)
         t0 = time.monotonic()
         with pytest.raises(PeerDead, match=r"side 'lower' at ipc://.* at t = 0 s: no answer "
                            r"within cosim.timeout = 0.5 s"):
@@ -47,10 +55,11 @@ def test_silent_server_is_dead_after_the_timeout(tmp_path):
         stop(proc)
 
 
-def test_server_killed_mid_step(tmp_path):
+@VIA
+def test_server_killed_mid_step(tmp_path, shm):
     proc, address = fake_server(f"ipc://{tmp_path}/s", "--sleep", "0.3", "--heartbeat", "0.1")
     try:
-        r = _remote(address, 30.0)
+        r = _remote(address, 30.0, shm)
         r.do_step(0.0, 0.5)
         r.start_step(0.5, 0.5)
         proc.send_signal(signal.SIGKILL)

@@ -1,18 +1,16 @@
-"""The shared-memory data path of ipc sessions: same answers as the socket, and the faults
-(dead, silent and busy servers, bad values, divergence) still reported as over the socket."""
+"""The shared-memory data path of ipc sessions: same answers as the socket, bad values and
+divergence reported as over the socket (dead, silent and busy servers: test_transport_faults)."""
 from __future__ import annotations
 
 import glob
-import signal
 import socket
-import time
 
 import numpy as np
 import pytest
 
 from railcosim.errors import SubsystemDiverged
 from railcosim.transport import shm
-from railcosim.transport.client import PeerDead, RemoteError, RemoteSubsystem
+from railcosim.transport.client import RemoteError, RemoteSubsystem
 from transport_fake import FIELDS
 from transport_util import fake_server, stop
 
@@ -85,43 +83,5 @@ def test_bad_values_and_divergence_are_errors_and_serving_goes_on(tmp_path):
         with pytest.raises(SubsystemDiverged, match="fake"):
             r.do_step(0.1, 0.1)
         r.terminate()
-    finally:
-        stop(proc)
-
-
-def test_busy_heartbeats_extend_the_timeout(tmp_path):
-    proc, address = fake_server(f"ipc://{tmp_path}/s", "--sleep", "1.5", "--heartbeat", "0.2")
-    try:
-        r = _remote(address, 0.7)
-        assert r.channel is not None
-        assert r.do_step(0.0, 1.0).micro_steps == 1
-        r.terminate()
-    finally:
-        stop(proc)
-
-
-def test_silent_server_is_dead_after_the_timeout(tmp_path):
-    proc, address = fake_server(f"ipc://{tmp_path}/s", "--sleep", "3")
-    try:
-        r = _remote(address, 0.5)
-        t0 = time.monotonic()
-        with pytest.raises(PeerDead, match="no answer within cosim.timeout = 0.5 s"):
-            r.do_step(0.0, 1.0)
-        assert time.monotonic() - t0 < 2.0
-    finally:
-        stop(proc)
-
-
-def test_server_killed_mid_step(tmp_path):
-    proc, address = fake_server(f"ipc://{tmp_path}/s", "--sleep", "0.3", "--heartbeat", "0.1")
-    try:
-        r = _remote(address, 30.0)
-        r.do_step(0.0, 0.5)
-        r.start_step(0.5, 0.5)
-        proc.send_signal(signal.SIGKILL)
-        t0 = time.monotonic()
-        with pytest.raises(PeerDead, match=r"at t = 0.5 s: the connection dropped"):
-            r.wait_step()
-        assert time.monotonic() - t0 < 3.0
     finally:
         stop(proc)
