@@ -85,3 +85,24 @@ def test_bad_values_and_divergence_are_errors_and_serving_goes_on(tmp_path):
         r.terminate()
     finally:
         stop(proc)
+
+
+def test_no_shared_memory_to_be_had_means_the_socket(tmp_path, monkeypatch):
+    import threading
+
+    from railcosim.transport import server as server_mod
+    from transport_fake import Fake
+
+    def refuse(*args):
+        raise OSError("no shared memory here")
+
+    monkeypatch.setattr(server_mod.Channel, "create", refuse)
+    srv = server_mod.Server(Fake(), f"ipc://{tmp_path}/s", side="lower", case_fields=FIELDS)
+    thread = threading.Thread(target=srv.serve_forever, daemon=True)
+    thread.start()
+    r = _remote(srv.address)
+    assert r.channel is None and not srv.broken
+    assert r.do_step(0.0, 0.1).micro_steps == 1
+    r.terminate()
+    thread.join(5.0)
+    assert not thread.is_alive()

@@ -5,7 +5,8 @@ master stepping two remote sides concurrently (Jacobi) waits for the slower one 
 reply carries the outputs at ``t + H`` (cached until the inputs or the state change), and
 ``set_inputs`` travels with the next ``do_step`` (or, before any other call, as a pipelined
 message whose acknowledgement is read with the next reply), so a macro-step exchange costs one
-round trip per side.
+round trip per side; with ``shm`` over ``ipc://`` that round trip goes through shared memory
+(:mod:`.shm`), everything else over the socket.
 
 A peer that does not answer within ``timeout`` seconds (a server reporting ``busy`` during a
 long step extends it), or whose connection drops, raises :class:`PeerDead` naming the side,

@@ -11,6 +11,8 @@ values) get an ``error`` reply and change nothing: the server keeps serving the 
 the next valid client.  Errors of the subsystem are returned as ``diverged`` /
 ``value`` errors; any other exception is a ``failed`` error after which only ``terminate`` is
 accepted.  While a (long) step runs, the server sends ``busy`` every ``heartbeat`` seconds.
+Over ``ipc://`` a master may ask in ``hello`` for the shared-memory data path of the steps
+(:mod:`.shm`); the server then also watches that file's doorbell.
 """
 from __future__ import annotations
 
@@ -274,11 +276,14 @@ class Server:
         s = self.sub
         shm = {}
         if h.get("shm") is True and SHM_AVAILABLE and self.address.startswith("ipc://"):
-            if self.channel is None:
-                self.channel = Channel.create(self.address[len("ipc://"):],
-                                              sum(s.inputs.values()), sum(s.outputs.values()))
-            self.channel.ints[:] = 0
-            shm = {"shm": self.channel.declaration()}
+            try:
+                if self.channel is None:
+                    self.channel = Channel.create(self.address[len("ipc://"):],
+                                                  sum(s.inputs.values()), sum(s.outputs.values()))
+                self.channel.ints[:] = 0
+                shm = {"shm": self.channel.declaration()}
+            except OSError:  # no shared memory here: the steps go over the socket
+                pass
         self._send(peer, encode("hello", 0, name=s.name, side=self.side, inputs=s.inputs,
                                 outputs=s.outputs, feedthrough=list(s.feedthrough),
                                 state_size=self.n_state, max_elements=self.max_elements,
