@@ -55,18 +55,47 @@ def _rail_points(x, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cuts, out):
     return -1
 
 
+@numba.njit(cache=True)
+def _hertz_forces(own, u, rate, dt, sign, hertz, out):
+    """Hertz forces ``K max(delta, 0)^1.5`` (N) with ``delta = sign (own - (u + rate dt))``."""
+    for j in range(own.size):
+        delta = sign * (own[j] - (u[j] + rate[j] * dt))
+        out[j] = hertz[j] * max(delta, 0.0) ** 1.5
+
+
+@numba.njit(cache=True)
+def _prescribe(u, rate, dt, cut, p0, p1):
+    """Prescribed contact ends ``p0 + p1 tau`` of the contacts ``cut`` from held inputs."""
+    for j in range(cut.size):
+        p0[cut[j]] = u[j] + rate[j] * dt
+        p1[cut[j]] = rate[j]
+
+
+@numba.njit(cache=True)
+def _spring_loads(indptr, indices, data, load, a, u, rate, b, ud, rate_d, dt, out):
+    """``out = load + V (a (u + rate dt) + b (ud + rate_d dt))`` (V in CSR arrays)."""
+    f = np.empty(a.size)
+    for j in range(a.size):
+        f[j] = a[j] * (u[j] + rate[j] * dt) + b[j] * (ud[j] + rate_d[j] * dt)
+    for i in range(out.size):
+        acc = 0.0
+        for k in range(indptr[i], indptr[i + 1]):
+            acc += data[k] * f[indices[k]]
+        out[i] = load[i] + acc
+
+
 class TipMatrix:
     """The tip vectors of the cut spring-dampers as the columns of V (n_dofs, n_elements):
     ``spread(f) = V f`` loads the DOFs with element forces, ``read(x) = V^T x`` reads the tips."""
 
     def __init__(self, V):
         V = sp.csr_matrix(V)
-        self._v = (V.indptr, V.indices, V.data)
+        self.v = (V.indptr, V.indices, V.data)
         Vt = V.T.tocsr()
         self._vt = (Vt.indptr, Vt.indices, Vt.data)
 
     def spread(self, f: np.ndarray) -> np.ndarray:
-        return _csr_matvec(*self._v, np.ascontiguousarray(f, dtype=float))
+        return _csr_matvec(*self.v, np.ascontiguousarray(f, dtype=float))
 
     def read(self, x: np.ndarray) -> np.ndarray:
         return _csr_matvec(*self._vt, np.ascontiguousarray(x, dtype=float))
@@ -277,7 +306,21 @@ class StructuralSubsystem(Subsystem):
         self._r: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
         self._cut = np.array(self.cut_contacts, np.int64)
         self._key = (f"{group}.{partner}.x" if role == "X" else f"{group}.force")
+        self._names = {"in.x": f"{group}.{partner}.x", "in.v": f"{group}.{partner}.v",
+                       "out.x": f"{group}.{self.own}.x", "out.v": f"{group}.{self.own}.v",
+                       "force": f"{group}.force"}
         self._wheels = np.array([s.contacts[i].wheel for i in self.cut_contacts], np.int64)
+        if group != "contact":
+            zero = np.zeros(n_el)
+            kv = [self._u.get(self._names[f"in.{q}"], zero) for q in "xv"]
+            kr = [self._r.get(self._names[f"in.{q}"], zero) for q in "xv"]
+            if role == "X":
+                self._spring = (self.k, self.d, kv, kr)
+            else:
+                sign = -1.0 if self.own == "a" else 1.0
+                f = self._names["force"]
+                self._spring = (np.full(n_el, sign), zero, (self._u[f], zero),
+                                (self._r[f], zero))
         self._t_set = self._t_applied = 0.0
         self._held = True  # the rates are zero
         self._calls = 0
@@ -303,27 +346,19 @@ class StructuralSubsystem(Subsystem):
         (the kernel ramps them from the start of each ``advance``)."""
         integ, s, g = self.integ, self.s, self.group
         self._t_applied = integ.t
+        dt = integ.t - self._t_set
         if g == "contact":
-            integ.c_p0[self._cut] = self._input_now(self._key)
-            integ.c_p1[self._cut] = self._r[self._key]
+            _prescribe(self._u[self._key], self._r[self._key], dt, self._cut, integ.c_p0,
+                       integ.c_p1)
             return
-        now = {k: self._input_now(k) for k in self.inputs}
-        if self.role == "X":
-            u, r = now[f"{g}.{self._partner}.x"], self._r[f"{g}.{self._partner}.x"]
-            ud = now.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
-            rd = self._r.get(f"{g}.{self._partner}.v", np.zeros(self.n_el))
-            integ.f0[:] = s.load + self.V.spread(self.k * u + self.d * ud)
-            if self._held:  # = the spread of zero rates (+0.0 everywhere)
-                integ.f1.fill(0.0)
-            else:
-                integ.f1[:] = self.V.spread(self.k * r + self.d * rd)
+        # f0 = load + V (a (u + r dt) + b (ud + rd dt)): X side a = k, b = d (ud: the partner's
+        # velocity, zero if undamped); T side a = sign, b = 0 (u: the element force)
+        a, b, (u, ud), (r, rd) = self._spring
+        _spring_loads(*self.V.v, s.load, a, u, r, b, ud, rd, dt, integ.f0)
+        if self._held:  # = the spread of zero rates (+0.0 everywhere)
+            integ.f1.fill(0.0)
         else:
-            sign = -1.0 if self.own == "a" else 1.0
-            integ.f0[:] = s.load + self.V.spread(sign * now[f"{g}.force"])
-            if self._held:
-                integ.f1.fill(0.0)
-            else:
-                integ.f1[:] = self.V.spread(sign * self._r[f"{g}.force"])
+            integ.f1[:] = self.V.spread(a * r + b * rd)
 
     def _input_now(self, key: str) -> np.ndarray:
         return self._u[key] + self._r[key] * (self.integ.t - self._t_set)
@@ -350,22 +385,27 @@ class StructuralSubsystem(Subsystem):
 
     def element_force(self) -> np.ndarray:
         """Force of the held cut elements from the own state and the current inputs (N)."""
-        ux = self._input_now(f"{self.group}.{self._partner}.x")
         sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
-        delta = sign * (self._own_x() - ux)
         if self.group == "contact":
-            return self._hertz * np.maximum(delta, 0.0) ** 1.5
+            out = np.empty(self.n_el)
+            key = self._names["in.x"]
+            _hertz_forces(self._own_x(), self._u[key], self._r[key], self.integ.t - self._t_set,
+                          sign, self._hertz, out)
+            return out
+        ux = self._input_now(self._names["in.x"])
+        delta = sign * (self._own_x() - ux)
         if not self.damped:
             return self.k * delta
-        uv = self._input_now(f"{self.group}.{self._partner}.v")
+        uv = self._input_now(self._names["in.v"])
         return self.k * delta + self.d * sign * (self._own_v() - uv)
 
     def get_outputs(self) -> dict[str, np.ndarray]:
+        names = self._names
         if self.partner_role == "T":
-            return {f"{self.group}.force": self.element_force()}
-        out = {f"{self.group}.{self.own}.x": self._own_x()}
+            return {names["force"]: self.element_force()}
+        out = {names["out.x"]: self._own_x()}
         if self.damped:
-            out[f"{self.group}.{self.own}.v"] = self._own_v()
+            out[names["out.v"]] = self._own_v()
         return out
 
     # -- integration -------------------------------------------------------------------------
