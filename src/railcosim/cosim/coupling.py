@@ -56,6 +56,7 @@ class Layout:
                 pos += n
         self.entries, self.size = entries, pos
         self.by_src = [[e for e in entries if e.src == j] for j in range(len(subsystems))]
+        self._targets = [[(e.name, e.slice) for e in by] for by in self.by_src]
 
     def buffer(self) -> np.ndarray:
         return np.zeros(self.size)
@@ -86,11 +87,12 @@ class Layout:
         each checked finite (else :class:`CoSimulationDiverged` naming it and ``t``)."""
         out = self.subs[src].get_outputs()
         for k, v in out.items():
-            if not math.isfinite(v.sum()):
+            if not math.isfinite(np.add.reduce(v, None)):  # = v.sum(), without its wrapper
                 raise CoSimulationDiverged(
                     SubsystemDiverged(self.subs[src].name, t, f"coupling variable {k}"), config)
-        for e in self.by_src[src] if entries is None else entries:
-            buf[e.slice] = out[e.name]
+        for name, where in (self._targets[src] if entries is None
+                            else [(e.name, e.slice) for e in entries]):
+            buf[where] = out[name]
 
 
 class Extrapolation:

@@ -20,6 +20,7 @@ import scipy.sparse as sp
 
 from ..errors import SubsystemDiverged
 from ..integrate.newmark import IntegrationError, Newmark, contact_vector, static_equilibrium
+from ..integrate.newmark_kernel import contact_geometry
 from ..model.assembly import assemble
 from ..model.system import System
 from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
@@ -39,18 +40,40 @@ def _csr_matvec(indptr, indices, data, x):
     return y
 
 
+@numba.njit(cache=True)
+def _rail_points(x, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cuts, out):
+    """Rail deflection under the wheels ``cuts`` at ``t`` (Hermite interpolation, the
+    kernel's geometry) into ``out``; returns -1, or the position in ``cuts`` of a wheel off
+    the rail."""
+    N = np.empty(4)
+    for j in range(cuts.size):
+        e = contact_geometry(cuts[j], t, c_x0, c_speed, rail_x0, rail_L, rail_dofs.shape[0], N)
+        if e < 0:
+            return j
+        d = rail_dofs[e]
+        out[j] = N[0] * x[d[0]] + N[1] * x[d[1]] + N[2] * x[d[2]] + N[3] * x[d[3]]
+    return -1
+
+
+@numba.njit(cache=True)
+def _hertz_forces(own, other, sign, hertz, out):
+    """Hertz forces ``K max(delta, 0)^1.5`` (N) with ``delta = sign (own - other)`` (m)."""
+    for j in range(own.size):
+        out[j] = hertz[j] * max(sign * (own[j] - other[j]), 0.0) ** 1.5
+
+
 class TipMatrix:
     """The tip vectors of the cut spring-dampers as the columns of V (n_dofs, n_elements):
     ``spread(f) = V f`` loads the DOFs with element forces, ``read(x) = V^T x`` reads the tips."""
 
     def __init__(self, V):
         V = sp.csr_matrix(V)
-        self._v = (V.indptr, V.indices, V.data)
+        self.v = (V.indptr, V.indices, V.data)
         Vt = V.T.tocsr()
         self._vt = (Vt.indptr, Vt.indices, Vt.data)
 
     def spread(self, f: np.ndarray) -> np.ndarray:
-        return _csr_matvec(*self._v, np.ascontiguousarray(f, dtype=float))
+        return _csr_matvec(*self.v, np.ascontiguousarray(f, dtype=float))
 
     def read(self, x: np.ndarray) -> np.ndarray:
         return _csr_matvec(*self._vt, np.ascontiguousarray(x, dtype=float))
@@ -215,6 +238,8 @@ class Cut:
             n_el, damped = len(self.cut_contacts), False
             self._hertz = np.array([s.contacts[i].contact.hertz_constant
                                     for i in self.cut_contacts])
+            self._cut = np.array(self.cut_contacts, np.int64)
+            self._wheels = np.array([s.contacts[i].wheel for i in self.cut_contacts], np.int64)
         else:
             springs = sorted((c for c in s.cut_springs if c.element.group == group),
                              key=lambda c: c.element.index)
@@ -261,20 +286,24 @@ class Cut:
         if self.group != "contact":
             return self.V.read(integ.x)
         if self.own == "a":
-            return np.array([integ.x[s.contacts[i].wheel] for i in self.cut_contacts])
-        xs = []
-        for i in self.cut_contacts:
-            N, dofs, _ = contact_vector(s, i, integ.t)
-            xs.append(N @ integ.x[dofs])
-        return np.array(xs)
+            return integ.x[self._wheels]
+        out = np.empty(self.n_el)
+        off = _rail_points(integ.x, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0, s.rail_L,
+                           integ.t, self._cut, out)
+        if off >= 0:
+            raise ValueError(f"contact {self.cut_contacts[off]} is off the rail at t = "
+                             f"{integ.t:.7g} s")
+        return out
 
     def element_force(self, integ, s, input_now) -> np.ndarray:
         """Force of the held cut elements from the own state and the current inputs (N)."""
         tip = f"{self.group}.{self.partner}"
         sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
-        delta = sign * (self.own_x(integ, s) - input_now(f"{tip}.x"))
         if self.group == "contact":
-            return self._hertz * np.maximum(delta, 0.0) ** 1.5
+            out = np.empty(self.n_el)
+            _hertz_forces(self.own_x(integ, s), input_now(f"{tip}.x"), sign, self._hertz, out)
+            return out
+        delta = sign * (self.own_x(integ, s) - input_now(f"{tip}.x"))
         if not self.damped:
             return self.k * delta
         return self.k * delta + self.d * sign * (self.V.read(integ.v) - input_now(f"{tip}.v"))
@@ -329,7 +358,6 @@ class StructuralSubsystem(Subsystem):
         self._u: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
         self._r: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
         self._c: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
-        self._zero = {k: np.zeros(n) for k, n in self.inputs.items()}  # shared, never written
         self._quadratic = False
         self._t_set = self._t_applied = 0.0
         self._calls = 0
@@ -340,12 +368,13 @@ class StructuralSubsystem(Subsystem):
 
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None, second=None) -> None:
-        for k in self.inputs:
-            self._u[k] = np.asarray(values[k], float).copy()
-            self._r[k] = (self._zero[k] if rates is None
-                          else np.asarray(rates[k], float).copy())
-            self._c[k] = (self._zero[k] if second is None
-                          else np.asarray(second[k], float).copy())
+        for k, u in self._u.items():  # in place: no per-step allocation
+            u[:] = values[k]
+            for store, given in ((self._r, rates), (self._c, second)):
+                if given is None:
+                    store[k].fill(0.0)
+                else:
+                    store[k][:] = given[k]
         self._quadratic = second is not None and any(np.any(c) for c in self._c.values())
         self._t_set = self.integ.t
         self._apply_inputs()
@@ -413,7 +442,7 @@ class StructuralSubsystem(Subsystem):
             raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {integ.t} s")
         if integ.t != self._t_applied:  # a second step on the same inputs: ramp on from here
             self._apply_inputs()
-        newton0, rejected0, accepted0, above0 = integ.clock.tolist()
+        c0 = integ.clock.tolist()  # newton iterations, rejected, accepted, above tolerance
         try:
             if self._quadratic:  # the chord over each micro-step
                 n = max(int(np.ceil(H / integ.dt_max - 1e-9)), 1)
@@ -429,10 +458,8 @@ class StructuralSubsystem(Subsystem):
             ke = self.s.kinetic_energy(integ.v)
             if not ke <= self.s.energy_limit:
                 raise SubsystemDiverged(self.name, integ.t, "kinetic energy [J]", ke)
-        newton, rejected, accepted, above = integ.clock.tolist()
-        return StepReport(micro_steps=accepted - accepted0, newton_iterations=newton - newton0,
-                          rejected_steps=rejected - rejected0,
-                          above_tolerance_steps=above - above0)
+        c1 = integ.clock.tolist()
+        return StepReport(c1[2] - c0[2], c1[0] - c0[0], c1[1] - c0[1], c1[3] - c0[3])
 
     def save_state(self) -> np.ndarray:
         return np.concatenate([self.integ.state(), [self._t_set], *self._u.values(),
@@ -445,7 +472,7 @@ class StructuralSubsystem(Subsystem):
         pos = k + 1
         for store in (self._u, self._r, self._c):
             for key, n in self.inputs.items():
-                store[key] = state[pos:pos + n].copy()
+                store[key][:] = state[pos:pos + n]
                 pos += n
         self._quadratic = any(np.any(c) for c in self._c.values())
         self._apply_inputs()

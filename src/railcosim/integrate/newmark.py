@@ -215,7 +215,8 @@ class Newmark:
         full (call again to continue).  Returns the number of accepted steps.
         """
         rec = record if record is not None else self._no_record
-        if self._last is None or self._last[:3] != (duration, record_every, id(rec)):
+        last = self._last
+        if last is None or last[0] != duration or last[1] != record_every or last[2] is not rec:
             n_base = max(int(np.ceil(duration / self.dt_max - 1e-9)), 1)
             lrow, lcol, coef = self._factor(duration / n_base)
             base = coef[0, 6]
@@ -224,17 +225,20 @@ class Newmark:
             args = (*self.mc, lrow, lcol, coef, self.err_mask, self.vec, self.cf, self.ci,
                     self.s.rail_dofs, self.cols, self.col_key, self.clock, self.ctl, self.sc,
                     rec.idx, rec.x, rec.tfy, rec.count, self.work)
-            # macro steps repeat: keep the set-up (``rec`` is held, so its id stays its own)
-            self._last = (duration, record_every, id(rec), rec, n_base * per, every, base / per,
-                          args)
-        *_, ticks, every, tick, args = self._last
+            # macro steps repeat: keep the set-up and the entries only it writes (ticks to go,
+            # levels, adaptivity, recording interval, tick length)
+            ctl = self.ctl
+            ctl[nk.TICKS_STOP], ctl[nk.N_LEVELS] = n_base * per, self.n_levels
+            ctl[nk.ADAPTIVE], ctl[nk.REC_EVERY] = self.adaptive, every
+            self.sc[nk.SC_TICK] = base / per
+            last = self._last = (duration, record_every, rec, base / per, args,
+                                 _compiled(nk.advance, args))
+        tick, args, kernel = last[3], last[4], last[5]
         ctl = self.ctl
-        ctl[nk.TICKS], ctl[nk.TICKS_STOP], ctl[nk.REC_EVERY] = 0, ticks, every
-        ctl[nk.N_LEVELS], ctl[nk.ADAPTIVE] = self.n_levels, self.adaptive
-        t_start = self.t
-        self.sc[nk.SC_T_START], self.sc[nk.SC_TICK] = t_start, tick
+        ctl[nk.TICKS] = 0
+        t_start = self.sc[nk.SC_T_START] = self.t
         accepted0 = int(self.clock[nk.ACCEPTED])
-        status = nk.advance(*args)
+        status = kernel(*args)
         self.t = t_start + ctl[nk.TICKS] * tick
         if status == nk.BUFFER_FULL:
             return int(self.clock[nk.ACCEPTED]) - accepted0  # caller flushes and calls again
@@ -243,6 +247,17 @@ class Newmark:
                                    if status == nk.FORCE_LIMIT else None)
         self.t = t_start + duration
         return int(self.clock[nk.ACCEPTED]) - accepted0
+
+
+def _compiled(dispatcher, args):
+    """The machine code of ``dispatcher`` for exactly these argument types: calling it skips
+    numba's type dispatch (~0.4 µs of a call with 20 arrays), safe as ``args`` stay these
+    arrays (the dispatcher itself if that overload is not found)."""
+    sig = tuple(dispatcher.typeof_pyval(a) for a in args)
+    if sig not in dispatcher.overloads:
+        dispatcher.compile(sig)
+    result = dispatcher.overloads.get(sig)
+    return getattr(result, "entry_point", dispatcher)
 
 
 def tolerance_warning(count: int, dt_max: float, levels: int) -> str:
