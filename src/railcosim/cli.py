@@ -170,6 +170,8 @@ def run(
             lambda line: say(escape(line), highlight=False), c.solver.t_end,
             _bar_updater(bar, c.solver.t_end) if bar else None)
         try:
+            if state is None:
+                _stability_warning(c)
             result = simulate(c, out, progress, overwrite, state)
         except SubsystemDiverged as exc:
             err_console.print(f"[red]diverged[/red] {escape(str(exc))}; {escape(_where(exc))}")
@@ -207,6 +209,15 @@ def run(
     if plot:
         from .io.plots import plot_result
         say(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
+
+
+def _stability_warning(c: Case) -> None:
+    """One line before stepping when the stability map calls the run's configuration
+    unstable (:func:`railcosim.runs.stability.run_warning`)."""
+    from .runs.stability import run_warning
+    note = run_warning(c)
+    if note:
+        err_console.print("warning: " + escape(note), highlight=False)
 
 
 def _say(quiet: bool):
@@ -344,7 +355,8 @@ def stability(
     jobs: int = typer.Option(1, min=1, max=64, help="processes sharing the configurations"),
     overwrite: bool = OVERWRITE,
 ):
-    """Spectral radius of the one-macro-step map over H for the paper's eight configurations."""
+    """Spectral radius of the one-macro-step map over H for the paper's eight configurations
+    (over the soil: the sleeper/soil split, Jacobi and Gauss-Seidel)."""
     from .runs.stability import parse_sweep, stability_map, summary, write_map
     c = _load(case, set_)
     _output(out, RESULT_SUFFIX, overwrite)
@@ -357,10 +369,6 @@ def stability(
     except ValueError as exc:
         err_console.print(f"[red]error[/red] {escape(str(exc))}")
         raise typer.Exit(2) from None
-    if c.foundation.type != "rigid":
-        err_console.print("[red]error[/red] foundation.type: the stability map needs the rigid "
-                          "foundation ('rigid')")
-        raise typer.Exit(2)
     result = stability_map(c, Hs, positions, orders, log=console.print, jobs=jobs)
     for line in summary(result):
         console.print(escape(line), highlight=False)

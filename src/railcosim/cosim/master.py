@@ -64,12 +64,6 @@ class Scheme:
 
 
 class Jacobi(Scheme):
-    def __init__(self, master):
-        super().__init__(master)
-        subs = master.subs
-        self._order = sorted(range(len(subs)), key=lambda i: bool(subs[i].feedthrough))
-        self._dsts = [sorted({e.dst for e in master.layout.by_src[i]}) for i in range(len(subs))]
-
     def _impl(self, t, H, rates):
         m, subs = self.m, self.m.subs
         if rates:
@@ -83,11 +77,8 @@ class Jacobi(Scheme):
                 m.gather(i, t + H)
             for sub, u in zip(subs, m.u_views, strict=False):
                 sub.set_inputs(u)
-        else:  # kinematics first, then the forces that depend on them
-            for i in self._order:
-                m.gather(i, t + H)
-                for j in self._dsts[i]:
-                    subs[j].set_inputs(m.u_views[j])
+        else:
+            m.exchange(t + H)
         return reports
 
 
@@ -187,6 +178,9 @@ class Master:
         self._keep_u0 = max_iterations > 1 or extrapolation or interpolation
         self._it = lay.index(self._scheme.iterated)
         self._blocks = lay.blocks(self._scheme.iterated)
+        subs = subsystems
+        self._feed_order = sorted(range(len(subs)), key=lambda i: bool(subs[i].feedthrough))
+        self._dsts = [sorted({e.dst for e in lay.by_src[i]}) for i in range(len(subs))]
         self.t = 0.0
 
     def _make_scheme(self, interpolation: int) -> Scheme:
@@ -199,6 +193,14 @@ class Master:
         """The outputs of ``src`` at ``t`` into the coupling vector (checked finite)."""
         if entries is None or entries:
             self.layout.gather(self.u, src, t, self.config, entries)
+
+    def exchange(self, t: float) -> None:
+        """Every subsystem's outputs at ``t`` passed on, kinematics first, then the forces
+        that depend on them (the ``"exchange"`` feed-through)."""
+        for i in self._feed_order:
+            self.gather(i, t)
+            for j in self._dsts[i]:
+                self.subs[j].set_inputs(self.u_views[j])
 
     @staticmethod
     def _residual(r: np.ndarray, g: np.ndarray, blocks, ref=None) -> float:

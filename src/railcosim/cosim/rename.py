@@ -41,6 +41,9 @@ class Renamed(Subsystem):
     def restore_state(self, state: np.ndarray) -> None:
         self.sub.restore_state(state)
 
+    def dynamic_slice(self) -> slice | None:
+        return self.sub.dynamic_slice()
+
     def start_step(self, t: float, H: float) -> None:
         self.sub.start_step(t, H)
 

@@ -145,6 +145,9 @@ class SoilSubsystem(Subsystem):
         """``[t, q, q', q'', f]`` and the held ballast forces and their rates."""
         return np.concatenate([self._state, self._values, self._rates])
 
+    def dynamic_slice(self) -> slice:
+        return slice(1, 1 + 3 * self.model.n_dofs)  # q, q', q'' after t
+
     def restore_state(self, state: np.ndarray) -> None:
         n, k = len(self._values), len(self._state)
         if np.shape(state) != (k + 2 * n,):

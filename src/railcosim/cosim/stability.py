@@ -19,8 +19,10 @@ verdict where ARPACK does not converge.  The macro step is stable when ``rho(J) 
 difference's accuracy, about ``eps``); schemes, predictors and iterations are the master's own,
 so the map is that of the configuration actually run (iterate to a tolerance far below ``eps``).
 
-Supports subsystems exposing a Newmark integrator ``integ`` (``x``, ``v``, ``a``), i.e. the
-vehicle/track structural subsystems.
+Supports subsystems exposing their dynamic state in :meth:`save_state`
+(:meth:`~railcosim.cosim.subsystem.Subsystem.dynamic_slice`): the vehicle/track structural
+subsystems and the FE soil (the sleeper/soil split), whose integrators factorise their operator
+once per step size and reuse it for every application.
 """
 from __future__ import annotations
 
@@ -36,14 +38,18 @@ class StepMap:
 
     def __init__(self, master, H: float, eps: float = EPS):
         self.m, self.H, self.eps = master, float(H), float(eps)
-        for sub in master.subs:
-            if not hasattr(sub, "integ"):
-                raise ValueError(f"{sub.name}: the stability map needs Newmark subsystems")
+        self.slices = [sub.dynamic_slice() for sub in master.subs]
+        for sub, sl in zip(master.subs, self.slices, strict=True):
+            if sl is None:
+                raise ValueError(f"{sub.name}: the stability map needs subsystems exposing "
+                                 "their dynamic state (dynamic_slice)")
         self.base = master.save_state()
-        sx = max(max(float(np.max(np.abs(s.integ.x))) for s in master.subs), 1e-300)
+        self._saved = [self.base[f"state/{i}"] for i in range(len(master.subs))]
+        states = [z[sl] for z, sl in zip(self._saved, self.slices, strict=True)]
+        sx = max(max(float(np.max(np.abs(z[:z.size // 3]))) for z in states), 1e-300)
         scales = []
-        for sub in master.subs:
-            n = sub.integ.x.size
+        for z in states:
+            n = z.size // 3
             scales += [np.full(n, sx), np.full(n, sx / H), np.full(n, sx / H**2)]
         su = np.ones(master.layout.size)
         ref = {"x": sx, "v": sx / H}  # kinematics as the states; forces by their size
@@ -52,26 +58,31 @@ class StepMap:
             su[e.slice] = ref.get(e.name.rsplit(".", 1)[-1], size if size > 0 else 1.0)
         self.n_hist = master.predictor.order  # past values beyond u(t) = values[0]
         self.scale = np.concatenate(scales + [su] * (1 + self.n_hist))
+        self._cuts = np.cumsum([z.size for z in states])
         self.w0 = self._read()
         self.n = self.w0.size
         master.step(H)
         self.w1 = self._read()
         self.calls = 0
+        self.last: np.ndarray | None = None  # the growth test's final direction
 
     def _read(self) -> np.ndarray:
         m = self.m
-        parts = [q for s in m.subs for q in (s.integ.x, s.integ.v, s.integ.a)]
+        parts = [sub.save_state()[sl] for sub, sl in zip(m.subs, self.slices, strict=True)]
         return np.concatenate(parts + [m.u] + list(m.predictor.values[1:])) / self.scale
 
     def _write(self, w: np.ndarray) -> None:
-        """Set the state ``w`` (scaled); the subsystems hold the coupling values of ``w``."""
+        """Set the state ``w`` (scaled) over the linearisation point's other entries; the
+        subsystems hold the coupling values of ``w``."""
         m, w = self.m, w * self.scale
-        pos = 0
-        for s in m.subs:
-            for q in (s.integ.x, s.integ.v, s.integ.a):
-                q[:] = w[pos:pos + q.size]
-                pos += q.size
-        n = m.layout.size
+        states = np.split(w[:self._cuts[-1]], self._cuts[:-1])
+        for sub, z0, sl, z in zip(m.subs, self._saved, self.slices, states, strict=True):
+            z0 = z0.copy()
+            z0[sl] = z
+            sub.restore_state(z0)
+        m.t = float(self.base["t"][0])
+        m.predictor.restore(self.base)
+        pos, n = self._cuts[-1], m.layout.size
         m.u[:] = w[pos:pos + n]
         m.predictor.values[0] = m.u.copy()
         for j in range(1, self.n_hist + 1):
@@ -84,57 +95,60 @@ class StepMap:
         state by the subsystems' outputs (a consistent start, for accuracy probes)."""
         self.calls += 1
         m = self.m
-        m.restore_state(self.base)
         self._write(self.w0 + self.eps * np.real(d))
-        if exchange:  # kinematics first, then the forces that depend on them
-            for i in sorted(range(len(m.subs)), key=lambda i: bool(m.subs[i].feedthrough)):
-                m.gather(i, m.t)
-                for sub, views in zip(m.subs, m.u_views, strict=False):
-                    sub.set_inputs(views)
+        if exchange:
+            m.exchange(m.t)
             m.predictor.reset(m.t, m.u)
         m.step(self.H)
-        out = (self._read() - self.w1) / self.eps
-        m.restore_state(self.base)
-        return out
+        return (self._read() - self.w1) / self.eps
+
+    def restore(self) -> None:
+        """The master and its subsystems back at the linearisation point."""
+        self.m.restore_state(self.base)
 
     def matrix(self) -> np.ndarray:
         """The whole map (``n`` applications)."""
         return np.array([self.apply(e) for e in np.eye(self.n)]).T
 
-    def spectral_radius(self, k: int = 6, tol: float = 1e-3, restarts: int = 10
-                        ) -> tuple[float, bool]:
+    def spectral_radius(self, k: int = 6, tol: float = 1e-3, restarts: int = 10,
+                        v0: np.ndarray | None = None) -> tuple[float, bool]:
         """``(rho, converged)``: the largest eigenvalue magnitude (ARPACK above ``DENSE``,
         ``k`` eigenvalues to the relative accuracy ``tol``, at most about
-        ``restarts * (ncv - k)`` applications).  Without convergence: the largest of the
-        eigenvalues that converged (a lower bound of rho), NaN when none did."""
+        ``restarts * (ncv - k)`` applications, from ``v0`` (default random)).  Without
+        convergence: the largest of the eigenvalues that converged (a lower bound of rho), NaN
+        when none did."""
         if self.n <= DENSE:
             return float(np.max(np.abs(np.linalg.eigvals(self.matrix())))), True
         op = spla.LinearOperator((self.n, self.n), matvec=self.apply, dtype=float)
-        v0 = np.random.default_rng(0).standard_normal(self.n)
+        v0 = np.random.default_rng(0).standard_normal(self.n) if v0 is None else v0
         try:
-            vals = spla.eigs(op, k=k, which="LM", tol=tol, ncv=min(self.n - 1, 7 * k),
+            vals = spla.eigs(op, k=k, which="LM", tol=tol, ncv=min(self.n - 1, max(7 * k, 20)),
                              maxiter=restarts, v0=v0, return_eigenvectors=False)
             return float(np.max(np.abs(vals))), True
         except spla.ArpackNoConvergence as exc:
             vals = exc.eigenvalues
             return (float(np.max(np.abs(vals))) if len(vals) else float("nan")), False
 
-
-    def growth(self, steps: int) -> tuple[float, float]:
+    def growth(self, steps: int, stop: float = np.inf) -> tuple[float, float]:
         """``(g, rate)`` of the power iteration ``d <- J d / |J d|`` from a random ``d`` over
         ``steps`` applications (each from the linearisation point): ``g`` the product of the
         norm ratios over the second half, ``rate = g^(1 / (steps - steps // 2))`` their mean,
         which tends to rho (for a complex pair, on average).  ``g`` is about
-        ``rho^(steps / 2)`` times the transient of the modes that do not grow."""
-        d, logs = self._random(), []
-        for _ in range(steps):
+        ``rho^(steps / 2)`` times the transient of the modes that do not grow.  The test ends
+        early, ``g`` and ``rate`` then over the part of the second half done, once ``g``
+        exceeds ``stop``.  The final direction is kept in :attr:`last`."""
+        d, logs, half = self._random(), [], steps // 2
+        for i in range(steps):
             d = self.apply(d)
             size = float(np.linalg.norm(d))
             if not 0 < size < np.inf:
                 return (float("inf"), float("inf")) if size else (0.0, 0.0)
             logs.append(np.log(size))
             d /= size
-        tail = logs[steps // 2:]
+            if i >= half and np.sum(logs[half:]) > np.log(stop):
+                break
+        self.last = d
+        tail = logs[half:]
         return float(np.exp(np.sum(tail))), float(np.exp(np.mean(tail)))
 
     def _random(self) -> np.ndarray:
@@ -144,4 +158,8 @@ class StepMap:
 
 def spectral_radius(master, H: float, eps: float = EPS, k: int = 4) -> tuple[float, bool]:
     """Spectral radius of the one-macro-step map of ``master`` at its state (restored after)."""
-    return StepMap(master, H, eps).spectral_radius(k)
+    step = StepMap(master, H, eps)
+    try:
+        return step.spectral_radius(k)
+    finally:
+        step.restore()

@@ -391,6 +391,9 @@ class StructuralSubsystem(Subsystem):
         return np.concatenate([self.integ.state(), [self._t_set],
                                *self._u.values(), *self._r.values()])
 
+    def dynamic_slice(self) -> slice:
+        return slice(1, 1 + 3 * self.s.n)  # after t in Newmark.state()
+
     def restore_state(self, state: np.ndarray) -> None:
         k = len(self.integ.state())
         self.integ.restore(state[:k])

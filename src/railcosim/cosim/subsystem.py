@@ -137,6 +137,12 @@ class Subsystem(ABC):
     def restore_state(self, state: np.ndarray) -> None:
         """Return to a state obtained from :meth:`save_state`."""
 
+    def dynamic_slice(self) -> slice | None:
+        """The entries of :meth:`save_state` holding the displacements, velocities and
+        accelerations (three equal blocks, in this order), for the linearised one-macro-step
+        map (:mod:`railcosim.cosim.stability`); None: not available."""
+        return None
+
     def start_step(self, t: float, H: float) -> None:
         """Begin :meth:`do_step` (a remote subsystem returns at once); finish with
         :meth:`wait_step`."""

@@ -225,6 +225,8 @@ class Cosim(Params):
     H_max: float = Field(1e-3, gt=0, le=1, description="adaptive: largest macro step [s]")
     upper: SubsystemSolver = Field(default_factory=SubsystemSolver)
     lower: SubsystemSolver = Field(default_factory=SubsystemSolver)
+    check_stability: bool = Field(True, description="warn before a run that the stability "
+                                  "map calls unstable at macro_step (rigid foundation, fixed H)")
     processes: bool = Field(False, description="both sides in local worker processes (ipc)")
     timeout: float = Field(60.0, gt=0, le=86400, description="a silent side is dead after this [s]")
     server_key: str | None = Field(None, description="CURVE: the servers' public .key file")

@@ -34,10 +34,12 @@ def run_attrs(case, **extra) -> dict:
     return {"title": case.title, "case": case.model_dump(mode="json"), **extra}
 
 
-def monolithic_static(system) -> tuple[Structure, np.ndarray, np.ndarray]:
-    """The assembled whole ``system``, its static displacements and contact forces at t = 0."""
-    s = assemble(system, list(system.parts))
-    x0, f0 = static_equilibrium(s, s.load, np.zeros(len(s.contacts)), 0.0)
+def monolithic_static(system, t: float = 0.0, s: Structure | None = None
+                      ) -> tuple[Structure, np.ndarray, np.ndarray]:
+    """The assembled whole ``system`` (``s`` if given), its static displacements and contact
+    forces with the contacts where they are at time ``t``."""
+    s = s or assemble(system, list(system.parts))
+    x0, f0 = static_equilibrium(s, s.load, np.zeros(len(s.contacts)), t)
     return s, x0, f0
 
 

@@ -121,8 +121,9 @@ def equivalent_track_subsystem(case) -> StructuralSubsystem:
     return _equivalent_track(case, *equivalent_foundation(case))
 
 
-def structural_side(case, side: str, system=None) -> StructuralSubsystem:
-    """One side of a rigid-foundation split, starting from its part of the monolithic statics."""
+def structural_side(case, side: str, system=None, statics=None) -> StructuralSubsystem:
+    """One side of a rigid-foundation split, starting from its part of the monolithic statics
+    (``statics``: ``(structure, x)`` of :func:`monolithic_static`, if already solved)."""
     c = case.cosim
     system = system or build_system(case)
     split = make_split(c.split, c.coupling)
@@ -132,7 +133,7 @@ def structural_side(case, side: str, system=None) -> StructuralSubsystem:
                               split.lower_role if upper else split.upper_role,
                               record=case.output.recording_options(),
                               **case.integrator_options(c.upper if upper else c.lower))
-    s, x, _ = monolithic_static(system)
+    s, x = statics or monolithic_static(system)[:2]
     index = {lab: i for i, lab in enumerate(s.labels)}
     sub.start = x[[index[lab] for lab in sub.labels()]]
     return sub

@@ -36,17 +36,18 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cosim.stability import DENSE, StepMap
-from ..integrate.newmark import Newmark, static_equilibrium
-from ..model.assembly import assemble
+from ..cosim.stability import DENSE, EPS, StepMap
+from ..integrate.newmark import Newmark
 from ..model.build import build_system
 from .cosim import make_master
-from .sides import SIDES, integration_order, structural_side
+from .monolithic import monolithic_static
+from .sides import SIDES, build_sides, integration_order, start_guess, structural_side
 
 PROBE_HZ = 50.0  # frequency of the accuracy probe (the wheel-on-track P2 band) [Hz]
 RHO_MARGIN = 1e-3  # above the difference's accuracy and the undamped modes' |lambda| = 1
 GROWTH_STABLE, GROWTH_UNSTABLE = 2.0, 10.0
 ARPACK_RESTARTS = 4  # where the perturbation grew: a growing mode converges quickly
+CHECK_POSITIONS = 2  # contact positions of the check before a run (on a sleeper, mid-bay)
 
 
 def growth_steps(H: float) -> int:
@@ -56,6 +57,7 @@ def growth_steps(H: float) -> int:
 
 PAPER = [(split, coupling, scheme) for split in ("wheel_rail", "rail_sleeper")
          for coupling in ("X-X", "X-T") for scheme in ("jacobi", "gauss_seidel")]
+SOIL = [("sleeper_soil", "X-T", scheme) for scheme in ("jacobi", "gauss_seidel")]
 
 
 @dataclass
@@ -68,7 +70,7 @@ class StabilityMap:
                                # partial (a lower bound), -1 the growth test's bound, -2 its
                                # growth per macro step (ARPACK found nothing)
     growth: np.ndarray         # (config, H, position) growth test (NaN: dense map)
-    accuracy: np.ndarray       # (config, H)
+    accuracy: np.ndarray       # (config, H) (NaN: no monolithic reference, the soil)
     wall: float
 
     @property
@@ -79,12 +81,7 @@ class StabilityMap:
 
     def verdict(self) -> np.ndarray:
         """(config, H): 1 stable, -1 unstable, 0 undetermined (module docstring)."""
-        eig = self.source >= 0
-        unstable = np.any((eig & (self.rho > 1 + RHO_MARGIN)) | (self.growth > GROWTH_UNSTABLE),
-                          axis=2)
-        stable = np.all(((self.source == 1) & (self.rho <= 1 + RHO_MARGIN))
-                        | (self.growth <= GROWTH_STABLE), axis=2)
-        return np.where(unstable, -1, np.where(stable, 1, 0))
+        return _verdict(self.rho, self.source, self.growth)
 
     def largest_stable(self) -> list[float]:
         out = []
@@ -92,6 +89,15 @@ class StabilityMap:
             n = len(ok) if ok.all() else int(np.argmin(ok))
             out.append(float(self.H[n - 1]) if n else float("nan"))
         return out
+
+
+def _verdict(rho, source, growth) -> np.ndarray:
+    """Verdicts over the last axis (the positions): 1 stable, -1 unstable, 0 undetermined."""
+    eig = source >= 0
+    unstable = np.any((eig & (rho > 1 + RHO_MARGIN)) | (growth > GROWTH_UNSTABLE), axis=-1)
+    stable = np.all(((source == 1) & (rho <= 1 + RHO_MARGIN)) | (growth <= GROWTH_STABLE),
+                    axis=-1)
+    return np.where(unstable, -1, np.where(stable, 1, 0))
 
 
 def parse_sweep(text: str) -> np.ndarray:
@@ -109,9 +115,10 @@ def parse_sweep(text: str) -> np.ndarray:
 
 
 def configurations(case, extrapolations=None) -> list:
-    """The cases of the paper's eight configurations (x the extrapolation orders asked for)."""
+    """The cases of the paper's eight configurations, or over the soil the sleeper/soil
+    split's two schemes (x the extrapolation orders asked for)."""
     out = []
-    for split, coupling, scheme in PAPER:
+    for split, coupling, scheme in SOIL if case.foundation.type == "soil" else PAPER:
         for p in extrapolations or [case.cosim.extrapolation]:
             cosim = case.cosim.model_copy(update=dict(split=split, coupling=coupling,
                                                       scheme=scheme, extrapolation=p))
@@ -121,125 +128,157 @@ def configurations(case, extrapolations=None) -> list:
 
 def label(case) -> str:
     c = case.cosim
-    short = {"wheel_rail": "W/R", "rail_sleeper": "R/S"}[c.split]
+    short = {"wheel_rail": "W/R", "rail_sleeper": "R/S", "sleeper_soil": "S/S"}[c.split]
     it = f" it<={c.iterations.max}" if c.iterations.max > 1 else ""
     return f"{short} {c.coupling} {'J' if c.scheme == 'jacobi' else 'GS'} p{c.extrapolation}{it}"
 
 
-class _Statics:
-    """The whole system's static state at the time the front contact is at a position."""
+def contact_times(case, fractions) -> list[float]:
+    """Times at which the front contact is ``fraction`` of a bay past the sleeper just ahead
+    of its start [s]."""
+    sp = case.track.sleeper_spacing
+    x = np.ceil(case.x_front_at_zero / sp) * sp + np.asarray(fractions, float) * sp
+    return list((x - case.x_front_at_zero) / case.motion.speed)
 
-    def __init__(self, case):
-        self.case = case
-        self.system = build_system(case)
-        self.s = assemble(self.system, list(self.system.parts), {})
-        self.index = {lab: i for i, lab in enumerate(self.s.labels)}
-        self._cache: dict[float, np.ndarray] = {}
 
-    def time_of(self, fraction: float) -> float:
-        """Time at which the front contact is ``fraction`` of a bay past the sleeper just
-        ahead of its start."""
-        c = self.case
-        sp = c.track.sleeper_spacing
-        x = np.ceil(c.x_front_at_zero / sp) * sp + fraction * sp
-        return (x - c.x_front_at_zero) / c.motion.speed
+@dataclass
+class Statics:
+    """The rigid-foundation system's static states with the contacts at ``times``, solved
+    once (:func:`~railcosim.runs.monolithic.monolithic_static`) and shared by every
+    configuration."""
 
-    def state(self, t: float) -> np.ndarray:
-        if t not in self._cache:
-            self._cache[t] = static_equilibrium(self.s, self.s.load, np.zeros(len(self.s.contacts)),
-                                                t)[0]
-        return self._cache[t]
+    system: object
+    structure: object
+    x: dict
 
-    def monolithic_step(self, t: float, H: float, v: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    @classmethod
+    def solve(cls, case, times) -> "Statics":
+        system = build_system(case)
+        s = monolithic_static(system)[0]
+        return cls(system, s, {t: monolithic_static(system, t, s)[1] for t in times})
+
+    def index(self, labels) -> np.ndarray:
+        where = {lab: i for i, lab in enumerate(self.structure.labels)}
+        return np.array([where[lab] for lab in labels], int)
+
+    def monolithic_step(self, case, t: float, H: float, v: np.ndarray
+                        ) -> tuple[np.ndarray, np.ndarray]:
         """Perturbation of (x, v) after one step H from x_static + 0, v (difference)."""
-        x0 = self.state(t)
-        opts = self.case.integrator_options()
+        x0 = self.x[t]
+        opts = case.integrator_options()
         ends = []
         for scale in (0.0, 1.0):
-            nm = Newmark(self.s, opts["dt_max"], force_limit=opts["force_limit"])
+            nm = Newmark(self.structure, opts["dt_max"], force_limit=opts["force_limit"])
             nm.set_state(t, x0, scale * v, np.zeros_like(x0))
             nm.advance(H)
             ends.append((nm.x.copy(), nm.v.copy()))
         return ends[1][0] - ends[0][0], ends[1][1] - ends[0][1]
 
 
-def _start(master, sides, statics: _Statics, t: float) -> None:
-    x = statics.state(t)
-    for sub in sides:
-        sub.start = x[[statics.index[lab] for lab in sub.labels()]]
-    master.initialize(t)
+def _probe(statics: Statics, t: float) -> np.ndarray:
+    """The accuracy probe's velocity field: the loaded shape set in motion at PROBE_HZ."""
+    return 2 * np.pi * PROBE_HZ * statics.x[t]
 
 
-def _accuracy(step: StepMap, sides, statics: _Statics, t: float, H: float) -> float:
-    """The indicator of the module docstring."""
-    m = step.m
-    x = statics.state(t)
-    v = 2 * np.pi * PROBE_HZ * x
+def monolithic_probes(case, statics: Statics, t: float, Hs) -> list:
+    """``(dx_m, dv_m)`` per H: the monolithic one-step response to the probe (per unit eps)."""
+    v, out = _probe(statics, t), []
+    for H in Hs:
+        dx, dv = statics.monolithic_step(case, t, H, v * EPS)
+        out.append((dx / EPS, dv / EPS))
+    return out
+
+
+def _accuracy(step: StepMap, sides, statics: Statics, t: float, reference) -> float:
+    """The indicator of the module docstring (``reference``: the monolithic response)."""
+    v = _probe(statics, t)
     d = np.zeros(step.n)
-    pos, where = 0, {}
-    for sub in m.subs:
-        n = sub.integ.x.size
-        idx = [statics.index[lab] for lab in sub.labels()]
+    pos, where = 0, []
+    for sub in step.m.subs:
+        n = len(sub.labels())
+        idx = statics.index(sub.labels())
         d[pos + n:pos + 2 * n] = v[idx] / step.scale[pos + n:pos + 2 * n]
-        where[sub.name] = (pos, n, idx)
+        where.append((pos, n, idx))
         pos += 3 * n
     out = step.apply(d, exchange=True) * step.scale
-    dx_c, dv_c = np.zeros_like(x), np.zeros_like(x)
-    for sub in m.subs:
-        p, n, idx = where[sub.name]
+    dx_c, dv_c = np.zeros_like(v), np.zeros_like(v)
+    for p, n, idx in where:
         dx_c[idx], dv_c[idx] = out[p:p + n], out[p + n:p + 2 * n]
-    dx_m, dv_m = statics.monolithic_step(t, H, v * step.eps)
-    dx_m, dv_m = dx_m / step.eps, dv_m / step.eps
+    dx_m, dv_m = reference
     return max(float(np.max(np.abs(dx_c - dx_m)) / np.max(np.abs(dx_m))),
                float(np.max(np.abs(dv_c - dv_m)) / np.max(np.abs(dv_m))))
 
 
-def _map_one(case, c, Hs, fractions):
-    """``(rho, source, growth, accuracy)`` of configuration ``c`` over ``Hs`` and positions."""
-    statics = _Statics(case)
-    times = [statics.time_of(f) for f in fractions]
-    rho = np.full((len(Hs), len(times)), np.nan)
-    src, grow, acc = np.full(rho.shape, -1), np.full(rho.shape, np.nan), np.full(len(Hs), np.nan)
+def _started(c, t: float, statics: Statics | None):
+    """The master of configuration ``c`` at its static state with the contact at ``t``, and
+    its sides ``[upper, lower]``."""
     if c.cosim.iterations.max > 1:  # the map's difference needs a far tighter fixed point
         its = c.cosim.iterations.model_copy(update=dict(tolerance=1e-13))
         c = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(iterations=its))))
-    sides = [structural_side(c, side, statics.system) for side in SIDES]
+    if statics is None:  # over the soil: the coupled static fixed point at t
+        sides = build_sides(c)
+        order = integration_order(c, *sides)
+        master = make_master(c, order)
+        guess = start_guess(c)
+        master.initialize(t, guess if order[0] is sides[0] else guess[::-1])
+        return master, sides
+    x = statics.x[t]
+    sides = [structural_side(c, side, statics.system, (statics.structure, x)) for side in SIDES]
+    master = make_master(c, integration_order(c, *sides))
+    master.initialize(t)
+    return master, sides
+
+
+def _map_one(c, Hs, t: float, statics: Statics | None, probes=None):
+    """``(rho, source, growth, accuracy)`` of configuration ``c`` over ``Hs`` at the contact
+    time ``t`` (accuracy against the monolithic ``probes``, NaN without)."""
+    master, sides = _started(c, t, statics)
+    start = master.save_state()
+    rho = np.full(len(Hs), np.nan)
+    src, grow, acc = np.full(len(Hs), -1), np.full(len(Hs), np.nan), np.full(len(Hs), np.nan)
     for hi, H in enumerate(Hs):
-        c_h = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(macro_step=H))))
-        master = make_master(c_h, integration_order(c_h, *sides))
-        for pi, t in enumerate(times):
-            _start(master, sides, statics, t)
-            step = StepMap(master, H)
-            n = growth_steps(H)
-            g, rate = step.growth(n) if step.n > DENSE else (np.nan, np.nan)
-            grow[hi, pi] = g
-            if g <= GROWTH_STABLE:
-                rho[hi, pi] = g ** (2 / n)
-            else:
-                r, ok = step.spectral_radius(restarts=ARPACK_RESTARTS)
-                rho[hi, pi], src[hi, pi] = (r, int(ok)) if np.isfinite(r) else (rate, -2)
-            if pi == 0:
-                acc[hi] = _accuracy(step, sides, statics, t, H)
+        master.restore_state(start)
+        master.predictor.reset(t, master.u)
+        step = StepMap(master, H)
+        n = growth_steps(H)
+        g, rate = step.growth(n, GROWTH_UNSTABLE) if step.n > DENSE else (np.nan, np.nan)
+        grow[hi] = g
+        if g <= GROWTH_STABLE:
+            rho[hi] = g ** (2 / n)
+        else:
+            r, ok = step.spectral_radius(k=2, restarts=ARPACK_RESTARTS, v0=step.last)
+            rho[hi], src[hi] = (r, int(ok)) if np.isfinite(r) else (rate, -2)
+        if probes is not None:
+            acc[hi] = _accuracy(step, sides, statics, t, probes[hi])
+    for sub in sides:
+        sub.terminate()
     return rho, src, grow, acc
 
 
 def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
                   jobs: int = 1) -> StabilityMap:
     """The map over ``Hs`` for the configurations of ``case`` (module docstring), the
-    configurations shared among ``jobs`` processes."""
+    (configuration, position) pairs shared among ``jobs`` processes."""
     t_wall = time.perf_counter()
     cases = configurations(case, extrapolations)
     fractions = np.arange(positions) / positions
+    times = contact_times(case, fractions)
     Hs = np.asarray(Hs, float)
+    statics = None if case.foundation.type == "soil" else Statics.solve(case, times)
+    probes = monolithic_probes(case, statics, times[0], Hs) if statics else None
+    shape = (len(cases), len(Hs), len(times))
+    rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
+    acc = np.full(shape[:2], np.nan)
     with ProcessPoolExecutor(jobs) if jobs > 1 else nullcontext() as pool:
         run = pool.submit if pool else _Now
-        futures = [run(_map_one, case, c, Hs, fractions) for c in cases]
-        parts = []
-        for c, fut in zip(cases, futures, strict=False):
-            parts.append(fut.result())
-            if log:
-                log(f"{label(c)} mapped ({time.perf_counter() - t_wall:.1f} s)")
-    rho, src, grow, acc = (np.array(a) for a in zip(*parts, strict=False))
+        futures = {(ci, pi): run(_map_one, c, Hs, t, statics, probes if pi == 0 else None)
+                   for ci, c in enumerate(cases) for pi, t in enumerate(times)}
+        for (ci, pi), fut in futures.items():
+            rho[ci, :, pi], src[ci, :, pi], grow[ci, :, pi], a = fut.result()
+            if pi == 0:
+                acc[ci] = a
+            if log and pi == len(times) - 1:
+                log(f"{label(cases[ci])} mapped ({time.perf_counter() - t_wall:.1f} s)")
     return StabilityMap([label(c) for c in cases], Hs, fractions, rho, src, grow, acc,
                         time.perf_counter() - t_wall)
 
@@ -252,6 +291,35 @@ class _Now:
 
     def result(self):
         return self.fn(*self.args)
+
+
+def run_warning(case) -> str | None:
+    """The warning before a run whose configuration the map calls unstable at its macro step
+    (``CHECK_POSITIONS`` contact positions, the growth test only: about a second), None when
+    it does not or the check does not apply (``cosim.check_stability = false``, not a
+    rigid-foundation co-simulation with railcosim's own sides, an adaptive macro step)."""
+    c = case.cosim
+    if (not c.check_stability or case.solver.method != "cosim" or c.adaptive
+            or case.foundation.type != "rigid" or c.upper.fmu or c.lower.fmu):
+        return None
+    H = c.macro_step
+    times = contact_times(case, np.arange(CHECK_POSITIONS) / CHECK_POSITIONS)
+    statics = Statics.solve(case, times)
+    n = growth_steps(H)
+    for t in times:
+        master, sides = _started(case, t, statics)
+        try:
+            step = StepMap(master, H)
+            g, rate = step.growth(n, GROWTH_UNSTABLE)
+        finally:
+            for sub in sides:
+                sub.terminate()
+        if g > GROWTH_UNSTABLE:
+            return (f"the stability map calls this configuration unstable at H = {H:g} s "
+                    f"(a perturbation grows about {rate:.4g}x per macro step with the contact "
+                    f"at x = {case.x_front_at_zero + case.motion.speed * t:.3f} m); "
+                    "`railcosim stability` maps H, cosim.check_stability = false skips this")
+    return None
 
 
 def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
