@@ -70,9 +70,7 @@ def test_map_agrees_with_runs(monkeypatch, tmp_path):
 
 @pytest.mark.parametrize("args, words", [
     (["--H", "1e-3:1e-6:3"], "--H"), (["--H", "0,1e-4"], "--H"),
-    (["--extrapolation", "3"], "--extrapolation"),
-    (["--set", "foundation.type='soil'", "--set", "solver.method='cosim'",
-      "--set", "cosim.split='sleeper_soil'"], "rigid")])
+    (["--extrapolation", "3"], "--extrapolation"), (["--positions", "0"], "--positions")])
 def test_stability_cli_refuses_bad_input(args, words, tmp_path):
     from typer.testing import CliRunner
 

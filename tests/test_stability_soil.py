@@ -45,6 +45,6 @@ def test_soil_map_from_the_command_path(tmp_path):
     result = S.stability_map(case(*TINY), [1e-4], positions=1)
     assert result.labels == ["S/S X-T J p0", "S/S X-T GS p0"]
     assert result.verdict().ravel().tolist() == [1, 1]
-    assert np.isnan(result.accuracy).all() and np.all(result.worst < 1 + S.RHO_MARGIN)
+    assert np.isnan(result.accuracy).all() and np.all(result.growth <= S.GROWTH_STABLE)
     nc, png = S.write_map(result, tmp_path / "soil.nc")
     assert nc.stat().st_size > 0 and png.stat().st_size > 0
