@@ -19,10 +19,11 @@ def jacobi_map():
     """The linearised one-macro-step map of S/S X-T Jacobi at H = 1 ms (10 track micro-steps,
     one soil HHT step), the contact on the first sleeper."""
     c = S.configurations(case(*TINY))[0]
-    master, sides = S._started(c, 0.0, None)
+    master, _, _ = S._started(c, [0.0], None)
     return S.StepMap(master, 1e-3)
 
 
+@pytest.mark.slow
 def test_arpack_equals_dense(jacobi_map):
     """The 4 largest eigenvalue magnitudes from ARPACK (LinearOperator, one application = one
     macro step of both linearised subsystems) = those of the dense map built column by column

@@ -59,6 +59,7 @@ class StepMap:
         self.n_hist = master.predictor.order  # past values beyond u(t) = values[0]
         self.scale = np.concatenate(scales + [su] * (1 + self.n_hist))
         self._cuts = np.cumsum([z.size for z in states])
+        self._starts = np.concatenate([[0], self._cuts[:-1]])
         self.w0 = self._read()
         self.n = self.w0.size
         master.step(H)
@@ -75,10 +76,10 @@ class StepMap:
         """Set the state ``w`` (scaled) over the linearisation point's other entries; the
         subsystems hold the coupling values of ``w``."""
         m, w = self.m, w * self.scale
-        states = np.split(w[:self._cuts[-1]], self._cuts[:-1])
-        for sub, z0, sl, z in zip(m.subs, self._saved, self.slices, states, strict=True):
+        for sub, z0, sl, a, b in zip(m.subs, self._saved, self.slices, self._starts,
+                                     self._cuts, strict=True):
             z0 = z0.copy()
-            z0[sl] = z
+            z0[sl] = w[a:b]
             sub.restore_state(z0)
         m.t = float(self.base["t"][0])
         m.predictor.restore(self.base)

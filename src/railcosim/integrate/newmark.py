@@ -196,9 +196,9 @@ class Newmark:
     def restore(self, z: np.ndarray) -> None:
         n, m = self.s.n, len(self.c_force)
         self.t = float(z[0])
-        parts = np.split(z[1:], np.cumsum([n, n, n, m, m]))
-        self.x[:], self.v[:], self.a[:], self.c_force[:], self.c_delta[:] = parts[:5]
-        self.ctl[2], self.ctl[5] = int(parts[5][0]), int(parts[5][1])
+        self.vec[2:].ravel()[:] = z[1:1 + 3 * n]  # x, v, a
+        self.c_force[:], self.c_delta[:] = z[1 + 3 * n:1 + 3 * n + m], z[1 + 3 * n + m:-2]
+        self.ctl[2], self.ctl[5] = int(z[-2]), int(z[-1])
 
     # -- stepping ----------------------------------------------------------------------------
     def advance(self, duration: float, record: Record | None = None,

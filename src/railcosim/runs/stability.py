@@ -1,20 +1,26 @@
 """The stability and accuracy map of a case: ``railcosim stability CASE --H 1e-6:1e-3:30``.
 
-For every configuration (split x coupling type x scheme of the paper's eight, with the case's
-feed-through, predictor and iterations, or the extrapolation orders asked for) and macro step
-``H``, the spectral radius ``rho`` of the one-macro-step map linearised at the static state
+For every configuration (split x coupling type x scheme of the paper's eight, or over the soil
+the sleeper/soil split's Jacobi and Gauss-Seidel, with the case's feed-through, predictor and
+iterations, or the extrapolation orders asked for) and macro step ``H``, the spectral radius
+``rho`` of the one-macro-step map linearised at the static state
 (:mod:`railcosim.cosim.stability`), at ``positions`` contact positions across a sleeper bay
 (the worst is kept), and an accuracy indicator: the relative deviation of the co-simulated
 one-step map from the monolithic one (same micro-step) on the loaded shape set in motion
 (``v = 2 pi PROBE_HZ x_static``, ``x = a = 0``, coupling values consistent), at the first
-position:
+position (rigid foundation only: the soil has no monolithic reference here):
 
     accuracy = max(|dx_c - dx_m| / |dx_m|, |dv_c - dv_m| / |dv_m|)   (infinity norms)
 
+The static states are solved once per contact position and shared by every configuration
+and H (rigid: the monolithic statics; soil: the master's coupled static fixed point, once per
+configuration); each subsystem factorises its operator once per micro-step size.
+
 Verdicts per (configuration, H).  First the growth ``g`` over the second half of a power
 iteration of ``n = growth_steps(H)`` applications of the map (cheap, and unaffected by the
-track modes clustered at ``|lambda| = 1`` that keep ARPACK from converging on a stable map);
-where it grew (``g > GROWTH_STABLE``), ARPACK (``ARPACK_RESTARTS`` restarts) for the spectral
+track modes clustered at ``|lambda| = 1`` that keep ARPACK from converging on a stable map),
+stopped as soon as ``g`` exceeds ``GROWTH_UNSTABLE``; where it grew (``g > GROWTH_STABLE``),
+ARPACK (``ARPACK_RESTARTS`` restarts from the test's final direction) for the spectral
 radius, else the power iteration's mean growth per application.
 *Unstable* when at some position a converged eigenvalue exceeds ``1 + RHO_MARGIN`` in
 magnitude or ``g > GROWTH_UNSTABLE``; *stable* when at every position ``g <= GROWTH_STABLE``
@@ -24,6 +30,9 @@ n = 1000, 1.007 at n = 200), i.e. a mode growing more slowly than that over the 
 ``n H`` seconds is not seen.  For a stable H the spectral radius reported is that bound.
 The largest stable H of a configuration is the largest H of the sweep with every smaller one
 stable.
+
+Before a run (:func:`run_warning`): the growth test of the run's own configuration at its H,
+at ``CHECK_POSITIONS`` contact positions.
 """
 from __future__ import annotations
 
@@ -46,7 +55,7 @@ from .sides import SIDES, build_sides, integration_order, start_guess, structura
 PROBE_HZ = 50.0  # frequency of the accuracy probe (the wheel-on-track P2 band) [Hz]
 RHO_MARGIN = 1e-3  # above the difference's accuracy and the undamped modes' |lambda| = 1
 GROWTH_STABLE, GROWTH_UNSTABLE = 2.0, 10.0
-ARPACK_RESTARTS = 4  # where the perturbation grew: a growing mode converges quickly
+ARPACK_RESTARTS = 1  # where the perturbation grew, from its direction (k = 2)
 CHECK_POSITIONS = 2  # contact positions of the check before a run (on a sleeper, mid-bay)
 
 
@@ -209,47 +218,56 @@ def _accuracy(step: StepMap, sides, statics: Statics, t: float, reference) -> fl
                float(np.max(np.abs(dv_c - dv_m)) / np.max(np.abs(dv_m))))
 
 
-def _started(c, t: float, statics: Statics | None):
-    """The master of configuration ``c`` at its static state with the contact at ``t``, and
-    its sides ``[upper, lower]``."""
+def _started(c, times, statics: Statics | None):
+    """The master of configuration ``c``, its sides ``[upper, lower]`` and its saved static
+    states with the contact at each of ``times`` (all solved before any step: the soil keeps
+    its static factor for them)."""
     if c.cosim.iterations.max > 1:  # the map's difference needs a far tighter fixed point
         its = c.cosim.iterations.model_copy(update=dict(tolerance=1e-13))
         c = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(iterations=its))))
-    if statics is None:  # over the soil: the coupled static fixed point at t
+    if statics is None:  # over the soil: the coupled static fixed point at each time
         sides = build_sides(c)
         order = integration_order(c, *sides)
-        master = make_master(c, order)
         guess = start_guess(c)
-        master.initialize(t, guess if order[0] is sides[0] else guess[::-1])
-        return master, sides
-    x = statics.x[t]
-    sides = [structural_side(c, side, statics.system, (statics.structure, x)) for side in SIDES]
-    master = make_master(c, integration_order(c, *sides))
-    master.initialize(t)
-    return master, sides
+        guess = guess if order[0] is sides[0] else guess[::-1]
+    else:
+        sides = [structural_side(c, side, statics.system, (statics.structure, statics.x[t]))
+                 for side, t in zip(SIDES, times[:1] * 2, strict=True)]
+        order, guess = integration_order(c, *sides), None
+    master = make_master(c, order)
+    states = []
+    for t in times:
+        if statics is not None:
+            for sub in sides:
+                sub.start = statics.x[t][statics.index(sub.labels())]
+        master.initialize(t, guess)
+        states.append(master.save_state())
+    return master, sides, states
 
 
-def _map_one(c, Hs, t: float, statics: Statics | None, probes=None):
-    """``(rho, source, growth, accuracy)`` of configuration ``c`` over ``Hs`` at the contact
-    time ``t`` (accuracy against the monolithic ``probes``, NaN without)."""
-    master, sides = _started(c, t, statics)
-    start = master.save_state()
-    rho = np.full(len(Hs), np.nan)
-    src, grow, acc = np.full(len(Hs), -1), np.full(len(Hs), np.nan), np.full(len(Hs), np.nan)
-    for hi, H in enumerate(Hs):
-        master.restore_state(start)
-        master.predictor.reset(t, master.u)
-        step = StepMap(master, H)
-        n = growth_steps(H)
-        g, rate = step.growth(n, GROWTH_UNSTABLE) if step.n > DENSE else (np.nan, np.nan)
-        grow[hi] = g
-        if g <= GROWTH_STABLE:
-            rho[hi] = g ** (2 / n)
-        else:
-            r, ok = step.spectral_radius(k=2, restarts=ARPACK_RESTARTS, v0=step.last)
-            rho[hi], src[hi] = (r, int(ok)) if np.isfinite(r) else (rate, -2)
-        if probes is not None:
-            acc[hi] = _accuracy(step, sides, statics, t, probes[hi])
+def _map_one(c, Hs, times, statics: Statics | None, probes=None):
+    """``(rho, source, growth, accuracy)`` of configuration ``c`` over ``Hs`` (x ``times``,
+    the contact positions) (accuracy at ``times[0]`` against the monolithic ``probes``, NaN
+    without)."""
+    master, sides, starts = _started(c, times, statics)
+    shape = (len(Hs), len(times))
+    rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
+    acc = np.full(len(Hs), np.nan)
+    for pi, (t, start) in enumerate(zip(times, starts, strict=True)):
+        for hi, H in enumerate(Hs):
+            master.restore_state(start)
+            master.predictor.reset(t, master.u)
+            step = StepMap(master, H)
+            n = growth_steps(H)
+            g, rate = step.growth(n, GROWTH_UNSTABLE) if step.n > DENSE else (np.nan, np.nan)
+            grow[hi, pi] = g
+            if g <= GROWTH_STABLE:
+                rho[hi, pi] = g ** (2 / n)
+            else:
+                r, ok = step.spectral_radius(k=2, restarts=ARPACK_RESTARTS, v0=step.last)
+                rho[hi, pi], src[hi, pi] = (r, int(ok)) if np.isfinite(r) else (rate, -2)
+            if probes is not None and pi == 0:
+                acc[hi] = _accuracy(step, sides, statics, t, probes[hi])
     for sub in sides:
         sub.terminate()
     return rho, src, grow, acc
@@ -269,15 +287,19 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     shape = (len(cases), len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
     acc = np.full(shape[:2], np.nan)
+    # tasks: (configuration, position) on the rigid foundation; over the soil, a
+    # configuration's positions together (its sides factorise once for all of them)
+    groups = [[i] for i in range(len(times))] if statics else [list(range(len(times)))]
     with ProcessPoolExecutor(jobs) if jobs > 1 else nullcontext() as pool:
         run = pool.submit if pool else _Now
-        futures = {(ci, pi): run(_map_one, c, Hs, t, statics, probes if pi == 0 else None)
-                   for ci, c in enumerate(cases) for pi, t in enumerate(times)}
-        for (ci, pi), fut in futures.items():
-            rho[ci, :, pi], src[ci, :, pi], grow[ci, :, pi], a = fut.result()
-            if pi == 0:
+        futures = {(ci, tuple(g)): run(_map_one, c, Hs, [times[i] for i in g], statics,
+                                       probes if g[0] == 0 else None)
+                   for ci, c in enumerate(cases) for g in groups}
+        for (ci, g), fut in futures.items():
+            rho[ci][:, g], src[ci][:, g], grow[ci][:, g], a = fut.result()
+            if g[0] == 0:
                 acc[ci] = a
-            if log and pi == len(times) - 1:
+            if log and g[-1] == len(times) - 1:
                 log(f"{label(cases[ci])} mapped ({time.perf_counter() - t_wall:.1f} s)")
     return StabilityMap([label(c) for c in cases], Hs, fractions, rho, src, grow, acc,
                         time.perf_counter() - t_wall)
@@ -306,20 +328,21 @@ def run_warning(case) -> str | None:
     times = contact_times(case, np.arange(CHECK_POSITIONS) / CHECK_POSITIONS)
     statics = Statics.solve(case, times)
     n = growth_steps(H)
-    for t in times:
-        master, sides = _started(case, t, statics)
-        try:
-            step = StepMap(master, H)
-            g, rate = step.growth(n, GROWTH_UNSTABLE)
-        finally:
-            for sub in sides:
-                sub.terminate()
-        if g > GROWTH_UNSTABLE:
-            return (f"the stability map calls this configuration unstable at H = {H:g} s "
-                    f"(a perturbation grows about {rate:.4g}x per macro step with the contact "
-                    f"at x = {case.x_front_at_zero + case.motion.speed * t:.3f} m); "
-                    "`railcosim stability` maps H, cosim.check_stability = false skips this")
-    return None
+    master, sides, starts = _started(case, times, statics)
+    try:
+        for t, start in zip(times, starts, strict=True):
+            master.restore_state(start)
+            g, rate = StepMap(master, H).growth(n, GROWTH_UNSTABLE)
+            if g > GROWTH_UNSTABLE:
+                x = case.x_front_at_zero + case.motion.speed * t
+                return (f"the stability map calls this configuration unstable at H = {H:g} s "
+                        f"(a perturbation grows about {rate:.4g}x per macro step with the "
+                        f"contact at x = {x:.3f} m); `railcosim stability` maps H, "
+                        "cosim.check_stability = false skips this check")
+        return None
+    finally:
+        for sub in sides:
+            sub.terminate()
 
 
 def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
