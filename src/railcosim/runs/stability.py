@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cosim.stability import DENSE, EPS, StepMap
+from ..errors import SubsystemDiverged
 from ..integrate.newmark import Newmark
 from ..model.build import build_system
 from .cosim import make_master
@@ -332,7 +333,11 @@ def run_warning(case) -> str | None:
     try:
         for t, start in zip(times, starts, strict=True):
             master.restore_state(start)
-            g, rate = StepMap(master, H).growth(n, GROWTH_UNSTABLE)
+            try:
+                g, rate = StepMap(master, H).growth(n, GROWTH_UNSTABLE)
+            except SubsystemDiverged as exc:
+                return (f"the stability check's perturbed macro step diverged ({exc}): the "
+                        f"configuration may be unstable at H = {H:g} s")
             if g > GROWTH_UNSTABLE:
                 x = case.x_front_at_zero + case.motion.speed * t
                 return (f"the stability map calls this configuration unstable at H = {H:g} s "
