@@ -40,12 +40,23 @@ def test_arpack_equals_dense(jacobi_map):
     assert dense[0] < 1  # the soil's HHT damping and the track's: a stable split here
 
 
-def test_soil_map_from_the_command_path(tmp_path):
-    """``stability_map`` over the soil maps both schemes of the S/S split (no monolithic
-    reference: the accuracy is NaN), calls H = 0.1 ms stable and writes its netCDF + PNG."""
-    result = S.stability_map(case(*TINY), [1e-4], positions=1)
-    assert result.labels == ["S/S X-T J p0", "S/S X-T GS p0"]
-    assert result.verdict().ravel().tolist() == [1, 1]
-    assert np.isnan(result.accuracy).all() and np.all(result.growth <= S.GROWTH_STABLE)
-    nc, png = S.write_map(result, tmp_path / "soil.nc")
-    assert nc.stat().st_size > 0 and png.stat().st_size > 0
+def test_soil_map_from_the_command_line(tmp_path):
+    """``railcosim stability`` over the soil maps both schemes of the S/S split (no
+    monolithic reference: the accuracy is NaN), calls H = 0.1 ms stable (the growth test) and
+    writes its netCDF + PNG."""
+    import xarray as xr
+    from typer.testing import CliRunner
+
+    from railcosim.cli import app
+    out = tmp_path / "soil.nc"
+    args = ["stability", "--H", "1e-4", "--positions", "1", "-o", str(out)]
+    for o in TINY:
+        args += ["--set", o]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    with xr.open_dataset(out) as ds:
+        assert list(ds.configuration.values) == ["S/S X-T J p0", "S/S X-T GS p0"]
+        assert ds.verdict.values.ravel().tolist() == [1, 1]
+        assert np.isnan(ds.accuracy.values).all()
+        assert np.all(ds.growth.values <= S.GROWTH_STABLE)
+    assert out.with_suffix(".png").stat().st_size > 0

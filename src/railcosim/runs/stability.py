@@ -407,10 +407,14 @@ def summary(result: StabilityMap) -> list[str]:
         lines.append(f"{lab:24s} {hs:17.3g} {int(np.sum(v == -1)):9d} {int(np.sum(v == 0)):13d}")
     for hi, H in enumerate(result.H):
         ok = verdict[:, hi] == 1
-        if ok.any():
-            best = int(np.nanargmin(np.where(ok, result.accuracy[:, hi], np.inf)))
+        acc = np.where(ok & ~np.isnan(result.accuracy[:, hi]), result.accuracy[:, hi], np.inf)
+        if np.isfinite(acc).any():
+            best = int(np.argmin(acc))
             lines.append(f"H = {H:.3g} s: most accurate stable: {result.labels[best]} "
-                         f"(deviation {result.accuracy[best, hi]:.3g})")
+                         f"(deviation {acc[best]:.3g})")
+        elif ok.any():  # no monolithic reference (the soil)
+            stable = ", ".join(lab for lab, k in zip(result.labels, ok, strict=True) if k)
+            lines.append(f"H = {H:.3g} s: stable: {stable}")
         else:
             lines.append(f"H = {H:.3g} s: no stable configuration")
     return lines
