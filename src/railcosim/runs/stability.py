@@ -288,9 +288,11 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     shape = (len(cases), len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
     acc = np.full(shape[:2], np.nan)
-    # tasks: (configuration, position) on the rigid foundation; over the soil, a
-    # configuration's positions together (its sides factorise once for all of them)
-    groups = [[i] for i in range(len(times))] if statics else [list(range(len(times)))]
+    # a task maps a configuration at its positions, building its sides and their
+    # factorisations once for all of them; (configuration, position) tasks on the rigid
+    # foundation when processes share them (balance: X-X configurations cost twice X-T)
+    every = list(range(len(times)))
+    groups = [[i] for i in every] if statics and jobs > 1 else [every]
     with ProcessPoolExecutor(jobs) if jobs > 1 else nullcontext() as pool:
         run = pool.submit if pool else _Now
         futures = {(ci, tuple(g)): run(_map_one, c, Hs, [times[i] for i in g], statics,
