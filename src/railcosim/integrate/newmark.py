@@ -200,9 +200,9 @@ class Newmark:
     def restore(self, z: np.ndarray) -> None:
         n, m = self.s.n, len(self.c_force)
         self.t = float(z[0])
-        parts = np.split(z[1:], np.cumsum([n, n, n, m, m]))
-        self.x[:], self.v[:], self.a[:], self.c_force[:], self.c_delta[:] = parts[:5]
-        self.ctl[nk.LEVEL], self.ctl[nk.GOOD_STEPS] = int(parts[5][0]), int(parts[5][1])
+        self.vec[nk.VEC_X:].ravel()[:] = z[1:1 + 3 * n]  # x, v, a (a view: rows are contiguous)
+        self.c_force[:], self.c_delta[:] = z[1 + 3 * n:1 + 3 * n + m], z[1 + 3 * n + m:-2]
+        self.ctl[nk.LEVEL], self.ctl[nk.GOOD_STEPS] = int(z[-2]), int(z[-1])
 
     # -- stepping ----------------------------------------------------------------------------
     def advance(self, duration: float, record: Record | None = None,
