@@ -72,17 +72,19 @@ VARIANTS["two_step"] = ("paper/wheel_soft_two_step.toml", (), None)
 class BallastSoil(SoilSubsystem):
     """The soil holding the ballast springs (role X at the ballast cut): it receives the
     sleepers' displacement and velocity ``x_a, v_a`` (down) and loads each footing by
-    ``F = k (x_a - x_b) + d (v_a - v_b)``, ``x_b = -q_k``: ``k`` and ``d`` join ``K`` and ``C`` at
-    the footing DOFs, ``-lf (k x_a + d v_a)`` is the load.  Returns ``F`` (``partner="T"``) or the
-    footing motion (``"X"``)."""
+    ``F = k (x_a - x_b) + d (v_a - v_b)``, ``x_b = -q_k``: ``k`` and ``d`` join ``K`` and ``C``
+    at the footing DOFs (``C`` less the Rayleigh part ``beta k`` the integrator adds),
+    ``-lf (k x_a + d v_a)`` is the load.  Returns ``F`` (``partner="T"``) or the footing motion
+    (``"X"``)."""
 
     def __init__(self, case, partner: str):
         base = soil_subsystem(case).sub
         m, n, lf = base.model, case.track.n_sleepers, base.load_factor
         k, d = case.track.ballast_stiffness, case.track.ballast_damping
         diag = sp.csr_matrix((np.ones(n), (m.footing, m.footing)), shape=m.K.shape)
+        beta = m.params.rayleigh_beta  # the integrators damp with C + beta K: not the ballast
         model = dataclasses.replace(m, K=(m.K + lf * k * diag).tocsr(),
-                                    C=(m.C + lf * d * diag).tocsr())
+                                    C=(m.C + lf * (d - beta * k) * diag).tocsr())
         probes = [(p, *xy) for p, xy in zip(base.probe_names, base._probe_xy, strict=True)]
         super().__init__(m.params, base.sleeper_x, probes, method=base.method, dt=base.dt,
                          model=model, alpha=base.alpha)
