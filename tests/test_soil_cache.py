@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from railcosim.cosim.soil import static_response
 from railcosim.io import soil_cache
 from railcosim.model.soil import SOIL_PRESETS, soil_model
 
@@ -24,7 +25,9 @@ def counting_build():
 
     def build(params, x):
         calls.append(1)
-        return soil_model(params, x)
+        model = soil_model(params, x)
+        static_response(model)
+        return model
     return build, calls
 
 
@@ -33,6 +36,7 @@ def same(a, b):
         A, B = getattr(a, name), getattr(b, name)
         assert A.shape == B.shape and (A != B).nnz == 0, name
     np.testing.assert_array_equal(a.footing, b.footing)
+    np.testing.assert_array_equal(a.static, b.static)
     assert a.footprints == b.footprints
     xy = np.array([[0.3, 0.0], [1.0, 2.0]])
     assert (a.probe_matrix(xy) != b.probe_matrix(xy)).nnz == 0
@@ -53,8 +57,12 @@ def test_damaged_entry_is_rebuilt(folder):
     soil_cache.cached_soil_model(PARAMS, X, build)
     (entry,) = folder.glob("soil-*.npz")
     entry.write_bytes(entry.read_bytes()[:1000])  # truncated
-    model, hit = soil_cache.cached_soil_model(PARAMS, X, build)
+    lines = []
+    with soil_cache.reporting(lines.append):
+        model, hit = soil_cache.cached_soil_model(PARAMS, X, build)
     assert not hit and len(calls) == 2
+    assert lines[-1] == ("soil model: damaged on-disk cache entry, mesh and assembly "
+                         f"(to replace {entry})")
     assert soil_cache.cached_soil_model(PARAMS, X, build)[1]  # stored again
 
 
@@ -68,3 +76,19 @@ def test_disabled_and_unwritable_cache(folder, monkeypatch):
     monkeypatch.setenv("RAILCOSIM_CACHE_DIR", str(folder.parent / "file" / "cache"))
     model, hit = soil_cache.cached_soil_model(PARAMS, X, build)  # cannot be written: no error
     assert not hit and model.n_dofs > 0 and len(calls) == 2
+
+
+def test_reports_hit_miss_and_path(folder, monkeypatch):
+    """Inside ``reporting`` each look-up names its outcome and the entry's path."""
+    build, _ = counting_build()
+    lines = []
+    with soil_cache.reporting(lines.append):
+        soil_cache.cached_soil_model(PARAMS, X, build)
+        soil_cache.cached_soil_model(PARAMS, X, build)
+        monkeypatch.setenv("RAILCOSIM_CACHE", "off")
+        soil_cache.cached_soil_model(PARAMS, X, build)
+    soil_cache.cached_soil_model(PARAMS, X, build)  # outside: silent
+    (entry,) = folder.glob("soil-*.npz")
+    assert lines == [f"soil model: on-disk cache miss, mesh and assembly (to be stored in {entry})",
+                     f"soil model: on-disk cache hit, {entry}",
+                     "soil model: mesh and assembly (on-disk cache off)"]

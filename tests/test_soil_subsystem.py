@@ -67,18 +67,34 @@ def test_static_start_stays_at_rest(model):
 
 
 def test_static_start_factorises_once(model, monkeypatch):
-    """The co-simulation start calls initialize once per fixed-point iteration: one factor."""
+    """The co-simulation start calls initialize once per fixed-point iteration: one factor for
+    the model's static response, none for a second subsystem on the same model; the response
+    equals a direct solve of (K + K_b) q = f."""
+    import dataclasses
+
+    import scipy.sparse.linalg as spla
+
     import railcosim.cosim.soil as module
 
     calls = []
     real = module.factorize
     monkeypatch.setattr(module, "factorize", lambda A: calls.append(A.shape) or real(A))
-    soil = make(model)
+    fresh = dataclasses.replace(model, static=None)
+    soil = make(fresh)
     w = [soil.get_outputs()["footing_displacement"].copy()]
-    soil.initialize(0.0, {"ballast_force": np.full(5, 40e3)})
+    forces = np.array([40e3, 30e3, 50e3, 20e3, 10e3])
+    soil.initialize(0.0, {"ballast_force": forces})
     w.append(soil.get_outputs()["footing_displacement"])
+    make(fresh)
     assert len(calls) == 1
-    np.testing.assert_allclose(w[1], 2 * w[0], rtol=1e-9)  # linear: twice the load
+    np.testing.assert_allclose(make(fresh).get_outputs()["footing_displacement"], w[0],
+                               rtol=1e-12)
+    f = np.zeros(model.n_dofs)
+    f[model.footing] = -PARAMS.load_factor * forces
+    q = spla.spsolve(model.K.tocsc(), f)
+    np.testing.assert_allclose(-q[model.footing], w[1], rtol=1e-8)
+    np.testing.assert_allclose(soil.save_state()[1:1 + model.n_dofs], q, rtol=1e-8,
+                               atol=1e-8 * np.abs(q).max())
 
 
 def test_probes(model):
@@ -218,3 +234,18 @@ def test_closed_form_p1_matrices_equal_quadrature():
     M0 = asm(mass, CellBasis(mesh, basis.elem, intorder=2))
     for A, A0 in ((stiffness_matrix(basis, params), K0), (mass_matrix(basis, params), M0)):
         assert abs(A - A0).max() <= 1e-12 * abs(A0).max()
+
+
+@pytest.mark.parametrize("order", [1, 2])
+def test_probe_matrix_equals_the_basis_probes(model, order):
+    """The probe matrix, made without the whole basis, is scikit-fem's ``probes`` (u_z rows)."""
+    from railcosim.model.soil.model import build_model
+
+    m = model if order == 1 else build_model(PARAMS.with_(element_order=2), model.footprints,
+                                             model.mesh)
+    xy = np.array([[0.0, 0.0], [0.3, 1.0], [1.0, 3.0], [0.11, -2.0]])
+    pts = np.vstack([xy[:, 0], np.abs(xy[:, 1]), np.zeros(len(xy))])
+    n = len(xy)
+    expected = (m.basis.probes(pts).tocsr()[2 * n:3 * n] @ m.T).tocsr()
+    got = m.probe_matrix(xy)
+    assert got.shape == expected.shape and (got != expected).nnz == 0

@@ -193,11 +193,9 @@ def run(
     if resume is not None and ".partial-" in resume.name and result.resolve() != resume.resolve():
         resume.unlink(missing_ok=True)  # a killed run's partial file: its rows are in result
         console.print(f"removed {resume} (resumed into {result})", highlight=False)
-    from .io.results import open_result
-    with open_result(result) as ds:
-        f = ds["contact_force"].values if "contact_force" in ds else None  # a foreign FMU
-        msg = ds.attrs.get("status_message", "")
-        warning = ds.attrs.get("warning")
+    from .io.results import result_summary
+    f, attrs = result_summary(result)  # f None: a foreign FMU
+    msg, warning = attrs.get("status_message", ""), attrs.get("warning")
     moved = "" if result == out else f" (not {out}: it appeared during the run)"
     force = ("" if f is None else
              f"contact force {f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; ")

@@ -14,6 +14,18 @@ from ..model.soil.params import SoilParams
 from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
 
 
+def static_response(model: SoilModel) -> np.ndarray:
+    """S = (K_r + K_b,r)^-1 E [m/N] of ``model`` (column k: the static q under a unit force at
+    footing k): one factorisation (freed after) and one solve with a column per footing; kept
+    on the model, and stored with it in the on-disk cache."""
+    if model.static is None:
+        n, k = model.n_dofs, len(model.footing)
+        E = np.zeros((n, k), order="F")
+        E[model.footing, np.arange(k)] = 1.0
+        model.static = factorize(model.K)(E)
+    return model.static
+
+
 class SoilSubsystem(Subsystem):
     """Soil kernel loaded by the ballast forces of ``len(sleeper_x)`` sleepers.
 
@@ -54,7 +66,6 @@ class SoilSubsystem(Subsystem):
         self._probe_xy = [p[1:] for p in probes]
         self._P = self.model.probe_matrix(np.array(self._probe_xy, float))
         self._integrators: dict[float, object] = {}
-        self._static_solve = None  # factor of K_r + K_b,r, kept while the start iterates
         self._state = np.zeros(1 + 4 * self.model.n_dofs)  # [t, q, q', q'', f]
         self._values, self._rates = np.zeros(n), np.zeros(n)
         self.snapshot_times = sorted(snapshot_times)
@@ -87,14 +98,13 @@ class SoilSubsystem(Subsystem):
 
     # -- Subsystem interface ---------------------------------------------------------------
     def initialize(self, t0: float, inputs: dict[str, np.ndarray]) -> None:
-        """Static equilibrium (K + K_b) q = f under the given ballast forces, zero velocity
-        (K + K_b factorised once for the iterations of the co-simulation start)."""
+        """Static equilibrium (K + K_b) q = f under the given ballast forces, zero velocity:
+        q = S f_footing with the model's :func:`static_response` S (computed once, so the
+        iterations of the co-simulation start cost a product each)."""
         self._values = np.asarray(inputs["ballast_force"], float).copy()
         self._rates = np.zeros_like(self._values)
         f = self._load(self._values)
-        if self._static_solve is None:
-            self._static_solve = factorize(self.model.K)
-        q = self._static_solve(f)
+        q = static_response(self.model) @ f[self.model.footing]
         zero = np.zeros_like(q)
         self._state = np.concatenate([[t0], q, zero, zero, f])
 
@@ -104,7 +114,6 @@ class SoilSubsystem(Subsystem):
                        else np.asarray(rates["ballast_force"], float).copy())
 
     def do_step(self, t: float, H: float) -> StepReport:
-        self._static_solve = None  # the start is over: free the static factor
         own = self.dt if self.dt is not None else (H if self.method == "hht"
                                                    else self._integrator(None).dt)
         n = max(1, int(np.ceil(H / own - 1e-9)))

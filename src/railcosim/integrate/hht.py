@@ -15,28 +15,59 @@ M + (1 + alpha)(gamma dt C + beta dt^2 K) is factorised once.
 from __future__ import annotations
 
 import ctypes
+import functools
+import glob
+import importlib.util
+import os
+import sys
 
 import numba
 import numpy as np
 import scipy.sparse as sp
-import scipy.sparse.linalg as spla
 
 from ..errors import SubsystemDiverged
+
+
+def mkl_runtime() -> ctypes.CDLL:
+    """MKL's runtime library ``mkl_rt``, which pypardiso installs (ImportError without it)."""
+    if importlib.util.find_spec("pypardiso") is None:
+        raise ImportError("pypardiso is not installed")
+    return _mkl_runtime()
+
+
+@functools.cache
+def _mkl_runtime() -> ctypes.CDLL:
+    """``$PYPARDISO_MKL_RT``, else the environment's own ``lib/libmkl_rt*`` (pip's and conda's
+    place), else pypardiso's search, which walks all of ``sys.prefix/lib`` for each solver it
+    makes (0.3-0.7 s each in a full environment)."""
+    env = os.environ.get("PYPARDISO_MKL_RT")
+    found = [env] if env else sorted(
+        glob.glob(os.path.join(sys.prefix, "lib", "libmkl_rt*"))
+        + glob.glob(os.path.join(sys.prefix, "Library", "bin", "mkl_rt*.dll")), key=len)
+    for path in found:
+        try:
+            return ctypes.CDLL(path)
+        except OSError:
+            continue
+    from pypardiso.pardiso_wrapper import PyPardisoSolver
+    return PyPardisoSolver().libmkl
 
 
 class _PardisoCholesky:
     """MKL PARDISO factorisation of a symmetric positive definite matrix (mtype 2, upper part)."""
 
     def __init__(self, A: sp.spmatrix):
-        from pypardiso.pardiso_wrapper import PyPardisoSolver
-
-        self._solver = PyPardisoSolver(mtype=2)
+        self._pardiso = mkl_runtime().pardiso
+        self._pardiso.restype = None
+        self._pt = np.zeros(64, dtype=np.int64)  # PARDISO's handle (64-bit platforms)
+        self._perm = np.zeros(0, dtype=np.int32)
         # own settings (iparm[0] = 1): METIS ordering; iparm[24] = 0 (forward/backward
         # substitution): threaded, 104 ms at 189k DOFs on 2 cores, where 1 takes 205 ms and
         # 2 112 ms.
         # Threaded solves are not bitwise reproducible (last-bit differences in ~1 of 40 solves);
         # the CNR mode iparm[33] = n_threads is, at twice the substitution time (213 ms).
-        self._solver.iparm[[0, 1, 24]] = (1, 2, 0)
+        self._iparm = np.zeros(64, dtype=np.int32)
+        self._iparm[[0, 1, 24]] = (1, 2, 0)
         U = sp.triu(A, format="csr")
         U.sort_indices()
         self._data = np.ascontiguousarray(U.data, dtype=np.float64)
@@ -46,19 +77,19 @@ class _PardisoCholesky:
         self._call(12, np.zeros(self.n))
 
     def _call(self, phase: int, b: np.ndarray) -> np.ndarray:
-        s = self._solver
         b = np.asfortranarray(b, dtype=np.float64)
         x = np.zeros_like(b)
         err = ctypes.c_int32(0)
         i32, f64 = ctypes.POINTER(ctypes.c_int32), ctypes.POINTER(ctypes.c_double)
-        s._mkl_pardiso(
-            s.pt.ctypes.data_as(ctypes.POINTER(s._pt_type[0])), ctypes.byref(ctypes.c_int32(1)),
+        self._pardiso(
+            self._pt.ctypes.data_as(ctypes.POINTER(ctypes.c_int64)),
+            ctypes.byref(ctypes.c_int32(1)),
             ctypes.byref(ctypes.c_int32(1)), ctypes.byref(ctypes.c_int32(2)),
             ctypes.byref(ctypes.c_int32(phase)), ctypes.byref(ctypes.c_int32(self.n)),
             self._data.ctypes.data_as(f64), self._ia.ctypes.data_as(i32),
-            self._ja.ctypes.data_as(i32), s.perm.ctypes.data_as(i32),
+            self._ja.ctypes.data_as(i32), self._perm.ctypes.data_as(i32),
             ctypes.byref(ctypes.c_int32(1 if b.ndim == 1 else b.shape[1])),
-            s.iparm.ctypes.data_as(i32), ctypes.byref(ctypes.c_int32(0)),
+            self._iparm.ctypes.data_as(i32), ctypes.byref(ctypes.c_int32(0)),
             b.ctypes.data_as(f64), x.ctypes.data_as(f64), ctypes.byref(err))
         if err.value != 0:
             raise RuntimeError(f"PARDISO error {err.value} (phase {phase})")
@@ -77,13 +108,16 @@ class _PardisoCholesky:
 def sparse_backend() -> str:
     """The library :func:`factorize` uses here: MKL PARDISO (pypardiso, x86-64 only), else
     CHOLMOD (scikit-sparse, optional), else SciPy's SuperLU (everywhere; slower, more memory)."""
-    for module, name in (("pypardiso", "MKL PARDISO"), ("sksparse.cholmod", "CHOLMOD")):
-        try:
-            __import__(module)
-            return name
-        except ImportError:
-            continue
-    return "SuperLU (scipy)"
+    try:
+        mkl_runtime()
+        return "MKL PARDISO"
+    except (ImportError, OSError):
+        pass
+    try:
+        __import__("sksparse.cholmod")
+        return "CHOLMOD"
+    except ImportError:
+        return "SuperLU (scipy)"
 
 
 def factorize(A: sp.spmatrix):
@@ -99,6 +133,7 @@ def factorize(A: sp.spmatrix):
     try:
         from sksparse.cholmod import cholesky
     except ImportError:
+        import scipy.sparse.linalg as spla
         return spla.splu(sp.csc_matrix(A)).solve
     return cholesky(sp.csc_matrix(A))
 
@@ -116,9 +151,7 @@ class _MKLMatrix:
         _fields_ = [("type", ctypes.c_int), ("mode", ctypes.c_int), ("diag", ctypes.c_int)]
 
     def __init__(self, A: sp.csr_matrix, symmetric: bool = False):
-        from pypardiso.pardiso_wrapper import PyPardisoSolver
-
-        self._lib = PyPardisoSolver().libmkl
+        self._lib = mkl_runtime()
         self._lib.mkl_sparse_d_mv.argtypes = [ctypes.c_int, ctypes.c_double, ctypes.c_void_p,
                                               self._Descr, ctypes.c_void_p, ctypes.c_double,
                                               ctypes.c_void_p]

@@ -44,6 +44,7 @@ import tempfile
 import time as _time
 from collections.abc import Iterator, Mapping
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 # A reader (plot, monitor) must be able to open a file that a running simulation
 # is writing: HDF5 file locking would forbid it. Only effective if HDF5 is not
@@ -52,9 +53,11 @@ os.environ.setdefault("HDF5_USE_FILE_LOCKING", "FALSE")
 
 import netCDF4  # noqa: E402
 import numpy as np  # noqa: E402
-import xarray as xr  # noqa: E402
 
 from railcosim import __version__  # noqa: E402
+
+if TYPE_CHECKING:
+    import xarray as xr
 
 STATUSES = ("running", "completed", "diverged", "interrupted", "failed")
 SIGN_CONVENTION = (
@@ -513,6 +516,8 @@ def open_result(path) -> xr.Dataset:
     JSON-encoded attributes (global and per variable) are decoded back; rows after
     ``completed_rows`` are dropped.
     """
+    import xarray as xr  # here: 0.4-0.7 s to import, which writing a result does not need
+
     ds = xr.open_dataset(path)
     rows = ds.attrs.get("completed_rows")
     if rows is not None and "time" in ds.dims and ds.sizes["time"] > rows:
@@ -523,9 +528,25 @@ def open_result(path) -> xr.Dataset:
     return ds
 
 
+def result_summary(path, variable: str = "contact_force") -> tuple[np.ndarray | None, dict]:
+    """``variable`` over the completed rows (None when absent) and the decoded global
+    attributes of a result file, read with netCDF4 alone (for the end-of-run line: without
+    xarray's 0.4-0.7 s import)."""
+    with netCDF4.Dataset(path) as nc:
+        attrs = _decode_attrs({k: nc.getncattr(k) for k in nc.ncattrs()})
+        if variable not in nc.variables:
+            return None, attrs
+        var = nc.variables[variable]
+        var.set_auto_mask(False)
+        rows = attrs.get("completed_rows")
+        return np.asarray(var[:] if rows is None else var[:int(rows)]), attrs
+
+
 @contextlib.contextmanager
 def opened_result(ds_or_path) -> Iterator[xr.Dataset]:
     """Yield a dataset from a path (closed on exit) or pass a dataset through."""
+    import xarray as xr
+
     if isinstance(ds_or_path, xr.Dataset):
         yield ds_or_path
         return

@@ -1,19 +1,22 @@
 """On-disk cache of assembled soils: a second run on the same soil skips meshing and assembly.
 
-An entry holds the mesh (vertices, tetrahedra), the footprints, the reduction ``T`` and the
-reduced matrices of a :class:`~railcosim.model.soil.model.SoilModel`, as float/int arrays in a
-``.npz`` (read without pickle), keyed by the SHA-256 of everything the model depends on: the
+An entry holds the mesh (vertices, tetrahedra), the footprints, the reduction ``T``, the
+reduced matrices and the static response (when computed) of a
+:class:`~railcosim.model.soil.model.SoilModel`, as float/int arrays in a ``.npz`` (read without
+pickle), keyed by the SHA-256 of everything the model depends on: the
 soil parameters, the sleeper positions, the cache format, and the railcosim, gmsh and
 scikit-fem versions.  Entries are written to a temporary name and renamed into place; a
 damaged or unreadable entry is rebuilt; a cache that cannot be written is skipped (the run
 goes on).  The oldest entries are removed beyond ``RAILCOSIM_CACHE_MAX_GB`` (default 8 GB).
 
 Where: ``$RAILCOSIM_CACHE_DIR``, else ``$XDG_CACHE_HOME/railcosim``, else
-``~/.cache/railcosim``; ``RAILCOSIM_CACHE=off`` disables it.
+``~/.cache/railcosim``; ``RAILCOSIM_CACHE=off`` disables it.  Inside :func:`reporting`, each
+look-up says where the soil comes from (hit, miss, damaged entry, cache off; the entry's path).
 """
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import dataclasses
 import hashlib
 import json
@@ -24,8 +27,26 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-FORMAT = 1
+FORMAT = 2  # 2: with the static response
 _MATRICES = ("T", "M", "K", "C")
+_REPORT: contextvars.ContextVar = contextvars.ContextVar("soil_cache_report", default=None)
+
+
+@contextlib.contextmanager
+def reporting(say):
+    """Within the block, :func:`cached_soil_model` tells ``say(line)`` where the soil comes
+    from (e.g. ``soil model: on-disk cache hit, /home/u/.cache/railcosim/soil-....npz``)."""
+    token = _REPORT.set(say)
+    try:
+        yield
+    finally:
+        _REPORT.reset(token)
+
+
+def _report(line: str) -> None:
+    say = _REPORT.get()
+    if say is not None:
+        say(f"soil model: {line}")
 
 
 def cache_dir() -> Path | None:
@@ -53,10 +74,12 @@ def soil_key(params, sleeper_x: np.ndarray) -> str:
 
 
 def _pack(model) -> dict[str, np.ndarray]:
-    mesh = model.basis.mesh
+    mesh = model.mesh
     out = {"p": mesh.p, "t": mesh.t, "footing": model.footing,
            "footprints": np.array([[f.x0, f.x1, f.y0, f.y1, f.disk] for f in model.footprints],
                                   float).reshape(-1, 5)}
+    if model.static is not None:
+        out["static"] = model.static
     for name in _MATRICES:
         A = sp.csr_matrix(getattr(model, name))
         out.update({f"{name}.data": A.data, f"{name}.indices": A.indices,
@@ -67,14 +90,14 @@ def _pack(model) -> dict[str, np.ndarray]:
 def _unpack(z, params):
     from skfem import MeshTet1
 
-    from ..model.soil.assembly import elastic_basis
     from ..model.soil.mesh import Footprint
     from ..model.soil.model import SoilModel
     mats = {name: sp.csr_matrix((z[f"{name}.data"], z[f"{name}.indices"], z[f"{name}.indptr"]),
                                 shape=tuple(z[f"{name}.shape"])) for name in _MATRICES}
-    basis = elastic_basis(MeshTet1(z["p"], z["t"]), params.element_order)
     footprints = [Footprint(*row[:4], disk=bool(row[4])) for row in z["footprints"]]
-    return SoilModel(params, basis, footprints, footing=z["footing"], **mats)
+    static = z["static"] if "static" in z.files else None
+    return SoilModel(params, MeshTet1(z["p"], z["t"]), footprints, footing=z["footing"],
+                     static=static, **mats)
 
 
 def _evict(folder: Path, max_bytes: float) -> None:
@@ -91,15 +114,20 @@ def cached_soil_model(params, sleeper_x, build):
     ``build(params, sleeper_x)`` then stored.  Returns ``(model, hit)``."""
     folder = cache_dir()
     if folder is None:
+        _report("mesh and assembly (on-disk cache off)")
         return build(params, sleeper_x), False
     path = folder / f"soil-{soil_key(params, sleeper_x)}.npz"
+    if path.exists():
+        _report(f"on-disk cache hit, {path}")
     try:
         with np.load(path, allow_pickle=False) as z:
             model = _unpack(z, params)
         os.utime(path)  # most recently used
         return model, True
+    except FileNotFoundError:
+        _report(f"on-disk cache miss, mesh and assembly (to be stored in {path})")
     except (OSError, ValueError, KeyError, IndexError, TypeError, EOFError, zipfile.BadZipFile):
-        pass  # absent or damaged: rebuild
+        _report(f"damaged on-disk cache entry, mesh and assembly (to replace {path})")
     model = build(params, sleeper_x)
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:

@@ -4,7 +4,6 @@ from __future__ import annotations
 import os
 import re
 
-import meshio
 import numpy as np
 
 
@@ -31,7 +30,9 @@ class SurfaceSeries:
 def write_surface_vtu(path: str, model, q: np.ndarray) -> None:
     """Surface z = 0 of a :class:`~railcosim.model.soil.model.SoilModel` (triangles of the mesh
     vertices) with the displacement u = T q [m] as point data."""
-    mesh = model.basis.mesh
+    import meshio  # only here: 0.2 s to import, for runs with snapshots
+
+    mesh = model.mesh
     tol = 1e-6 * model.params.radius
     facets = mesh.boundary_facets()
     tri = mesh.facets[:, facets[np.all(np.abs(mesh.p[2, mesh.facets[:, facets]]) <= tol, axis=0)]]

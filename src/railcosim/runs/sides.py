@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from ..cosim.rename import Renamed
-from ..cosim.soil import SoilSubsystem
+from ..cosim.soil import SoilSubsystem, static_response
 from ..cosim.split import make_split
 from ..cosim.structural import StructuralSubsystem
 from ..cosim.subsystem import Subsystem
@@ -37,12 +37,19 @@ SOIL_NAMES = {"ballast_force": "ballast.force", "footing_displacement": "ballast
 EQUIVALENT_NAMES = {k: v.replace("ballast", "foundation") for k, v in SOIL_NAMES.items()}
 
 
+def _built_soil(params, sleeper_x: np.ndarray):
+    """The meshed and assembled soil with its static response (stored with it in the cache)."""
+    model = soil_model(params, sleeper_x)
+    static_response(model)
+    return model
+
+
 @functools.lru_cache(maxsize=1)
 def _soil_model(params, sleeper_x: tuple[float, ...]):
     """The meshed and assembled soil: the last one of this process when the soil is the same
     (the runs of a ``reproduce`` soil figure share three meshes), else from the on-disk cache
     (:mod:`railcosim.io.soil_cache`), else built (and cached)."""
-    return cached_soil_model(params, np.array(sleeper_x), soil_model)[0]
+    return cached_soil_model(params, np.array(sleeper_x), _built_soil)[0]
 
 
 def snapshot_dir(case, out: str | Path) -> str | None:

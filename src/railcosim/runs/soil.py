@@ -11,6 +11,7 @@ from __future__ import annotations
 from pathlib import Path
 
 from ..cosim.master import OneWay
+from ..io.soil_cache import reporting
 from .connect import connect_sides
 from .cosim import drive, make_master
 from .monolithic import Progress, stage
@@ -19,18 +20,25 @@ from .sides import integration_order, snapshot_dir, start_guess
 
 __all__ = ["run_soil_cosim", "run_two_step", "snapshot_dir"]
 
-SOIL_STAGE = "soil model (mesh and assembly, or the on-disk cache)"
+SOIL_STAGE = "subsystems (vehicle/track assembly, soil model)"
+
+
+def soil_sides(case, out: str | Path, progress: Progress | None = None):
+    """``[upper, lower]`` of a soil run; a soil built in this process says where it comes from
+    (a stage line: the on-disk cache's hit or miss and the entry's path)."""
+    stage(progress, SOIL_STAGE)
+    with reporting(lambda line: stage(progress, line)):
+        return connect_sides(case, out)
 
 
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
                    overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T)."""
-    stage(progress, SOIL_STAGE)
-    upper, lower = connect_sides(case, out)
+    upper, lower = soil_sides(case, out, progress)
     order = integration_order(case, upper, lower)
     guess = start_guess(case)  # [upper's inputs, lower's inputs]
     master = make_master(case, order)
-    stage(progress, "static start (soil factorisation, coupling fixed point)")
+    stage(progress, "static start (coupling fixed point)")
     n_iter = master.initialize(0.0, guess if order[0] is upper else guess[::-1])
     return drive(case, out, master, [upper, lower], progress, overwrite, resume,
                  static_start_iterations=n_iter)
@@ -40,10 +48,9 @@ def run_two_step(case, out: str | Path, progress: Progress | None = None,
                  overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Step 1: vehicle/track on the rigid (or ``"equivalent"`` spring–dashpot) foundation;
     step 2: the soil under the forces step 1 gives it."""
-    stage(progress, SOIL_STAGE)
-    upper, lower = connect_sides(case, out)
+    upper, lower = soil_sides(case, out, progress)
     master = OneWay([upper, lower], f"two-step ({case.solver.two_step_foundation} foundation), "
                     f"H = {case.cosim.macro_step:g} s")
-    stage(progress, "static start (soil factorisation)")
+    stage(progress, "static start")
     master.initialize(0.0, start_guess(case))
     return drive(case, out, master, [upper, lower], progress, overwrite, resume)

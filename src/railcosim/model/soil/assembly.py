@@ -22,11 +22,15 @@ from skfem.helpers import ddot, dot, sym_grad, trace
 from .params import SoilParams
 
 
+def element(order: int) -> ElementVector:
+    """The vector P1 or P2 tetrahedral element."""
+    return ElementVector({1: ElementTetP1, 2: ElementTetP2}[order]())
+
+
 def elastic_basis(mesh: MeshTet1, order: int) -> CellBasis:
     """Vector P1 or P2 basis on ``mesh`` (P2: quadrature exact for the mass matrix; P1's
     matrices are assembled in closed form, so its basis carries one quadrature point)."""
-    element = {1: ElementTetP1, 2: ElementTetP2}[order]()
-    return CellBasis(mesh, ElementVector(element), intorder=2 * order if order == 2 else 1)
+    return CellBasis(mesh, element(order), intorder=2 * order if order == 2 else 1)
 
 
 def _is_p1(basis: CellBasis) -> bool:

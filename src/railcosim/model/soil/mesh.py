@@ -9,6 +9,7 @@ h(d) = min(h_far, h_near + g d).
 from __future__ import annotations
 
 import ctypes
+import itertools
 import math
 import os
 from contextlib import contextmanager
@@ -16,8 +17,6 @@ from dataclasses import dataclass
 
 import gmsh
 import numpy as np
-from scipy.integrate import quad
-from scipy.optimize import brentq
 from skfem import MeshTet1
 
 from .params import SoilParams
@@ -167,6 +166,25 @@ VOLUME_DOFS, SURFACE_DOFS = 1.54, 7.35
 P2_FACTOR = 7.4
 
 
+_GAUSS = np.polynomial.legendre.leggauss(64)
+
+
+def _gauss(f, a: float, b: float) -> float:
+    """Integral of the smooth (vectorised) ``f`` over [a, b]: 64-point Gauss–Legendre."""
+    x, w = _GAUSS
+    return 0.5 * (b - a) * float(w @ f(0.5 * (b - a) * x + 0.5 * (a + b)))
+
+
+def _bisect(f, a: float, b: float) -> float:
+    """Root of the increasing ``f`` on [a, b] (f(a) < 0 < f(b)), to the last bits."""
+    for _ in range(200):
+        m = 0.5 * (a + b)
+        if m in (a, b):
+            break
+        a, b = (m, b) if f(m) < 0 else (a, m)
+    return 0.5 * (a + b)
+
+
 def estimated_dofs(params: SoilParams, sleeper_x: np.ndarray) -> int:
     """Number of reduced DOFs of :func:`soil_mesh`, estimated without meshing (to about 20 %).
 
@@ -183,13 +201,14 @@ def estimated_dofs(params: SoilParams, sleeper_x: np.ndarray) -> int:
                            params.size_growth, params.radius)
 
     def h(d):
-        return min(h_far, h_near + g * d)
+        return np.minimum(h_far, h_near + g * d)
 
     def integral(density, measure, total, power):
-        d_max = brentq(lambda d: measure(d) - total, 0.0, 2.0 * R)
+        d_max = _bisect(lambda d: measure(d) - total, 0.0, 2.0 * R)
         knee = (h_far - h_near) / g
-        return quad(lambda d: density(d) / h(d) ** power, 0.0, d_max,
-                    points=[knee] if 0 < knee < d_max else None, limit=200)[0]
+        pieces = [0.0, knee, d_max] if 0 < knee < d_max else [0.0, d_max]
+        return sum(_gauss(lambda d: density(d) / h(d) ** power, a, b)
+                   for a, b in itertools.pairwise(pieces))
 
     v3 = integral(lambda d: frac * (area + math.pi / 2 * perimeter * d + 2 * math.pi * d * d),
                   lambda d: frac * (area * d + math.pi / 4 * perimeter * d * d

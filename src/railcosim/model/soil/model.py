@@ -6,15 +6,21 @@ Reduced equations (u = T q, see :mod:`.boundary`):
 
 where f is zero except at the footing reference DOFs, f_k = -load_factor * F_k (F_k: ballast
 force of sleeper k, downward positive; the soil DOF u_z is upward).  Outputs are -q_k and -q_k'.
+The static response ``S = (K_r + K_b,r)^-1 E`` (E: the footing columns of the identity) gives
+every static state q = S f_footing without a factorisation once it is known.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+import functools
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.sparse as sp
+from skfem import MeshTet1
+from skfem.assembly import Dofs
+from skfem.mapping import MappingAffine
 
-from .assembly import elastic_basis, lumped_mass, mass_matrix, stiffness_matrix
+from .assembly import elastic_basis, element, lumped_mass, mass_matrix, stiffness_matrix
 from .boundary import boundary_matrices, footing_dofs, reduce_matrix, reduction, symmetry_dofs
 from .mesh import Footprint, soil_mesh
 from .params import SoilParams
@@ -22,20 +28,28 @@ from .params import SoilParams
 
 @dataclass
 class SoilModel:
-    """Assembled, reduced soil: matrices act on q (free DOFs, then one DOF per footing)."""
+    """Assembled, reduced soil: matrices act on q (free DOFs, then one DOF per footing);
+    ``static`` (n_dofs, n_footings): the static response S, None until computed
+    (:func:`railcosim.cosim.soil.static_response`)."""
 
     params: SoilParams
-    basis: object
+    mesh: MeshTet1
     footprints: list[Footprint]
     T: sp.csr_matrix
     M: sp.csr_matrix
     K: sp.csr_matrix
     C: sp.csr_matrix
     footing: np.ndarray
+    static: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def n_dofs(self) -> int:
         return self.T.shape[1]
+
+    @functools.cached_property
+    def basis(self):
+        """The scikit-fem basis of the mesh (built when first needed: 0.3-1 s at 80k DOFs)."""
+        return elastic_basis(self.mesh, self.params.element_order)
 
     @property
     def m_lumped(self) -> np.ndarray:
@@ -53,9 +67,23 @@ class SoilModel:
         if np.any(np.hypot(xy[:, 0], y) >= self.params.radius):
             raise ValueError(f"probe points must lie within the radius {self.params.radius} m")
         pts = np.vstack([xy[:, 0], y, np.zeros(len(y))])
-        n = pts.shape[1]
-        P = self.basis.probes(pts).tocsr()[2 * n:3 * n]
-        return (P @ self.T).tocsr()
+        return (_vertical_probes(self.mesh, self.params.element_order, pts) @ self.T).tocsr()
+
+
+def _vertical_probes(mesh: MeshTet1, order: int, pts: np.ndarray) -> sp.csr_matrix:
+    """P (n_points, n_full_dofs): P u is u_z at the points ``pts`` (3, n) [m] (what the basis'
+    ``probes`` gives, from the mapping and the DOF numbering alone: no whole basis)."""
+    elem = element(order)
+    mapping = MappingAffine(mesh)
+    cells = mesh.element_finder(mapping=mapping)(*pts)
+    local = mapping.invF(pts[:, :, np.newaxis], tind=cells)
+    dofs = Dofs(mesh, elem)
+    values = [np.asarray(elem.gbasis(mapping, local, k, tind=cells)[0])[2].ravel()
+              for k in range(dofs.element_dofs.shape[0])]
+    n = pts.shape[1]
+    rows = np.tile(np.arange(n), len(values))
+    return sp.csr_matrix((np.concatenate(values), (rows, dofs.element_dofs[:, cells].ravel())),
+                         shape=(n, dofs.N))
 
 
 def build_model(params: SoilParams, footprints: list[Footprint], mesh) -> SoilModel:
@@ -68,8 +96,10 @@ def build_model(params: SoilParams, footprints: list[Footprint], mesh) -> SoilMo
     T = reduction(basis.N, fixed, footing_dofs(basis, footprints))
     n_foot = len(footprints)
     footing = np.arange(T.shape[1] - n_foot, T.shape[1])
-    return SoilModel(params, basis, footprints, T, reduce_matrix(T, M),
-                     reduce_matrix(T, K + K_b), reduce_matrix(T, C_b), footing)
+    model = SoilModel(params, mesh, footprints, T, reduce_matrix(T, M),
+                      reduce_matrix(T, K + K_b), reduce_matrix(T, C_b), footing)
+    model.basis = basis  # already built
+    return model
 
 
 def soil_model(params: SoilParams, sleeper_x: np.ndarray) -> SoilModel:
