@@ -18,7 +18,6 @@ import weakref
 
 import numpy as np
 import zmq
-from zmq.utils.monitor import recv_monitor_message
 
 from ..cosim.subsystem import Recording, StepReport, Subsystem
 from ..errors import SubsystemDiverged
@@ -162,6 +161,8 @@ class RemoteSubsystem(Subsystem):
                                   "authentication refused)"))
             events = dict(poller.poll(int(wait * 1000) + 1))
             if self.monitor in events:
+                from zmq.utils.monitor import recv_monitor_message  # imports asyncio: 0.1 s
+
                 self._event(recv_monitor_message(self.monitor))
             if self.sock not in events:
                 continue

@@ -20,7 +20,7 @@ from skfem import MeshTet1
 from skfem.assembly import Dofs
 from skfem.mapping import MappingAffine
 
-from .assembly import elastic_basis, element, lumped_mass, mass_matrix, stiffness_matrix
+from .assembly import elastic_basis, elastic_matrices, element, lumped_mass
 from .boundary import boundary_matrices, footing_dofs, reduce_matrix, reduction, symmetry_dofs
 from .mesh import Footprint, soil_mesh
 from .params import SoilParams
@@ -89,8 +89,7 @@ def _vertical_probes(mesh: MeshTet1, order: int, pts: np.ndarray) -> sp.csr_matr
 def build_model(params: SoilParams, footprints: list[Footprint], mesh) -> SoilModel:
     """Assemble and reduce the soil matrices on ``mesh`` with rigid ``footprints``."""
     basis = elastic_basis(mesh, params.element_order)
-    K = stiffness_matrix(basis, params)
-    M = mass_matrix(basis, params)
+    K, M = elastic_matrices(basis, params)
     C_b, K_b = boundary_matrices(basis, params)
     fixed = symmetry_dofs(basis) if params.symmetry else np.zeros(0, dtype=np.int64)
     T = reduction(basis.N, fixed, footing_dofs(basis, footprints))
