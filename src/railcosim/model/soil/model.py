@@ -70,12 +70,31 @@ class SoilModel:
         return (_vertical_probes(self.mesh, self.params.element_order, pts) @ self.T).tocsr()
 
 
+def _containing_cells(mesh: MeshTet1, mapping: MappingAffine, pts: np.ndarray) -> np.ndarray:
+    """The tetrahedron containing each point (3, n): of those whose bounding box holds it, the
+    nearest by centroid with barycentric coordinates >= -eps (scikit-fem's element finder's
+    choice, without its k-d tree of all elements)."""
+    X = mesh.p[:, mesh.t]  # (3, 4, n_el)
+    lo, hi, centre = X.min(axis=1), X.max(axis=1), X.mean(axis=1)
+    eps = np.finfo(float).eps
+    cells = np.empty(pts.shape[1], dtype=np.int64)
+    for i, x in enumerate(pts.T):
+        box = np.flatnonzero(np.all((lo <= x[:, None]) & (x[:, None] <= hi), axis=0))
+        box = box[np.argsort(np.linalg.norm(centre[:, box] - x[:, None], axis=0))]
+        b = mapping.invF(x[:, None, None], tind=box)[:, :, 0]  # (3, n_box)
+        inside = np.flatnonzero(np.all(b >= -eps, axis=0) & (1 - b.sum(axis=0) >= -3 * eps))
+        if inside.size == 0:
+            raise ValueError(f"point {x.tolist()} lies outside the soil mesh")
+        cells[i] = box[inside[0]]
+    return cells
+
+
 def _vertical_probes(mesh: MeshTet1, order: int, pts: np.ndarray) -> sp.csr_matrix:
     """P (n_points, n_full_dofs): P u is u_z at the points ``pts`` (3, n) [m] (what the basis'
     ``probes`` gives, from the mapping and the DOF numbering alone: no whole basis)."""
     elem = element(order)
     mapping = MappingAffine(mesh)
-    cells = mesh.element_finder(mapping=mapping)(*pts)
+    cells = _containing_cells(mesh, mapping, pts)
     local = mapping.invF(pts[:, :, np.newaxis], tind=cells)
     dofs = Dofs(mesh, elem)
     values = [np.asarray(elem.gbasis(mapping, local, k, tind=cells)[0])[2].ravel()
