@@ -18,7 +18,7 @@ import time
 from pathlib import Path
 
 REPEATS = 3
-TARGET_FREQUENCY = 29.0  # Hz: about 64k soil DOFs on the medium soil
+TARGET_FREQUENCY = 29.0  # Hz: 80 514 reduced soil DOFs on the medium soil (issue 11: "about 64k")
 
 
 def _cpu() -> float:
@@ -49,7 +49,7 @@ def main() -> None:
     after = os.getloadavg()
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load average (1 min) {before[0]:.2f} before, {after[0]:.2f} after")
-    print("| soil set-up (medium soil, about 64k DOFs; one macro step) | cold cache | warm cache |")
+    print("| soil set-up (medium soil, 80.5k DOFs; one macro step) | cold cache | warm cache |")
     print("|---|---|---|")
     for k, what in ((0, "wall"), (1, "CPU (user + system)")):
         print(f"| {what} time of the command, best of {repeats} | "
