@@ -12,6 +12,7 @@ from pathlib import Path
 
 from ..cosim.master import OneWay
 from ..cosim.split import THREE
+from ..io.soil_cache import reporting
 from .connect import connect_sides
 from .cosim import drive, make_master
 from .monolithic import Progress, stage
@@ -20,7 +21,16 @@ from .sides import integration_order, snapshot_dir, start_guess, three_guess, th
 
 __all__ = ["run_soil_cosim", "run_two_step", "snapshot_dir"]
 
-SOIL_STAGE = "soil model (mesh and assembly, or the on-disk cache)"
+SOIL_STAGE = "subsystems (vehicle/track assembly, soil model)"
+
+
+def soil_sides(case, out: str | Path, progress: Progress | None = None, build=connect_sides):
+    """The subsystems of a soil run (``build(case, out)``: ``[upper, lower]``, or the split in
+    three); a soil built in this process says where it comes from (a stage line: the on-disk
+    cache's hit or miss and the entry's path)."""
+    stage(progress, SOIL_STAGE)
+    with reporting(lambda line: stage(progress, line)):
+        return build(case, out)
 
 
 def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
@@ -28,19 +38,18 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T), or vehicle, track and
     soil (the split in three, Gauss–Seidel in the order vehicle, track, soil or, with
     ``cosim.first = "lower"``, the reverse)."""
-    stage(progress, SOIL_STAGE)
     if case.cosim.split == THREE:
-        subs = three_subsystems(case, out)
+        subs = soil_sides(case, out, progress, three_subsystems)
         order = subs[::-1] if case.cosim.scheme == "gauss_seidel" and \
             case.cosim.first == "lower" else subs
         guess = three_guess(case, order)
     else:
-        subs = connect_sides(case, out)
+        subs = soil_sides(case, out, progress)
         order = integration_order(case, *subs)
         guess = start_guess(case)  # [upper's inputs, lower's inputs]
         guess = guess if order[0] is subs[0] else guess[::-1]
     master = make_master(case, order)
-    stage(progress, "static start (soil factorisation, coupling fixed point)")
+    stage(progress, "static start (coupling fixed point)")
     n_iter = master.initialize(0.0, guess)
     return drive(case, out, master, subs, progress, overwrite, resume,
                  static_start_iterations=n_iter)
@@ -50,10 +59,9 @@ def run_two_step(case, out: str | Path, progress: Progress | None = None,
                  overwrite: bool = False, resume: Resume | None = None) -> Path:
     """Step 1: vehicle/track on the rigid (or ``"equivalent"`` spring–dashpot) foundation;
     step 2: the soil under the forces step 1 gives it."""
-    stage(progress, SOIL_STAGE)
-    upper, lower = connect_sides(case, out)
+    upper, lower = soil_sides(case, out, progress)
     master = OneWay([upper, lower], f"two-step ({case.solver.two_step_foundation} foundation), "
                     f"H = {case.cosim.macro_step:g} s")
-    stage(progress, "static start (soil factorisation)")
+    stage(progress, "static start")
     master.initialize(0.0, start_guess(case))
     return drive(case, out, master, [upper, lower], progress, overwrite, resume)

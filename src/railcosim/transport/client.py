@@ -20,7 +20,6 @@ from pathlib import Path
 
 import numpy as np
 import zmq
-from zmq.utils.monitor import recv_monitor_message
 
 from ..cosim.subsystem import Recording, StepReport, Subsystem
 from ..errors import SubsystemDiverged
@@ -203,6 +202,8 @@ class RemoteSubsystem(Subsystem):
             if ch is not None and ch.fds[REP] in events:
                 ch.drain(REP)
             if self.monitor in events:
+                from zmq.utils.monitor import recv_monitor_message  # imports asyncio: 0.1 s
+
                 self._event(recv_monitor_message(self.monitor))
             if self.sock not in events:
                 continue
