@@ -90,7 +90,7 @@ def three_subsystems(case, out: str | Path | None = None) -> list[Subsystem]:
     by the track (X) towards the soil (T)."""
     c = case.cosim
     system = build_system(case, foundation="soil")
-    split, record = make_split(c.split, c.coupling), case.output.recording_options()
+    split, record = make_split(c.split, c.coupling), case.recording_options()
     vehicle = StructuralSubsystem("vehicle", system, split.upper_parts, "contact",
                                   split.upper_role, split.lower_role, record=record,
                                   **case.integrator_options(c.upper))
