@@ -5,7 +5,9 @@
 * fig8  — rail deflection, H = 1e-4 s, W/R split, Jacobi vs Gauss–Seidel, X–X and X–T;
 * fig9  — error vs monolithic along the track, H = 1e-6 s, Jacobi, W/R vs R/S, X–X vs X–T;
 * fig10 — error vs macro step H (1e-6 .. 1e-3 s), splits x types, Jacobi and Gauss–Seidel;
-  also writes ``conclusions.md``, the paper's conclusions checked on these results;
+  each run judged by :func:`railcosim.runs.watch.verdict` and set against the stability map
+  (:mod:`railcosim.mapcheck`); also writes ``conclusions.md``, the paper's conclusions checked
+  on these results and the table of the map against the runs;
 * fig11 — rail vs sleeper deflection error, R/S split, Jacobi, H = 1e-4 s, X–X vs X–T.
 
 §4.2 (3D soil, H = 1e-3 s; the runs are shared, under ``out/soil``):
@@ -42,10 +44,12 @@ class Job:
     name: str
     overrides: tuple[str, ...]
     case: str = CASE
+    needs: tuple[str, ...] = ()  # attributes an earlier run's file must have to be reused
 
 
-def _done(path: Path, case) -> str | None:
-    """Status of an earlier run of the same case at ``path`` (None: run it)."""
+def _done(path: Path, case, needs: tuple[str, ...] = ()) -> str | None:
+    """Status of an earlier run of the same case at ``path`` with the attributes ``needs``
+    (None: run it)."""
     if not path.exists():
         return None
     from .io.results import open_result
@@ -53,6 +57,7 @@ def _done(path: Path, case) -> str | None:
         with open_result(path) as ds:
             same = ds.attrs.get("case") == case.model_dump(mode="json")
             status, msg = ds.attrs.get("status"), ds.attrs.get("status_message", "")
+            same &= all(k in ds.attrs for k in needs)  # e.g. from before they were recorded
     except (OSError, ValueError):
         return None
     if same and status == "completed":
@@ -70,7 +75,7 @@ def _run(job: Job, out_dir: str) -> tuple[str, str, str]:
 
     path = Path(out_dir) / f"{job.name}.nc"
     case = load_case(shipped_case(job.case), list(job.overrides))
-    earlier = _done(path, case)
+    earlier = _done(path, case, job.needs)
     if earlier:
         return job.name, str(path), earlier
     path.unlink(missing_ok=True)  # an earlier run of another case or unfinished: its own file
@@ -219,28 +224,59 @@ def fig9(out: Path, quick: bool, log: Log) -> list[str]:
     return lines + [f"wrote {out / 'fig9.png'}"]
 
 
+WATCHED = ("watch_macro_steps",)  # the run-end quantities of runs.watch (fig10's verdicts)
 FIG10_H = (1e-6, 2e-6, 5e-6, 1e-5, 2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3)
 FIG10_CONFIGS = [(s, c, sch, ft) for s in ("wheel_rail", "rail_sleeper") for c in ("X-X", "X-T")
                  for sch in ("jacobi", "gauss_seidel") for ft in ("held",)] + [
     ("wheel_rail", "X-T", "jacobi", "exchange"), ("rail_sleeper", "X-T", "jacobi", "exchange")]
 
 
+def _fig10_maps(quick: bool, Hs, out: Path, log: Log) -> tuple[np.ndarray, np.ndarray]:
+    """Map verdicts and worst spectral radii of :data:`FIG10_CONFIGS` over ``Hs``: the case of
+    the runs with ``feedthrough = "held"`` for the paper's configurations, ``"exchange"`` for the
+    others (:func:`railcosim.mapcheck.mapped`)."""
+    from .io.case import load_case, shipped_case
+    from .mapcheck import mapped
+    from .runs.stability import PAPER
+    maps = {ft: mapped(load_case(shipped_case(CASE), [*_base(quick), f"cosim.feedthrough='{ft}'"]),
+                       Hs, out, f"map_{ft}", log) for ft in ("held", "exchange")}
+    rows = [(maps[ft], PAPER.index((s, c, sch))) for s, c, sch, ft in FIG10_CONFIGS]
+    return (np.array([m["verdict"][i] for m, i in rows]), np.array([m["rho"][i] for m, i in rows]))
+
+
 def fig10(out: Path, quick: bool, log: Log) -> list[str]:
     import xarray as xr
+
+    from .mapcheck import run_verdicts, table
     Hs = tuple(h for h in FIG10_H if h >= (1e-5 if quick else 0))
     jobs = [Job("monolithic", _base(quick))]
     for s, c, sch, ft in FIG10_CONFIGS:
-        jobs += [Job(_tag(s, c, sch, H, ft), _base(quick) + _cosim(s, c, sch, H, ft)) for H in Hs]
+        jobs += [Job(_tag(s, c, sch, H, ft), _base(quick) + _cosim(s, c, sch, H, ft),
+                     needs=WATCHED) for H in Hs]
     res = run_jobs(jobs, out, log)
     ref = res["monolithic"][0]
     labels = [f"{'J' if sch == 'jacobi' else 'GS'} {'W/R' if s == 'wheel_rail' else 'R/S'} {c}"
               + (" exchange" if ft == "exchange" else "") for s, c, sch, ft in FIG10_CONFIGS]
-    err = np.array([[_error(ref, res[_tag(s, c, sch, H, ft)][0]) for H in Hs]
-                    for s, c, sch, ft in FIG10_CONFIGS])
-    xr.Dataset({"error": (("config", "H"), err, {"units": "1", "long_name":
-                "max |rail deflection error| / max |monolithic| at t = 0.2 s (inf: diverged)"})},
-               coords={"config": labels, "H": ("H", np.array(Hs), {"units": "s"})}
-               ).to_netcdf(out / "fig10.nc")
+    paths = [[res[_tag(s, c, sch, H, ft)][0] for H in Hs] for s, c, sch, ft in FIG10_CONFIGS]
+    err = np.array([[_error(ref, p) for p in row] for row in paths])
+    runs = [run_verdicts(row) for row in paths]
+    run_v = np.array([r[0] for r in runs])
+    why = [r[1] for r in runs]
+    map_v, rho = _fig10_maps(quick, Hs, out, log)
+    dims = ("config", "H")
+    xr.Dataset({
+        "error": (dims, err, {"units": "1", "long_name": "max |rail deflection error| / max "
+                              "|monolithic| at t = 0.2 s (inf: diverged)"}),
+        "run_verdict": (dims, run_v.astype(np.int8), {"flag_values": "1 stable, -1 unstable "
+                        "(diverged, contact opened or growing contact-force swing), 0 unknown"}),
+        "contact_opened_fraction": (dims, np.array([r[2] for r in runs]), {"units": "1"}),
+        "swing_growth": (dims, np.array([r[3] for r in runs]), {"units": "1", "long_name":
+                         "peak |F - F0| over the 2nd half / over the 2nd quarter of the run"}),
+        "map_verdict": (dims, map_v.astype(np.int8),
+                        {"flag_values": "1 stable, -1 unstable, 0 undetermined"}),
+        "map_spectral_radius": (dims, rho, {"long_name": "worst over the bay (-1: unknown)"})},
+        coords={"config": labels, "H": ("H", np.array(Hs), {"units": "s"})}
+    ).to_netcdf(out / "fig10.nc")
     fig, ax = _figure(1, 2)
     rows = {0: 0, 1: 0}  # curves with markers so far, per panel
     for k, lab in enumerate(labels):
@@ -248,6 +284,10 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
         a = ax[0, col]
         e = np.where(np.isfinite(err[k]) & (err[k] <= 1), err[k], np.nan)
         line, = a.loglog(Hs, e, "o-" if "exchange" not in lab else "s:", label=lab)
+        unstable = run_v[k] == -1
+        if unstable.any():  # the runs the criterion calls unstable: open markers
+            a.loglog(np.array(Hs)[unstable], np.where(unstable, e, np.nan)[unstable], "o",
+                     mfc="white", color=line.get_color(), ms=8)
         bad = ~np.isfinite(err[k]) | (err[k] > 1)
         if bad.any():  # its own row above 1, in its colour, joined to its last good point
             y = 1.5 * 1.35 ** rows[col]
@@ -264,14 +304,19 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
               xlabel="H (s)", ylabel="max error / max deflection")
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=7)
-    fig.suptitle("Rail deflection error at t = 0.2 s against the macro step; x above the line "
-                 "at 1, in the curve's colour: error > 1 or diverged")
+    fig.suptitle("Rail deflection error at t = 0.2 s against the macro step; open marker: "
+                 "unstable run (contact opened or growing swing); x above the line at 1: error "
+                 "> 1 or diverged")
     _save(fig, out / "fig10.png", quick)
-    text = conclusions(labels, np.array(Hs), err)
+    text = conclusions(labels, np.array(Hs), err, run_v == -1)
+    text += ("\n## The stability map against the runs\n\n"
+             + table(labels, Hs, map_v, rho, run_v, why, err))
     (out / "conclusions.md").write_text(text)
-    rows = [f"fig10 {lab}: " + " ".join("div" if not np.isfinite(e) else f"{e:.1e}" for e in err[k])
+    rows = [f"fig10 {lab}: " + " ".join(("div" if not np.isfinite(e) else f"{e:.1e}")
+                                        + ("U" if v == -1 else "") for e, v in zip(
+                                            err[k], run_v[k], strict=True))
             for k, lab in enumerate(labels)]
-    return ["fig10 H = " + " ".join(f"{h:.0e}" for h in Hs)] + rows + [
+    return ["fig10 H = " + " ".join(f"{h:.0e}" for h in Hs) + " (U: unstable run)"] + rows + [
         f"wrote {out / 'fig10.png'}, {out / 'fig10.nc'}, {out / 'conclusions.md'}"]
 
 
@@ -308,18 +353,20 @@ def fig11(out: Path, quick: bool, log: Log) -> list[str]:
     return lines + [f"wrote {out / 'fig11.png'}"]
 
 
-UNSTABLE = 0.5  # an error above half the deflection (or a divergence) counts as unstable
 ABNORMAL = 0.05  # an error above 5 % of the deflection: the "abnormal amplification" of Fig. 8
+CRITERION = ("Unstable: the run diverged, its wheel/rail contact opened in a macro step, or its "
+             "contact-force swing grew (`railcosim.runs.watch.verdict`)")
 
 
-def conclusions(labels: list[str], Hs: np.ndarray, err: np.ndarray) -> str:
-    """The paper's conclusions (§5, 1–4) checked on the Fig. 10 errors; markdown table."""
+def conclusions(labels: list[str], Hs: np.ndarray, err: np.ndarray, unstable: np.ndarray) -> str:
+    """The paper's conclusions (§5, 1–4) checked on the Fig. 10 errors and the runs' verdicts
+    (``unstable``: (config, H) booleans); markdown table."""
     row = {lab: err[k] for k, lab in enumerate(labels)}
-    bad = {lab: ~np.isfinite(v) | (v > UNSTABLE) for lab, v in row.items()}
+    bad = {lab: unstable[k] for k, lab in enumerate(labels)}
 
     def max_stable(lab: str) -> float:
-        ok = ~bad[lab]
-        return float(Hs[ok].max()) if ok.any() else 0.0
+        n = int(np.argmax(bad[lab])) if bad[lab].any() else len(Hs)
+        return float(Hs[n - 1]) if n else 0.0
 
     def fmt(v: float) -> str:
         return "diverged" if not np.isfinite(v) else f"{v:.1e}"
@@ -347,8 +394,8 @@ def conclusions(labels: list[str], Hs: np.ndarray, err: np.ndarray) -> str:
     rows = [
         ("1. Gauss–Seidel gives more stable results than Jacobi",
          f"(config, H) pairs over H = {Hs[0]:.0e}..{Hs[-1]:.0e} s with an error above "
-         f"{ABNORMAL:.0%} or diverged: Jacobi {a_j}, Gauss–Seidel {a_gs}; above {UNSTABLE:.0%} or "
-         f"diverged: Jacobi {n_j}, Gauss–Seidel {n_gs}; largest stable H, W/R X–T: J "
+         f"{ABNORMAL:.0%} or diverged: Jacobi {a_j}, Gauss–Seidel {a_gs}; unstable: Jacobi {n_j}, "
+         f"Gauss–Seidel {n_gs}; largest stable H, W/R X–T: J "
          f"{max_stable('J W/R X-T'):.0e} s, GS {max_stable('GS W/R X-T'):.0e} s",
          "yes" if a_gs < a_j and n_gs <= n_j else ("partly" if a_gs < a_j or n_gs < n_j else "no")),
         ("2. X–T more accurate than X–X, but with more oscillations and sometimes unstable",
@@ -369,8 +416,9 @@ def conclusions(labels: list[str], Hs: np.ndarray, err: np.ndarray) -> str:
     ]
     out = ["| paper's conclusion (§5) | measured here | shown |", "|---|---|---|"]
     out += [f"| {a} | {b} | {c} |" for a, b, c in rows]
-    out.append(f"\nUnstable: diverged, or an error above {UNSTABLE:.0%} of the deflection. "
-               "Conclusion 5 (soft soil less accurate) is checked by `railcosim reproduce fig12`.")
+    out.append(f"\n{CRITERION}. Largest stable H: the largest H of the sweep whose run and every "
+               "smaller H's are stable. Conclusion 5 (soft soil less accurate) is checked by "
+               "`railcosim reproduce fig12`.")
     out.append("\nData: " + json.dumps({lab: [None if not np.isfinite(v) else v for v in err[k]]
                                         for k, lab in enumerate(labels)}))
     return "\n".join(out) + "\n"

@@ -448,14 +448,20 @@ class ResultWriter:
     def closed(self) -> bool:
         return not self._nc.isopen()
 
-    def set_status(self, status: str, message: str = "", warning: str = "") -> None:
+    def set_status(self, status: str, message: str = "", warning: str = "",
+                   extra: Mapping | None = None) -> None:
         """Set the ``status`` / ``status_message`` attributes (synced to disk); a ``warning`` is
-        also its own ``warning`` attribute and ends the message."""
+        also its own ``warning`` attribute and ends the message; ``extra``: more attributes,
+        numbers or strings (not reserved names)."""
         if status not in STATUSES:
             raise ValueError(f"status must be one of {STATUSES}, got {status!r}")
+        extra = dict(extra or {})
+        clash = set(extra) & set(_RESERVED_ATTRS)
+        if clash:
+            raise ValueError(f"reserved attribute names: {sorted(clash)}")
         message = "; ".join(m for m in (str(message), warning) if m)
         self._status, self._message = status, message
-        attrs = {"status": status, "status_message": message}
+        attrs = {**extra, "status": status, "status_message": message}
         if warning:
             attrs["warning"] = warning
         with self._io():

@@ -204,7 +204,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
             rec.snapshot(on_grid(t, H, t_end), values)
 
         counters = {"above_tolerance": 0}
-        watch = Watch(master, counters, case.static_wheel_load)
+        watch = Watch(master, counters, case.static_wheel_load, t_end)
         k0, ckpt = 0, checkpoint_path(out)
         if resume is None:
             sample(0.0)
@@ -239,7 +239,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
                         clock["progress"] = time.monotonic()
                         progress(master.t)
             except CoSimulationDiverged as exc:
-                w.set_status("diverged", str(exc))
+                w.set_status("diverged", str(exc), extra=watch.attrs())
                 raise
             finally:  # whatever stops the run, what was computed reaches the file
                 flush()
@@ -248,6 +248,6 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
         done = (f"{k} macro steps ({counters['rejected']} rejected)" if c.adaptive
                 else f"{n_macro} macro steps")
         w.set_status("completed", f"{label}; {done}",
-                     "; ".join(m for m in warnings if m))
+                     "; ".join(m for m in warnings if m), extra=watch.attrs())
     ckpt.unlink(missing_ok=True)  # the run is complete: nothing left to resume
     return w.final_path

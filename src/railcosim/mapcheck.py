@@ -1,0 +1,104 @@
+"""The stability map against the runs (``reproduce fig10``): each run's verdict by the stated
+criterion of :func:`railcosim.runs.watch.verdict` (divergence, contact opened, growing
+contact-force swing), the map's verdict of the same (configuration, H), and the table of both.
+
+Agreement: where the map calls a (configuration, H) unstable the run must be unstable; where it
+calls it stable the run must be stable *and* its error at most ``ERROR_BOUND``; an undetermined
+map verdict claims nothing.
+"""
+from __future__ import annotations
+
+import json
+import os
+from pathlib import Path
+
+import numpy as np
+
+ERROR_BOUND = 0.05  # largest error of a run the map calls stable (of the peak deflection)
+VERDICT = {"stable": 1, "unstable": -1, "unknown": 0}
+SHORT = {1: "S", -1: "U", 0: "?"}
+
+
+def run_verdicts(paths: list[str]) -> tuple[np.ndarray, list[str], np.ndarray, np.ndarray]:
+    """Per result file: verdict (1 stable, -1 unstable, 0 unknown), its reason, the fraction of
+    macro steps with the contact opened and the swing growth (late / early, NaN unknown)."""
+    from .io.results import open_result
+    from .runs.watch import verdict
+    v, why, opened, growth = [], [], [], []
+    for p in paths:
+        with open_result(p) as ds:
+            a = dict(ds.attrs)
+        word, reason = verdict(a)
+        v.append(VERDICT[word])
+        why.append(reason)
+        n = a.get("watch_macro_steps", 0)
+        opened.append(a["watch_contact_opened"] / n if n else np.nan)
+        early = a.get("watch_swing_early", 0)
+        growth.append(a["watch_swing_late"] / early if early else np.nan)
+    return np.array(v), why, np.array(opened), np.array(growth)
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+    tmp.write_text(json.dumps(data))
+    os.replace(tmp, path)
+
+
+def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2) -> dict:
+    """The stability map of ``case`` over ``Hs`` (:func:`railcosim.runs.stability.stability_map`,
+    the paper's eight configurations), written to ``out/<name>.nc`` + ``.png`` and reused when
+    ``out/<name>.json`` says it was made for the same case and H: ``{"labels", "verdict",
+    "rho" (worst over the bay)}``, in :data:`~railcosim.runs.stability.PAPER` order."""
+    from .runs.stability import stability_map, write_map
+    key = {"case": case.model_dump(mode="json"), "H": [float(h) for h in Hs]}
+    side = out / f"{name}.json"
+    if side.exists():
+        earlier = json.loads(side.read_text())
+        if earlier.get("key") == key:
+            log(f"  {name}: stability map (earlier run)")
+            return earlier["map"]
+    log(f"  {name}: stability map over {len(Hs)} H ...")
+    result = stability_map(case, np.asarray(Hs, float), jobs=jobs)
+    write_map(result, out / f"{name}.nc")
+    data = {"labels": result.labels, "verdict": result.verdict().tolist(),
+            "rho": np.nan_to_num(result.worst, nan=-1.0).tolist(), "wall": result.wall}
+    _write_json(side, {"key": key, "map": data})
+    log(f"  {name}: mapped in {result.wall:.0f} s")
+    return data
+
+
+def agreement(map_v: np.ndarray, run_v: np.ndarray, err: np.ndarray) -> np.ndarray:
+    """1 agree, -1 disagree, 0 no claim (module docstring)."""
+    ok_stable = (run_v == 1) & np.isfinite(err) & (err <= ERROR_BOUND)
+    return np.where(map_v == -1, np.where(run_v == -1, 1, -1),
+                    np.where(map_v == 1, np.where(ok_stable, 1, -1), 0))
+
+
+def table(labels: list[str], Hs, map_v, rho, run_v, why, err) -> str:
+    """Markdown: a row per configuration, a column per H; cell ``map/run error`` (S stable,
+    U unstable, ? undetermined or unknown), a disagreement in bold; then each disagreement."""
+    agree = agreement(map_v, run_v, err)
+    head = "| configuration | " + " | ".join(f"{h:.0e}" for h in Hs) + " |"
+    lines = [head, "|---" * (len(Hs) + 1) + "|"]
+    for k, lab in enumerate(labels):
+        cells = []
+        for j in range(len(Hs)):
+            e = "div" if not np.isfinite(err[k, j]) else f"{err[k, j]:.1e}"
+            cell = f"{SHORT[int(map_v[k, j])]}/{SHORT[int(run_v[k, j])]} {e}"
+            cells.append(f"**{cell}**" if agree[k, j] == -1 else cell)
+        lines.append(f"| {lab} | " + " | ".join(cells) + " |")
+    bad = [(k, j) for k in range(len(labels)) for j in range(len(Hs)) if agree[k, j] == -1]
+    n_claim = int(np.sum(agree != 0))
+    lines.append(f"\nCell: map verdict / run verdict, run error (max |rail deflection error| / "
+                 f"max |monolithic| at 0.2 s). The map and the runs agree on "
+                 f"{n_claim - len(bad)} of the {n_claim} (configuration, H) it decides"
+                 + (":" if bad else "."))
+    for k, j in bad:
+        if map_v[k, j] == 1:
+            what = why[k][j] or f"error {err[k, j]:.1e} > {ERROR_BOUND:.0%}"
+        else:
+            what = f"the run stays bounded, error {err[k, j]:.1e}"
+        lines.append(f"- {labels[k]}, H = {Hs[j]:.0e} s: map "
+                     f"{'stable' if map_v[k, j] == 1 else 'unstable'} (worst spectral radius "
+                     f"{rho[k, j]:.4g}), run: {what}")
+    return "\n".join(lines) + "\n"
