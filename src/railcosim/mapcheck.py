@@ -44,13 +44,16 @@ def _write_json(path: Path, data: dict) -> None:
     os.replace(tmp, path)
 
 
-def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2) -> dict:
+def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2, orders=None,
+           positions: int = 4) -> dict:
     """The stability map of ``case`` over ``Hs`` (:func:`railcosim.runs.stability.stability_map`,
-    the paper's eight configurations), written to ``out/<name>.nc`` + ``.png`` and reused when
-    ``out/<name>.json`` says it was made for the same case and H: ``{"labels", "verdict",
-    "rho" (worst over the bay)}``, in :data:`~railcosim.runs.stability.PAPER` order."""
+    the paper's eight configurations x the extrapolation ``orders``), written to
+    ``out/<name>.nc`` + ``.png`` and reused when ``out/<name>.json`` says it was made for the
+    same case, H, orders and positions: ``{"labels", "verdict", "rho" (worst over the bay)}``,
+    in :data:`~railcosim.runs.stability.PAPER` order."""
     from .runs.stability import stability_map, write_map
-    key = {"case": case.model_dump(mode="json"), "H": [float(h) for h in Hs]}
+    key = {"case": case.model_dump(mode="json"), "H": [float(h) for h in Hs],
+           "orders": list(orders or []), "positions": positions}
     side = out / f"{name}.json"
     if side.exists():
         earlier = json.loads(side.read_text())
@@ -58,7 +61,7 @@ def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2) -> dict:
             log(f"  {name}: stability map (earlier run)")
             return earlier["map"]
     log(f"  {name}: stability map over {len(Hs)} H ...")
-    result = stability_map(case, np.asarray(Hs, float), jobs=jobs)
+    result = stability_map(case, np.asarray(Hs, float), positions, orders, jobs=jobs)
     write_map(result, out / f"{name}.nc")
     data = {"labels": result.labels, "verdict": result.verdict().tolist(),
             "rho": np.nan_to_num(result.worst, nan=-1.0).tolist(), "wall": result.wall}
@@ -72,6 +75,17 @@ def agreement(map_v: np.ndarray, run_v: np.ndarray, err: np.ndarray) -> np.ndarr
     ok_stable = (run_v == 1) & np.isfinite(err) & (err <= ERROR_BOUND)
     return np.where(map_v == -1, np.where(run_v == -1, 1, -1),
                     np.where(map_v == 1, np.where(ok_stable, 1, -1), 0))
+
+
+def summary(map_v: np.ndarray, run_v: np.ndarray, err: np.ndarray) -> str:
+    """The three claims of the map, counted: unstable -> unstable run, stable -> stable run,
+    stable -> error within ``ERROR_BOUND``."""
+    u, st = map_v == -1, map_v == 1
+    ok_err = np.isfinite(err) & (err <= ERROR_BOUND)
+    return (f"Map unstable, run unstable: {int(np.sum(u & (run_v == -1)))} of {int(u.sum())}; "
+            f"map stable, run stable: {int(np.sum(st & (run_v == 1)))} of {int(st.sum())}; "
+            f"map stable, run error <= {ERROR_BOUND:.0%}: {int(np.sum(st & ok_err))} of "
+            f"{int(st.sum())}; undetermined: {int(np.sum(map_v == 0))}")
 
 
 def table(labels: list[str], Hs, map_v, rho, run_v, why, err) -> str:
@@ -90,9 +104,9 @@ def table(labels: list[str], Hs, map_v, rho, run_v, why, err) -> str:
     bad = [(k, j) for k in range(len(labels)) for j in range(len(Hs)) if agree[k, j] == -1]
     n_claim = int(np.sum(agree != 0))
     lines.append(f"\nCell: map verdict / run verdict, run error (max |rail deflection error| / "
-                 f"max |monolithic| at 0.2 s). The map and the runs agree on "
-                 f"{n_claim - len(bad)} of the {n_claim} (configuration, H) it decides"
-                 + (":" if bad else "."))
+                 f"max |monolithic| at 0.2 s); bold: they disagree. {summary(map_v, run_v, err)}"
+                 f". In all, {n_claim - len(bad)} of the {n_claim} (configuration, H) the map "
+                 "decides agree" + (":" if bad else "."))
     for k, j in bad:
         if map_v[k, j] == 1:
             what = why[k][j] or f"error {err[k, j]:.1e} > {ERROR_BOUND:.0%}"

@@ -529,8 +529,14 @@ def fig14(out: Path, quick: bool, log: Log, fine: bool = False) -> list[str]:
                                  "wheel_displacement", 1e3, label, title, png, quick)]
 
 
+def beyond(out: Path, quick: bool, log: Log) -> list[str]:
+    """The figures beyond the paper (:mod:`railcosim.beyond`, which builds on this module)."""
+    from .beyond import beyond
+    return beyond(out, quick, log)
+
+
 FIGURES = {"fig8": fig8, "fig9": fig9, "fig10": fig10, "fig11": fig11, "fig12": fig12,
-           "fig13": fig13, "fig14": fig14}
+           "fig13": fig13, "fig14": fig14, "beyond": beyond}
 SOIL_FIGURES = ("fig12", "fig13", "fig14")
 
 
