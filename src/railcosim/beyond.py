@@ -53,6 +53,16 @@ class Setup:
     soil_dt: float = 1e-4        # (d) every step of the track, the soil and the reference
     map_H: tuple[float, ...] = ()
     map_positions: int = 4
+    map_orders: tuple[int, ...] = (0, 1, 2)
+    t_end: float = 0.2           # rigid-foundation runs; their error is that of the snapshot then
+
+    def base(self) -> tuple[str, ...]:
+        """Overrides of every rigid-foundation run."""
+        return _base(self.quick) + (f"solver.t_end={self.t_end}",
+                                    f"output.snapshot_times=[{self.t_end}]")
+
+    def error(self, ref: str, path: str) -> float:
+        return _error(ref, path, t=self.t_end)
 
 
 def setup(quick: bool) -> Setup:
@@ -64,7 +74,7 @@ def setup(quick: bool) -> Setup:
 
 
 def _jxt(s: Setup, split: str, H: float, more=()) -> tuple:
-    return _base(s.quick) + _cosim(split, "X-T", "jacobi", H) + tuple(more)
+    return s.base() + _cosim(split, "X-T", "jacobi", H) + tuple(more)
 
 
 def _key(label: str) -> str:
@@ -87,13 +97,13 @@ def _atomic_png(fig, path: Path, quick: bool) -> None:
 
 def part_a(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     H = 1e-4
-    jobs = [Job("monolithic", _base(s.quick))] + [
+    jobs = [Job("monolithic", s.base())] + [
         Job(f"a_{_key(k)}", _jxt(s, "wheel_rail", H, v), needs=WATCHED)
         for k, v in VARIANTS.items()]
     res = run_jobs(jobs, out, log)
     names = list(VARIANTS)
     paths = [res[f"a_{_key(k)}"][0] for k in names]
-    err = np.array([_error(res["monolithic"][0], p) for p in paths])
+    err = np.array([s.error(res["monolithic"][0], p) for p in paths])
     its = np.array([_mean_iterations(p) for p in paths])
     verdict, why, _, _ = run_verdicts(paths)
     fig, ax = _figure(1, 1, size=(7, 4))
@@ -101,9 +111,12 @@ def part_a(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     a.bar(names, np.where(np.isfinite(err), err, np.nan),
           color=["firebrick" if v == -1 else "seagreen" for v in verdict])
     for i, (e, n) in enumerate(zip(err, its, strict=True)):
-        a.text(i, e if np.isfinite(e) else 1, f"{e:.1e}\n{n:.2f} passes", ha="center",
-               va="bottom", fontsize=8)
-    a.set(yscale="log", ylabel="max error / max deflection",
+        if np.isfinite(e):
+            a.text(i, e, f"{e:.1e}\n{n:.2f} passes", ha="center", va="bottom", fontsize=8)
+        else:
+            a.text(i, 0.5, "diverged", ha="center", transform=a.get_xaxis_transform())
+    top = float(np.max(err[np.isfinite(err)], initial=0.1))
+    a.set(yscale="log", ylabel="max error / max deflection", ylim=(None, 10 * top),
           title=f"W/R X-T Jacobi 'held', H = {H:g} s (red: unstable run)")
     _atomic_png(fig, out / "beyond_a.png", s.quick)
     lines = [f"beyond (a) {k}: error {e:.3e}, {n:.2f} passes per macro step, "
@@ -115,7 +128,7 @@ def part_a(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
 
 def part_b(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     splits = ("wheel_rail", "rail_sleeper")
-    jobs = [Job("monolithic", _base(s.quick))] + [
+    jobs = [Job("monolithic", s.base())] + [
         Job(f"b_{sp}_{_key(k)}_H{H:.0e}", _jxt(s, sp, H, v), needs=WATCHED)
         for sp in splits for k, v in VARIANTS.items() for H in s.H_b]
     res = run_jobs(jobs, out, log)
@@ -126,7 +139,7 @@ def part_b(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     for i, sp in enumerate(splits):
         for j, k in enumerate(VARIANTS):
             paths = [res[f"b_{sp}_{_key(k)}_H{H:.0e}"][0] for H in s.H_b]
-            err[i, j] = [_error(res["monolithic"][0], p) for p in paths]
+            err[i, j] = [s.error(res["monolithic"][0], p) for p in paths]
             verdict[i, j] = run_verdicts(paths)[0]
             e = np.where(np.isfinite(err[i, j]) & (err[i, j] <= 1), err[i, j], np.nan)
             line, = ax[0, i].loglog(s.H_b, e, "o-", label=k)
@@ -149,13 +162,13 @@ def part_b(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
 
 
 def _gs(s: Setup, H: float, more=()) -> tuple:
-    return (_base(s.quick) + _cosim("wheel_rail", "X-T", "gauss_seidel", H)
+    return (s.base() + _cosim("wheel_rail", "X-T", "gauss_seidel", H)
             + ("cosim.extrapolation=1", "output.dt=1e-3") + tuple(more))
 
 
 def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     lo = 1e-5 if s.quick else 1e-6
-    jobs = [Job("monolithic", _base(s.quick))] + [
+    jobs = [Job("monolithic", s.base())] + [
         Job(f"c_fixed_H{H:.0e}", _gs(s, H), needs=WATCHED) for H in s.H_c] + [
         Job(f"c_adaptive_rtol{r:.0e}", _gs(s, lo, ("cosim.adaptive=true", f"cosim.rtol={r}",
                                                   f"cosim.H_min={lo}", "cosim.H_max=1e-3")),
@@ -169,7 +182,7 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
         for p in paths:
             with open_result(p) as ds:
                 steps.append(ds.attrs.get("watch_macro_steps", 0))
-        return (np.array([_error(res["monolithic"][0], p) for p in paths]),
+        return (np.array([s.error(res["monolithic"][0], p) for p in paths]),
                 np.array(steps, float), run_verdicts(paths)[0])
 
     e_f, n_f, v_f = measure([f"c_fixed_H{H:.0e}" for H in s.H_c])
@@ -182,7 +195,7 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     a.loglog(n_a, e_a, "s--", label="adaptive")
     for r, n, e in zip(s.rtol, n_a, e_a, strict=True):
         a.annotate(f"rtol {r:g}", (n, e), fontsize=7, textcoords="offset points", xytext=(4, -10))
-    a.set(xlabel="macro steps over 0.2 s", ylabel="max error / max deflection",
+    a.set(xlabel=f"macro steps over {s.t_end:g} s", ylabel="max error / max deflection",
           title="GS W/R X-T 'held', extrapolation 1: adaptive vs fixed macro step")
     a.grid(True, which="both", alpha=0.3)
     a.legend()
@@ -278,7 +291,7 @@ def part_e(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     from .io.case import load_case
     from .mapcheck import mapped
     case = load_case(None, ["solver.dt=1e-5"] if s.quick else [])
-    m = mapped(case, s.map_H, out, "beyond_map", log, orders=(0, 1, 2),
+    m = mapped(case, s.map_H, out, "beyond_map", log, orders=s.map_orders,
                positions=s.map_positions)
     lines = []
     for lab, v in zip(m["labels"], m["verdict"], strict=True):

@@ -138,10 +138,10 @@ def _snapshot(path: str, var: str = "rail_deflection", t: float = 0.2):
         return ds[coord].values.astype(float), ds[var].values[k]
 
 
-def _error(ref_path: str, path: str, var: str = "rail_deflection") -> float:
-    """max |B - A| / max |A| of a snapshot at 0.2 s (inf when B has none: diverged)."""
-    _, a = _snapshot(ref_path, var)
-    _, b = _snapshot(path, var)
+def _error(ref_path: str, path: str, var: str = "rail_deflection", t: float = 0.2) -> float:
+    """max |B - A| / max |A| of a snapshot at ``t`` (inf when B has none: diverged)."""
+    _, a = _snapshot(ref_path, var, t)
+    _, b = _snapshot(path, var, t)
     if b is None or not np.all(np.isfinite(b)):
         return float("inf")
     return float(np.max(np.abs(b - a)) / np.max(np.abs(a)))
@@ -304,9 +304,9 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
               xlabel="H (s)", ylabel="max error / max deflection")
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=7)
-    fig.suptitle("Rail deflection error at t = 0.2 s against the macro step; open marker: "
-                 "unstable run (contact opened or growing swing); x above the line at 1: error "
-                 "> 1 or diverged")
+    fig.suptitle("Rail deflection error at t = 0.2 s against the macro step\nopen marker: "
+                 "unstable run (contact opened or growing swing); x above the line at 1, in the "
+                 "curve's colour: error > 1 or diverged")
     _save(fig, out / "fig10.png", quick)
     text = conclusions(labels, np.array(Hs), err, run_v == -1)
     text += ("\n## The stability map against the runs\n\n"
