@@ -22,6 +22,7 @@ runner of :mod:`railcosim.reproduce` (reused when done).
 from __future__ import annotations
 
 import os
+import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -178,21 +179,24 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     def measure(names):
         paths = [res[n][0] for n in names]
         from .io.results import open_result
-        steps = []
+        steps, rejected = [], []
         for p in paths:
             with open_result(p) as ds:
                 steps.append(ds.attrs.get("watch_macro_steps", 0))
+                m = re.search(r"\((\d+) rejected\)", ds.attrs.get("status_message", ""))
+                rejected.append(int(m.group(1)) if m else 0)
         return (np.array([s.error(res["monolithic"][0], p) for p in paths]),
-                np.array(steps, float), run_verdicts(paths)[0])
+                np.array(steps, float), run_verdicts(paths)[0], np.array(rejected))
 
-    e_f, n_f, v_f = measure([f"c_fixed_H{H:.0e}" for H in s.H_c])
-    e_a, n_a, v_a = measure([f"c_adaptive_rtol{r:.0e}" for r in s.rtol])
+    e_f, n_f, v_f, _ = measure([f"c_fixed_H{H:.0e}" for H in s.H_c])
+    e_a, n_a, v_a, rej = measure([f"c_adaptive_rtol{r:.0e}" for r in s.rtol])
     fig, ax = _figure(1, 1, size=(7, 4.5))
     a = ax[0, 0]
     a.loglog(n_f, e_f, "o-", label="fixed H")
     for h, n, e in zip(s.H_c, n_f, e_f, strict=True):
         a.annotate(f"{h:g} s", (n, e), fontsize=7, textcoords="offset points", xytext=(4, 4))
-    a.loglog(n_a, e_a, "s--", label="adaptive")
+    a.loglog(n_a, e_a, "s--", label="adaptive (accepted steps)")
+    a.loglog(n_a + rej, e_a, "^:", label="adaptive (accepted + rejected)")
     for r, n, e in zip(s.rtol, n_a, e_a, strict=True):
         a.annotate(f"rtol {r:g}", (n, e), fontsize=7, textcoords="offset points", xytext=(4, -10))
     a.set(xlabel=f"macro steps over {s.t_end:g} s", ylabel="max error / max deflection",
@@ -205,14 +209,17 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
              for h, n, e, v in zip(s.H_c, n_f, e_f, v_f, strict=True)]
     ok = np.isfinite(e_f) & (v_f == 1)
     order = np.argsort(e_f[ok])
-    for r, n, e, v in zip(s.rtol, n_a, e_a, v_a, strict=True):
+    for r, n, e, v, nr in zip(s.rtol, n_a, e_a, v_a, rej, strict=True):
+        inside = ok.sum() > 1 and np.min(e_f[ok]) <= e <= np.max(e_f[ok])  # no extrapolation
         same = (np.exp(np.interp(np.log(e), np.log(e_f[ok][order]), np.log(n_f[ok][order])))
-                if ok.sum() > 1 and np.isfinite(e) else np.nan)
-        lines.append(f"beyond (c) adaptive rtol = {r:g}: {n:.0f} macro steps, error {e:.2e}"
+                if inside else np.nan)
+        lines.append(f"beyond (c) adaptive rtol = {r:g}: {n:.0f} macro steps (+{nr} rejected), "
+                     f"error {e:.2e}"
                      f"{' (unstable)' if v == -1 else ''}; fixed H of equal error: "
                      f"{same:.0f} macro steps (interpolated)")
     return {"c_fixed_error": (("c_H",), e_f), "c_fixed_steps": (("c_H",), n_f),
-            "c_adaptive_error": (("c_rtol",), e_a), "c_adaptive_steps": (("c_rtol",), n_a)}, lines
+            "c_adaptive_error": (("c_rtol",), e_a), "c_adaptive_steps": (("c_rtol",), n_a),
+            "c_adaptive_rejected": (("c_rtol",), rej)}, lines
 
 
 def _soil_reference(case, dt: float, t_end: float, every: int, path: Path) -> np.ndarray:
