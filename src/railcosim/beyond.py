@@ -330,5 +330,5 @@ def beyond(out: Path, quick: bool, log: Log, s: Setup | None = None) -> list[str
     tmp = out / f".beyond.nc.{os.getpid()}.tmp"
     ds.to_netcdf(tmp)
     os.replace(tmp, out / "beyond.nc")
-    return lines + [f"wrote {out}/beyond_[abcd].png, beyond_map.png, beyond.nc"]
+    return lines + [f"wrote {out}/beyond_a.png .. beyond_d.png, beyond_map.png, beyond.nc"]
 
