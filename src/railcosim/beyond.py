@@ -271,7 +271,7 @@ def part_d(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     names = [k for k in SOIL_METHODS if k != "two-step"]
     d_mono = np.array([diff(series[k], ref) for k in [*names, "two-step"]])
     d_two = np.array([diff(series[k], series["two-step"]) for k in names])
-    fig, ax = _figure(1, 2, size=(6, 4))
+    fig, ax = _figure(1, 2, size=(11, 4))
     ax[0, 0].plot(t[:n], ref[:n] * 1e6, "k-", lw=2, label="monolithic")
     for k in [*names, "two-step"]:
         ax[0, 0].plot(t[:n], series[k][:n] * 1e6, "--" if "IQN" in k else "-", label=k)
