@@ -9,7 +9,7 @@ from railcosim.io.case import load_case
 from railcosim.io.results import open_result
 from railcosim.mapcheck import agreement, run_verdicts
 from railcosim.runs import simulate
-from railcosim.runs.watch import GROWTH, verdict
+from railcosim.runs.watch import GROWTH, SWING_FLOOR, verdict
 
 SHORT = ["solver.t_end=0.03", "solver.dt=1e-5", "output.snapshot_times=[]"]
 
@@ -39,6 +39,11 @@ def test_verdict_of_attributes():
     assert verdict(base) == ("stable", "")
     grown = {**base, "watch_swing_late": int(1000 * GROWTH) + 1}
     assert verdict(grown)[0] == "unstable" and "swing grew" in verdict(grown)[1]
+    # a swing that grew but stays below SWING_FLOOR of F0 (a run shorter than a sleeper bay)
+    late = int(1000 * GROWTH) + 1
+    small = {**grown, "watch_static": int(late / (SWING_FLOOR * 1e3)) + 1}
+    big = {**grown, "watch_static": int(late / (SWING_FLOOR * 1e3)) - 1}
+    assert verdict(small) == ("stable", "") and verdict(big)[0] == "unstable"
     opened = {**base, "watch_contact_opened": 5}
     assert verdict(opened) == ("unstable", "contact opened in 5.0% of the macro steps")
     assert verdict({"status": "diverged"}) == ("unstable", "diverged")

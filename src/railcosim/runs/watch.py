@@ -14,7 +14,8 @@ Checked every macro step on the master's coupling vector (no copies), and on the
 * **growing swing** — the peak swing ``|F - F0|`` of the recorded contact force over the second
   half of the run, ``(t_end/2, t_end]``, above ``GROWTH`` times its peak over the second
   quarter, ``(t_end/4, t_end/2]`` (a stable run on the periodic track repeats its sleeper-passing
-  swing: measured ratios 0.7–1.2);
+  swing: measured ratios 0.7–1.2) and above ``SWING_FLOOR F0`` (a run shorter than a sleeper
+  bay has no periodic swing: its small swing may double while the wheel moves on);
 * **unconverged iterations** — macro steps ending with the coupling residual above
   ``cosim.iterations.tolerance`` (``cosim.iterations.max`` passes reached).
 
@@ -28,6 +29,7 @@ import numpy as np
 
 BAND = 0.5  # relative half-width of the band around the static contact force [-]
 GROWTH = 1.5  # late / early peak swing of the contact force above which it grows [-]
+SWING_FLOOR = 0.05  # ... when the late swing is also above this fraction of F0 [-]
 
 
 class Watch:
@@ -47,6 +49,7 @@ class Watch:
         for k in ("contact_rows", "contact_outside", "contact_peak", "macro_steps",
                   "swing_early", "swing_late"):
             counters.setdefault(k, 0)
+        counters.setdefault("static", int(round(self.static)))  # F0 [N]
 
     def _count(self, key: str, k: int) -> None:
         if self._last.get(key) == k:  # once per macro step
@@ -119,12 +122,15 @@ class Watch:
 
 WATCHED = ("contact_opened", "first_contact_opened", "unconverged", "first_unconverged",
            "contact_rows", "contact_outside", "contact_peak", "macro_steps", "swing_early",
-           "swing_late")
+           "swing_late", "static")
 
 
 def growing(c: dict) -> bool:
-    """The swing of the second half above ``GROWTH`` times that of the second quarter."""
-    return c.get("swing_early", 0) > 0 and c.get("swing_late", 0) > GROWTH * c["swing_early"]
+    """The swing of the second half above ``GROWTH`` times that of the second quarter and
+    above ``SWING_FLOOR F0`` (swings in mN, F0 in N)."""
+    late = c.get("swing_late", 0)
+    return (c.get("swing_early", 0) > 0 and late > GROWTH * c["swing_early"]
+            and late > SWING_FLOOR * 1e3 * c.get("static", 0))
 
 
 def verdict(attrs: dict) -> tuple[str, str]:
