@@ -358,7 +358,8 @@ def fig11(out: Path, quick: bool, log: Log) -> list[str]:
 
 ABNORMAL = 0.05  # an error above 5 % of the deflection: the "abnormal amplification" of Fig. 8
 CRITERION = ("Unstable: the run diverged, its wheel/rail contact opened in a macro step, or its "
-             "contact-force swing grew (`railcosim.runs.watch.verdict`)")
+             "contact-force swing grew (over the second half above 1.5x its peak over the second "
+             "quarter, and above 5 % of the static wheel load; `railcosim.runs.watch.verdict`)")
 
 
 def conclusions(labels: list[str], Hs: np.ndarray, err: np.ndarray, unstable: np.ndarray) -> str:
