@@ -48,7 +48,8 @@ from .security import ServerAuth, check_bind, secure_server
 from .shm import AVAILABLE as SHM_AVAILABLE
 from .shm import FLAG_RATES, FLAG_VALUES, REP, REQ, Channel
 
-SPIN_SERVER = 50e-6  # s a server with a shared-memory session looks for the next step
+SPIN_SERVER = 1e-3  # s a server with a shared-memory session looks for the next step (yielding;
+# 50 µs made every Gauss–Seidel step wake a blocked worker: 1.50x in-process against 1.21x)
 
 READY_CALLS = set(REQUESTS) - {"hello", "initialize", "start_from"}
 
