@@ -16,6 +16,8 @@ import tempfile
 import time
 from pathlib import Path
 
+from timing import macro_step_times
+
 
 def per_step(case, n: int, repeats: int = 5) -> tuple[float, float]:
     from railcosim.cosim.master import Master
@@ -24,15 +26,7 @@ def per_step(case, n: int, repeats: int = 5) -> tuple[float, float]:
     subs = build_sides(case)
     master = Master(subs, "jacobi", case.cosim.feedthrough)
     master.initialize(0.0)
-    H = case.cosim.macro_step
-    for _ in range(20):  # warm-up (compiled kernels, first factorisations)
-        master.step(H)
-    times = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(n):
-            master.step(H)
-        times.append((time.perf_counter() - t0) / n)
+    times = macro_step_times(master, case.cosim.macro_step, 20, repeats, n)
     for s in subs:
         s.terminate()
     return min(times), statistics.median(times)

@@ -25,21 +25,10 @@ import time
 
 import numpy as np
 
+from timing import macro_step_times
+
 N_EXCHANGE = 5000
 WR = "paper/wheel_rigid_cosim_WR_XT_GS"
-
-
-def _best_step(m, H: float, warm: int, repeats: int, n_steps: int) -> float:
-    """Best of ``repeats`` mean wall times [s] of ``n_steps`` macro steps after ``warm``."""
-    for _ in range(warm):
-        m.step(H)
-    best = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        for _ in range(n_steps):
-            m.step(H)
-        best.append((time.perf_counter() - t0) / n_steps)
-    return min(best)
 
 
 def _echo_server(address: str, heartbeat: float | None) -> None:
@@ -155,7 +144,7 @@ def overhead(n_steps: int) -> None:
             m = Master(integration_order(case, upper, lower), scheme, case.cosim.feedthrough)
             m.initialize(0.0)
             H = case.cosim.macro_step
-            times[procs] = _best_step(m, H, 20, 3, n_steps)
+            times[procs] = min(macro_step_times(m, H, 20, 3, n_steps))
             for s in (upper, lower):
                 s.terminate()
         print(f"W/R X-T {scheme:12s} H = 1e-4 s: in-process {times[False] * 1e6:7.1f} µs/macro "
@@ -215,7 +204,7 @@ def jacobi_soil(n_steps: int) -> None:
         upper, lower = connect_sides(case)
         m = Master([upper, lower], "jacobi", case.cosim.feedthrough)
         m.initialize(0.0, start_guess(case))
-        wall = _best_step(m, H, 3, 2, n_steps)
+        wall = min(macro_step_times(m, H, 3, 2, n_steps))
         alone = _alone([upper, lower], m.t, H, max(n_steps // 2, 1))
         where = "two worker processes" if procs else "in-process (sequential)"
         print(f"soil split, {lower.recording().attrs['soil_dofs']} soil DOFs, H = {H:g} s, "
