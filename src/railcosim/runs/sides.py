@@ -308,7 +308,8 @@ def static_inputs(case) -> dict[str, np.ndarray]:
     return master.coupling_values()
 
 
-def integration_order(case, upper, lower) -> list:
-    """The two subsystems in the master's order: Gauss–Seidel may integrate the lower first."""
+def integration_order(case, *subs) -> list:
+    """The subsystems (uppermost first: upper, lower; or vehicle, track, soil) in the master's
+    order: Gauss–Seidel may integrate them from the lowest (``cosim.first = "lower"``)."""
     c = case.cosim
-    return [lower, upper] if c.scheme == "gauss_seidel" and c.first == "lower" else [upper, lower]
+    return list(subs[::-1] if c.scheme == "gauss_seidel" and c.first == "lower" else subs)

@@ -38,14 +38,12 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T), or vehicle, track and
     soil (the split in three, Gauss–Seidel in the order vehicle, track, soil or, with
     ``cosim.first = "lower"``, the reverse)."""
-    if case.cosim.split == THREE:
-        subs = soil_sides(case, out, progress, three_subsystems)
-        order = subs[::-1] if case.cosim.scheme == "gauss_seidel" and \
-            case.cosim.first == "lower" else subs
+    three = case.cosim.split == THREE
+    subs = soil_sides(case, out, progress, three_subsystems if three else connect_sides)
+    order = integration_order(case, *subs)
+    if three:
         guess = three_guess(case, order)
     else:
-        subs = soil_sides(case, out, progress)
-        order = integration_order(case, *subs)
         guess = start_guess(case)  # [upper's inputs, lower's inputs]
         guess = guess if order[0] is subs[0] else guess[::-1]
     master = make_master(case, order)
