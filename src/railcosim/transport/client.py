@@ -36,7 +36,7 @@ from .protocol import (
 from .security import ClientAuth, check_address, secure_client
 from .server import fields_hash
 from .shm import AVAILABLE as SHM_AVAILABLE
-from .shm import FLAG_RATES, FLAG_VALUES, REP, REQ, Channel
+from .shm import FLAG_RATES, FLAG_VALUES, REP, REQ, Channel, pack, unpack
 
 SPIN_CLIENT = 2e-3  # s a master waiting for a shared-memory step reply spins before blocking
 
@@ -294,12 +294,9 @@ class RemoteSubsystem(Subsystem):
             flags = 0
             if arrays:
                 flags = FLAG_VALUES | (FLAG_RATES if len(arrays) > len(self.inputs) else 0)
-                for prefix, flat in (("values/", ch.values), ("rates/", ch.rates)):
-                    if flags & (FLAG_RATES if prefix == "rates/" else FLAG_VALUES):
-                        pos = 0
-                        for k, n in self.inputs.items():
-                            flat[pos:pos + n] = arrays[prefix + k]
-                            pos += n
+                pack(ch.values, self.inputs, arrays, "values/")
+                if flags & FLAG_RATES:
+                    pack(ch.rates, self.inputs, arrays, "rates/")
             ch.ints[2] = flags
             ch.ints[REQ] = seq
             ch.ring(REQ)
@@ -312,11 +309,7 @@ class RemoteSubsystem(Subsystem):
         try:
             if msg is None:  # in shared memory
                 report = StepReport(*ch.ints[4:8].tolist())
-                outputs, pos = {}, 0
-                for k, n in self.outputs.items():
-                    outputs[k] = ch.outputs[pos:pos + n].copy()
-                    pos += n
-                self._outputs = outputs
+                self._outputs = unpack(ch.outputs, self.outputs)
             else:
                 report = decode_report(msg.header.get("report"))
                 self._outputs = check_arrays(msg.arrays, self.outputs, "outputs", "outputs/")

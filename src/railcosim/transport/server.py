@@ -46,7 +46,7 @@ from .protocol import (
 )
 from .security import ServerAuth, check_bind, secure_server
 from .shm import AVAILABLE as SHM_AVAILABLE
-from .shm import FLAG_RATES, FLAG_VALUES, REP, REQ, Channel
+from .shm import FLAG_RATES, FLAG_VALUES, REP, REQ, Channel, pack, unpack
 
 SPIN_SERVER = 1e-3  # s a server with a shared-memory session looks for the next step (yielding;
 # 50 µs made every Gauss–Seidel step wake a blocked worker: 1.50x in-process against 1.21x)
@@ -233,11 +233,7 @@ class Server:
                          if flags & FLAG_RATES else None)
                 self.sub.set_inputs(values, rates)
             report = self._step(peer, seq, t, H)
-            out = self.sub.get_outputs()
-            pos = 0
-            for k, n in self.sub.outputs.items():
-                ch.outputs[pos:pos + n] = out[k]
-                pos += n
+            pack(ch.outputs, self.sub.outputs, self.sub.get_outputs())
             ch.ints[4:8] = [getattr(report, f) for f in REPORT_FIELDS]
             ch.ints[REP] = seq  # last: the payload is complete
             ch.ring(REP)
@@ -250,11 +246,7 @@ class Server:
         """Copies of the declared arrays in ``flat`` (checked finite)."""
         if not np.isfinite(flat).all():
             raise ProtocolError("nonfinite", f"{what} have non-finite values")
-        out, pos = {}, 0
-        for k, n in declared.items():
-            out[k] = flat[pos:pos + n].copy()
-            pos += n
-        return out
+        return unpack(flat, declared)
 
     def _hello(self, peer: bytes, msg) -> None:
         h = msg.header

@@ -40,6 +40,24 @@ def size(n_in: int, n_out: int) -> int:
     return -(-n // mmap.PAGESIZE) * mmap.PAGESIZE
 
 
+def pack(flat: np.ndarray, declared: dict[str, int], arrays, prefix: str = "") -> None:
+    """The declared arrays (``arrays[prefix + name]``, ``n`` values each) one after the other
+    into the payload ``flat``."""
+    pos = 0
+    for k, n in declared.items():
+        flat[pos:pos + n] = arrays[prefix + k]
+        pos += n
+
+
+def unpack(flat: np.ndarray, declared: dict[str, int]) -> dict[str, np.ndarray]:
+    """Copies of the declared arrays laid out in ``flat`` by :func:`pack`."""
+    out, pos = {}, 0
+    for k, n in declared.items():
+        out[k] = flat[pos:pos + n].copy()
+        pos += n
+    return out
+
+
 class Channel:
     """One side's mapping of the file at ``path`` and its two doorbells (``path.req``,
     ``path.rep``); ``n_in`` / ``n_out``: float64 values of all inputs / outputs."""
