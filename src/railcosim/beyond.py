@@ -21,13 +21,13 @@ runner of :mod:`railcosim.reproduce` (reused when done).
 """
 from __future__ import annotations
 
-import os
 import re
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from .io.results import written
 from .mapcheck import run_verdicts
 from .reproduce import WATCHED, Job, Log, _base, _cosim, _error, _figure, _save, run_jobs
 
@@ -90,12 +90,6 @@ def _mean_iterations(path: str) -> float:
             "coupling_iterations" in ds) else 1.0
 
 
-def _atomic_png(fig, path: Path, quick: bool) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp.png")
-    _save(fig, tmp, quick)
-    os.replace(tmp, path)
-
-
 def part_a(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     H = 1e-4
     jobs = [Job("monolithic", s.base())] + [
@@ -119,7 +113,7 @@ def part_a(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     top = float(np.max(err[np.isfinite(err)], initial=0.1))
     a.set(yscale="log", ylabel="max error / max deflection", ylim=(None, 10 * top),
           title=f"W/R X-T Jacobi 'held', H = {H:g} s (red: unstable run)")
-    _atomic_png(fig, out / "beyond_a.png", s.quick)
+    _save(fig, out / "beyond_a.png", s.quick)
     lines = [f"beyond (a) {k}: error {e:.3e}, {n:.2f} passes per macro step, "
              f"{'unstable: ' + w if v == -1 else 'stable'}"
              for k, e, n, v, w in zip(names, err, its, verdict, why, strict=True)]
@@ -156,7 +150,7 @@ def part_b(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
         ax[0, i].legend(fontsize=8)
     fig.suptitle("Error against H: extrapolation orders and iterations (open marker: unstable "
                  "run; missing: error > 1 or diverged)")
-    _atomic_png(fig, out / "beyond_b.png", s.quick)
+    _save(fig, out / "beyond_b.png", s.quick)
     dims = ("b_split", "b_variant", "b_H")
     return {"b_error": (dims, err), "b_verdict": (dims, verdict)}, [
         "beyond (b) H = " + " ".join(f"{h:.0e}" for h in s.H_b) + " (U: unstable)"] + lines
@@ -203,7 +197,7 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
           title="GS W/R X-T 'held', extrapolation 1: adaptive vs fixed macro step")
     a.grid(True, which="both", alpha=0.3)
     a.legend()
-    _atomic_png(fig, out / "beyond_c.png", s.quick)
+    _save(fig, out / "beyond_c.png", s.quick)
     lines = [f"beyond (c) fixed H = {h:.0e} s: {n:.0f} macro steps, error {e:.2e}"
              + (" (unstable)" if v == -1 else "")
              for h, n, e, v in zip(s.H_c, n_f, e_f, v_f, strict=True)]
@@ -239,9 +233,9 @@ def _soil_reference(case, dt: float, t_end: float, every: int, path: Path) -> np
                 return ds["soil_displacement"].values
     model = soil_model(case.foundation.soil_params(), case.track.centred_sleeper_x)
     w = run_track_soil(case, model, case.soil_probes(), dt, t_end, every)["soil_displacement"]
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    xr.Dataset({"soil_displacement": (("time", "probe"), w)}, attrs={"key": key}).to_netcdf(tmp)
-    os.replace(tmp, path)
+    with written(path, overwrite=True) as tmp:
+        xr.Dataset({"soil_displacement": (("time", "probe"), w)},
+                   attrs={"key": key}).to_netcdf(tmp)
     return w
 
 
@@ -286,7 +280,7 @@ def part_d(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     ax[0, 1].set(xticks=x, xticklabels=names, ylabel="max |difference| / peak",
                  title="discrepancy of the co-simulations")
     ax[0, 1].legend(fontsize=8)
-    _atomic_png(fig, out / "beyond_d.png", False)
+    _save(fig, out / "beyond_d.png", False)
     lines = [f"beyond (d) {k}: {dm:.3f} of the peak from the monolithic, {d2:.3f} from the "
              "two-step" for k, dm, d2 in zip(names, d_mono, d_two, strict=False)]
     lines.append(f"beyond (d) two-step: {d_mono[-1]:.3f} of the peak from the monolithic")
@@ -327,8 +321,7 @@ def beyond(out: Path, quick: bool, log: Log, s: Setup | None = None) -> list[str
               "d_method": [k for k in SOIL_METHODS if k != "two-step"] + ["two-step"],
               "d_cosim": [k for k in SOIL_METHODS if k != "two-step"], "e_H": np.array(s.map_H)}
     ds = xr.Dataset(data, coords=coords, attrs={"quick": int(quick), "doc": __doc__})
-    tmp = out / f".beyond.nc.{os.getpid()}.tmp"
-    ds.to_netcdf(tmp)
-    os.replace(tmp, out / "beyond.nc")
+    with written(out / "beyond.nc", overwrite=True) as tmp:
+        ds.to_netcdf(tmp)
     return lines + [f"wrote {out}/beyond_a.png .. beyond_d.png, beyond_map.png, beyond.nc"]
 

@@ -9,10 +9,11 @@ map verdict claims nothing.
 from __future__ import annotations
 
 import json
-import os
 from pathlib import Path
 
 import numpy as np
+
+from .io.results import written
 
 ERROR_BOUND = 0.05  # largest error of a run the map calls stable (of the peak deflection)
 VERDICT = {"stable": 1, "unstable": -1, "unknown": 0}
@@ -39,9 +40,8 @@ def run_verdicts(paths: list[str]) -> tuple[np.ndarray, list[str], np.ndarray, n
 
 
 def _write_json(path: Path, data: dict) -> None:
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
-    tmp.write_text(json.dumps(data))
-    os.replace(tmp, path)
+    with written(path, overwrite=True) as tmp:
+        tmp.write_text(json.dumps(data))
 
 
 def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2, orders=None,

@@ -35,6 +35,8 @@ from pathlib import Path
 
 import numpy as np
 
+from .io.results import written
+
 CASE = "paper/wheel_rigid_monolithic.toml"
 Log = Callable[[str], None]
 
@@ -164,7 +166,6 @@ def _save(fig, path: Path, quick: bool) -> None:
     if quick:
         title = fig.get_suptitle()
         fig.suptitle(f"{title}\n{QUICK_MARK}" if title else QUICK_MARK, color="firebrick")
-    from .io.results import written
     with written(path, overwrite=True) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
 
@@ -267,7 +268,7 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
     why = [r[1] for r in runs]
     map_v, rho = _fig10_maps(quick, Hs, out, log)
     dims = ("config", "H")
-    xr.Dataset({
+    ds = xr.Dataset({
         "error": (dims, err, {"units": "1", "long_name": "max |rail deflection error| / max "
                               "|monolithic| at t = 0.2 s (inf: diverged)"}),
         "run_verdict": (dims, run_v.astype(np.int8), {"flag_values": "1 stable, -1 unstable "
@@ -278,8 +279,9 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
         "map_verdict": (dims, map_v.astype(np.int8),
                         {"flag_values": "1 stable, -1 unstable, 0 undetermined"}),
         "map_spectral_radius": (dims, rho, {"long_name": "worst over the bay (-1: unknown)"})},
-        coords={"config": labels, "H": ("H", np.array(Hs), {"units": "s"})}
-    ).to_netcdf(out / "fig10.nc")
+        coords={"config": labels, "H": ("H", np.array(Hs), {"units": "s"})})
+    with written(out / "fig10.nc", overwrite=True) as tmp:
+        ds.to_netcdf(tmp)
     fig, ax = _figure(1, 2)
     rows = {0: 0, 1: 0}  # curves with markers so far, per panel
     for k, lab in enumerate(labels):
@@ -314,7 +316,8 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
     text = conclusions(labels, np.array(Hs), err, run_v == -1)
     text += ("\n## The stability map against the runs\n\n"
              + table(labels, Hs, map_v, rho, run_v, why, err))
-    (out / "conclusions.md").write_text(text)
+    with written(out / "conclusions.md", overwrite=True) as tmp:
+        tmp.write_text(text)
     rows = [f"fig10 {lab}: " + " ".join(("div" if not np.isfinite(e) else f"{e:.1e}")
                                         + ("U" if v == -1 else "") for e, v in zip(
                                             err[k], run_v[k], strict=True))

@@ -36,7 +36,6 @@ at ``CHECK_POSITIONS`` contact positions.
 """
 from __future__ import annotations
 
-import os
 import time
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import nullcontext
@@ -48,6 +47,7 @@ import numpy as np
 from ..cosim.stability import DENSE, EPS, StepMap
 from ..errors import SubsystemDiverged
 from ..integrate.newmark import Newmark
+from ..io.results import written
 from ..model.build import build_system
 from .cosim import make_master
 from .monolithic import monolithic_static
@@ -379,9 +379,8 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
                 "position": ("position", result.positions,
                              {"long_name": "contact position in the bay / sleeper spacing"})},
         attrs={"rho_margin": RHO_MARGIN, "wall_time_s": result.wall})
-    tmp = out.with_name(f".{out.name}.{os.getpid()}.tmp")
-    ds.to_netcdf(tmp)
-    os.replace(tmp, out)
+    with written(out, overwrite=True) as tmp:  # the CLI checked the name (--overwrite)
+        ds.to_netcdf(tmp)
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
     for i, lab in enumerate(result.labels):
         a1.loglog(result.H, result.worst[i], label=lab)
@@ -392,10 +391,9 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
     a1.legend(fontsize=7)
     fig.tight_layout()
     png = out.with_suffix(".png")
-    tmp = png.with_name(f".{png.name}.{os.getpid()}.tmp.png")
-    fig.savefig(tmp, dpi=120)
+    with written(png, overwrite=True) as tmp:
+        fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
-    os.replace(tmp, png)
     return out, png
 
 
