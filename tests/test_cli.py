@@ -73,10 +73,11 @@ def test_check_ok_builtin():
 
 
 def test_run_writes_result_and_plot(tmp_path):
-    out = tmp_path / "r.nc"
+    out = tmp_path / "r[b].nc"  # square brackets are text, not console markup
     res = runner.invoke(app, ["run", "-o", str(out), "--set", "solver.t_end=0.21",
                               "--set", "solver.dt=1e-5", "--set", "output.dt=1e-4"])
     assert res.exit_code == 0, res.output
+    assert f"wrote {out}" in res.output.replace("\n", "")
     assert out.with_suffix(".png").stat().st_size > 10_000
     with open_result(out) as ds:
         assert ds.attrs["status"] == "completed"

@@ -41,7 +41,7 @@ EXIT_TRANSPORT = 5  # a remote side or worker process failed or fell silent
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, rich_markup_mode=None,
                   help="Co-simulation of railway vehicle / track / soil dynamics.")
-console = Console(soft_wrap=True)
+console = Console(soft_wrap=True, markup=False, highlight=False)  # plain text: paths, [..]
 err_console = Console(stderr=True, soft_wrap=True)
 OVERWRITE = typer.Option(False, "--overwrite", help="replace existing output files")
 SET = typer.Option([], "--set", metavar="KEY=VALUE", help="override a case field (repeatable)")
@@ -141,14 +141,14 @@ def run(
     except OutputError as exc:
         _fail(str(exc))
     say = _say(quiet)
-    say(f"[bold]railcosim[/bold] {escape(describe(c))}")
+    say(f"railcosim {describe(c)}")
     t0 = time.perf_counter()
     bar = (Progress(TextColumn("simulated"), BarColumn(), TextColumn("{task.fields[t]:.4f} s"),
                     TimeRemainingColumn(), console=console, transient=True)
            if console.is_terminal and not quiet else None)
     with bar or contextlib.nullcontext(), _terminate_as_interrupt():
         progress = None if quiet else ProgressReport(
-            lambda line: say(escape(line), highlight=False), c.solver.t_end,
+            lambda line: say(line), c.solver.t_end,
             _bar_updater(bar, c.solver.t_end) if bar else None)
         try:
             if state is None:
@@ -175,14 +175,14 @@ def run(
     wall = time.perf_counter() - t0
     if resume is not None and ".partial-" in resume.name and result.resolve() != resume.resolve():
         resume.unlink(missing_ok=True)  # a killed run's partial file: its rows are in result
-        console.print(f"removed {resume} (resumed into {result})", highlight=False)
+        console.print(f"removed {resume} (resumed into {result})")
     from .io.results import result_summary
     f, attrs = result_summary(result)  # f None: a foreign FMU
     msg, warning = attrs.get("status_message", ""), attrs.get("warning")
     moved = "" if result == out else f" (not {out}: it appeared during the run)"
     force = ("" if f is None else
              f"contact force {f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; ")
-    say(f"wrote {result}{moved} in {wall:.2f} s wall; {force}{escape(msg)}", highlight=False)
+    say(f"wrote {result}{moved} in {wall:.2f} s wall; {force}{msg}")
     if warning:
         err_console.print("warning: " + escape(warning), highlight=False)
     if plot:
@@ -239,7 +239,7 @@ def check(case: str = typer.Argument(..., help="case file"),
     if c.foundation.type == "soil":
         n, gb = c.soil_size()
         soil = f"; soil about {n:,} DOFs, {gb:.1f} GB (estimates)"
-    console.print(f"ok: {escape(describe(c))}{soil}", highlight=False)
+    console.print(f"ok: {describe(c)}{soil}")
 
 
 @app.command()
@@ -303,8 +303,8 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
         _output(plot, ".png", overwrite, protect=(reference, other))
     diffs = case_differences(reference, other)
     if diffs:
-        console.print("case fields that differ (A vs B): " + escape("; ".join(
-            f"{k} {_show(a)} vs {_show(b)}" for k, a, b in diffs)), highlight=False)
+        console.print("case fields that differ (A vs B): " + "; ".join(
+            f"{k} {_show(a)} vs {_show(b)}" for k, a, b in diffs))
     bad = incomparable(diffs)
     if bad and not force:
         _fail(f"the results differ in {', '.join(bad)}: not comparable point by point; "
@@ -313,9 +313,9 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
         with open_result(p) as ds:
             status, until = ds.attrs.get("status", "?"), ds.attrs.get("completed_until")
         note = "" if status == "completed" else "  (partial: compared up to there)"
-        console.print(escape(f"{p}: status {status}, completed until {until} s{note}"),
+        console.print(f"{p}: status {status}, completed until {until} s{note}",
                       highlight=False)
-    console.print(escape(format_comparison(compare_results(reference, other))), highlight=False)
+    console.print(format_comparison(compare_results(reference, other)))
     if plot:
         png = _plot(plot_comparison, reference, other, plot, ("A (reference)", "B"), overwrite)
         console.print(f"plot {png}")
@@ -348,7 +348,7 @@ def stability(
         raise typer.Exit(2) from None
     result = stability_map(c, Hs, positions, orders, log=console.print, jobs=jobs)
     for line in summary(result):
-        console.print(escape(line), highlight=False)
+        console.print(line)
     nc, png = _plot(write_map, result, out)
     console.print(f"wrote {nc} and {png} in {result.wall:.1f} s wall")
 
@@ -377,12 +377,12 @@ def reproduce(figure: str = typer.Argument(..., metavar="FIGURE",
     except OSError as exc:
         _fail(f"--out: cannot create {out} ({exc.strerror or exc})")
     for line in reproduce_figure(figure, out, quick=quick, log=console.print, fine=fine):
-        console.print(line, highlight=False)
+        console.print(line)
 
 
 def _version(value: bool) -> None:
     if value:
-        console.print(f"railcosim {__version__}", highlight=False)
+        console.print(f"railcosim {__version__}")
         raise typer.Exit()
 
 
@@ -396,7 +396,7 @@ def main(version: bool = typer.Option(False, "--version", callback=_version, is_
 def cases():
     """List the shipped cases (name and title), to run by name or copy with ``new``."""
     for name, title in shipped_cases():
-        console.print(f"{name:40s} {escape(title)}", highlight=False)
+        console.print(f"{name:40s} {title}")
 
 
 @app.command()
@@ -441,7 +441,7 @@ def serve(case: str = typer.Argument(..., help="case file (the master's case)"),
     except KeyboardInterrupt:
         err_console.print("interrupted")
         raise typer.Exit(130) from None
-    console.print(f"session ended: {why}", highlight=False)
+    console.print(f"session ended: {why}")
 
 
 @app.command()
@@ -453,7 +453,7 @@ def keygen(folder: Path = typer.Argument(..., help="folder for the key files"),
         public, secret = make_keys(folder, name)
     except (ValueError, OSError) as exc:
         _fail(str(exc))
-    console.print(f"wrote {public} (public) and {secret} (secret)", highlight=False)
+    console.print(f"wrote {public} (public) and {secret} (secret)")
 
 
 @app.command()
@@ -482,8 +482,8 @@ def fmu(case: str = typer.Argument(..., help="case file"),
     sub = build_side(own, side)
     export_fmu(own.model_dump(mode="json"), side, sub, out, overwrite=overwrite,
                start=static_inputs(own), fmi=fmi)
-    console.print(escape(f"wrote {out}: FMI {fmi}.0 co-simulation FMU of the {side} side; inputs "
-                         f"{dict(sub.inputs)}, outputs {dict(sub.outputs)}"), highlight=False)
+    console.print(f"wrote {out}: FMI {fmi}.0 co-simulation FMU of the {side} side; inputs "
+                         f"{dict(sub.inputs)}, outputs {dict(sub.outputs)}")
 
 
 if __name__ == "__main__":  # pragma: no cover
