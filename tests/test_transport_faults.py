@@ -72,6 +72,24 @@ def test_server_killed_mid_step(tmp_path, shm):
         stop(proc)
 
 
+@VIA
+def test_killed_after_a_restore_quotes_the_restored_time(tmp_path, shm):
+    """After ``restore_state`` the client's time is the restored step's, not the last one's."""
+    proc, address = fake_server(f"ipc://{tmp_path}/s", "--sleep", "0.3", "--heartbeat", "0.1")
+    try:
+        r = _remote(address, 30.0, shm)
+        saved = r.save_state()
+        r.do_step(0.0, 0.5)
+        r.restore_state(saved)  # back to t = 0: retry the macro step shorter
+        r.start_step(0.0, 0.25)
+        proc.send_signal(signal.SIGKILL)
+        with pytest.raises(PeerDead, match=r"side 'lower' at ipc://.* at t = 0 s: the "
+                           "connection dropped"):
+            r.wait_step()
+    finally:
+        stop(proc)
+
+
 def test_server_exits_when_its_master_dies(tmp_path):
     proc, address = fake_server(f"ipc://{tmp_path}/s", "--timeout", "1")
     master = subprocess.Popen(

@@ -282,6 +282,7 @@ class RemoteSubsystem(Subsystem):
 
     def start_step(self, t: float, H: float) -> None:
         arrays, self._deferred, self._outputs = self._deferred, None, None
+        self.t = float(t)  # the contract: the side's current time (also after a restore)
         ch = self.channel if not self._acks else None
         if ch is None:
             seq = self._send("do_step", arrays, t=float(t), H=float(H))
@@ -344,7 +345,7 @@ class RemoteSubsystem(Subsystem):
         if state.shape != (self.state_size,):
             raise ValueError(f"{self.side}: state of shape {state.shape}, declared "
                              f"({self.state_size},)")
-        self._outputs = None
+        self._outputs, self.t = None, None  # the side's own state format: time unknown here
         self._call("restore_state", {"state": state})
 
     def recording(self) -> Recording:
