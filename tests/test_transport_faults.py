@@ -111,6 +111,33 @@ def test_server_exits_when_its_master_dies(tmp_path):
         stop(proc)
 
 
+@pytest.mark.slow  # railcosim CLI processes
+def test_serve_reports_a_silent_master_with_exit_5(tmp_path):
+    """``railcosim serve`` whose master is killed: one error line after cosim.timeout, exit 5."""
+    address = f"ipc://{tmp_path}/lower"
+    timeout = "--set", "cosim.timeout=2"
+    server, _ = start([sys.executable, "-m", "railcosim.cli", "serve", CASE, "--side", "lower",
+                       "--bind", address, *timeout])
+    master = subprocess.Popen(
+        [sys.executable, "-m", "railcosim.cli", "run", CASE, "--no-plot", "-o",
+         str(tmp_path / "r.nc"), "--set", f'cosim.lower.address="{address}"', *timeout,
+         "--set", "output.flush_rows=10"], stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL, env=env())
+    try:
+        deadline = time.monotonic() + 120
+        while not _computed(tmp_path) and time.monotonic() < deadline:
+            time.sleep(0.1)
+        master.kill()
+        assert wait_exit(server, 30.0) == 5
+        err = server.stderr.read()
+        assert "Traceback" not in err and err.count("\n") == 1, err
+        assert f"error side lower at {address}: its master was silent for cosim.timeout = 2 s" \
+            in err, err
+    finally:
+        stop(master)
+        stop(server)
+
+
 def _workers_of(pid: int) -> list[int]:
     """Worker processes started by the master ``pid`` (their command line names it)."""
     found = []

@@ -441,7 +441,12 @@ def serve(case: str = typer.Argument(..., help="case file (the master's case)"),
     except KeyboardInterrupt:
         err_console.print("interrupted")
         raise typer.Exit(130) from None
-    console.print(f"session ended: {why}")
+    if why == "terminated":
+        console.print(f"served side {side}: the master ended the session")
+        return
+    lost = {"timeout": f"its master was silent for cosim.timeout = {c.cosim.timeout:g} s",
+            "parent": "the process that started it exited"}[why]
+    _fail(f"side {side} at {bind}: {lost}; stopped serving", EXIT_TRANSPORT)
 
 
 @app.command()
