@@ -433,7 +433,8 @@ class Case(Params):
         if chosen is not None and (not chosen or len(set(chosen)) < len(chosen)
                                    or not all(0 <= i < n_sl for i in chosen)):
             errors.append(f"output.sleepers: {self.output.sleepers!r} (allowed: 'all', 'every N' "
-                          f"with N >= 1, or distinct indices 0 .. {n_sl - 1} = "
+                          f"with N >= 1: the middle sleeper {(n_sl - 1) // 2} and every N-th "
+                          f"from it, or distinct indices 0 .. {n_sl - 1} = "
                           "track.n_sleepers - 1)")
         x0 = self.x_front_at_zero
         x_end = x0 + self.motion.speed * s.t_end
