@@ -70,6 +70,8 @@ def test_missing_case_file():
 def test_check_ok_builtin():
     res = runner.invoke(app, ["check", "paper/halfcar_rigid_monolithic.toml"])
     assert res.exit_code == 0 and res.output.startswith("ok: halfcar")
+    res = runner.invoke(app, ["check"])  # what `railcosim run` runs without a case
+    assert res.exit_code == 0 and res.output.startswith("ok: wheel"), res.output
 
 
 def test_run_writes_result_and_plot(tmp_path):

@@ -231,7 +231,8 @@ def _plot(fn, *args):
 
 
 @app.command()
-def check(case: str = typer.Argument(..., help="case file"),
+def check(case: Optional[str] = typer.Argument(None, help="case file or shipped case name "
+                                                "(default: the built-in paper case)"),
           set_: list[str] = SET):
     """Validate a case file without running it."""
     c = _load(case, set_)
