@@ -61,15 +61,21 @@ def test_server_killed_mid_step(tmp_path, shm):
     try:
         r = _remote(address, 30.0, shm)
         r.do_step(0.0, 0.5)
-        r.start_step(0.5, 0.5)
-        proc.send_signal(signal.SIGKILL)
-        t0 = time.monotonic()
-        with pytest.raises(PeerDead, match=r"side 'lower' at ipc://.* at t = 0.5 s: the "
-                           "connection dropped"):
-            r.wait_step()
-        assert time.monotonic() - t0 < 3.0  # noticed at once, not after the 30 s timeout
+        _killed_in_step(r, proc, 0.5)
     finally:
         stop(proc)
+
+
+def _killed_in_step(r: RemoteSubsystem, proc, t: float) -> None:
+    """SIGKILL the server of ``r`` during a step from ``t``: noticed at once (not after the
+    client's 30 s timeout), the error quoting ``t``."""
+    r.start_step(t, 0.25)
+    proc.send_signal(signal.SIGKILL)
+    t0 = time.monotonic()
+    with pytest.raises(PeerDead, match=rf"side 'lower' at ipc://.* at t = {t:g} s: the "
+                       "connection dropped"):
+        r.wait_step()
+    assert time.monotonic() - t0 < 3.0
 
 
 @VIA
@@ -81,11 +87,7 @@ def test_killed_after_a_restore_quotes_the_restored_time(tmp_path, shm):
         saved = r.save_state()
         r.do_step(0.0, 0.5)
         r.restore_state(saved)  # back to t = 0: retry the macro step shorter
-        r.start_step(0.0, 0.25)
-        proc.send_signal(signal.SIGKILL)
-        with pytest.raises(PeerDead, match=r"side 'lower' at ipc://.* at t = 0 s: the "
-                           "connection dropped"):
-            r.wait_step()
+        _killed_in_step(r, proc, 0.0)
     finally:
         stop(proc)
 
