@@ -11,7 +11,7 @@ element at ``t + H``), which a monolithic run checks independently.
 import numpy as np
 import pytest
 
-from railcosim.cosim.acceleration import make_acceleration
+from railcosim.cosim.acceleration import make_acceleration, qr_filter
 from railcosim.cosim.master import Master
 from railcosim.cosim.structural import StructuralSubsystem
 from railcosim.integrate.newmark import Newmark
@@ -144,3 +144,15 @@ def test_iterations_converge_to_monolithic(scheme, coupling, feedthrough, accele
         assert np.allclose(got, z[[0, 1, 3, 4]], rtol=0, atol=1e-9 * scale.max())
         assert np.all(np.abs(np.array(got) - mono[i]) <= 1e-9 * scale)
     assert np.mean(passes) <= mean_passes, passes
+
+
+def test_qr_filter_drops_nearly_dependent_reused_columns():
+    """QR2 filter: a reused column within 0.1 % of the span of the kept ones goes, an
+    independent one stays, this macro step's columns stay even when dependent."""
+    rng = np.random.default_rng(3)
+    a, b = rng.normal(size=(2, 6))
+    near = 2 * a - b + 1e-3 * np.linalg.norm(a) * rng.normal(size=6) / np.sqrt(6)
+    V = np.column_stack([a, b, near, rng.normal(size=6), a])
+    assert qr_filter(V, 1e-2).tolist() == [0, 1, 3]
+    assert qr_filter(V, 1e-5).tolist() == [0, 1, 2, 3]
+    assert qr_filter(V, 1e-2, kept=5).tolist() == [0, 1, 2, 3, 4]

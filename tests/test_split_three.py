@@ -67,7 +67,7 @@ def error(w, ref, H):
 
 
 @pytest.mark.parametrize("scheme, coupling, acceleration", [
-    ("gauss_seidel", "X-T", "cosim.iterations.reuse=0"),
+    ("gauss_seidel", "X-T", "cosim.iterations.reuse=8"),  # diverged before the QR2 filter
     ("gauss_seidel", "X-X", "cosim.iterations.reuse=8"),
     ("jacobi", "X-T", "cosim.iterations.reuse=0")])
 def test_iterated_split_in_three_is_monolithic(reference, scheme, coupling, acceleration):

@@ -11,7 +11,8 @@ and keep the bookkeeping, a subclass implements :meth:`Acceleration._impl`.
 * :class:`IQNILS`: interface quasi-Newton with an inverse Jacobian from least squares
   (Degroote, Bathe & Vierendeels 2009): with ``V`` the differences of residuals and ``W`` those
   of ``G(x)``, ``c = argmin |V c + r|`` and ``x' = G(x) + W c``; the columns of the last
-  ``reuse`` macro steps are kept (the first pass of a macro step uses them).
+  ``reuse`` macro steps are kept (the first pass of a macro step uses them), those nearly dependent
+  on the newer ones dropped by a QR2 filter (:func:`qr_filter`, Haelterman et al. 2016).
 
 Vectors mix units (forces, displacements): inner products and least squares are taken on
 ``x / scale``, the scale given by :meth:`Acceleration.start` (None: unscaled).
@@ -80,14 +81,32 @@ class Aitken(Acceleration):
         return x + self._omega * r
 
 
+FILTER = 1e-2  # QR2 filter: a reused column whose new direction is below this fraction goes
+
+
+def qr_filter(V: np.ndarray, eps: float, kept: int = 0) -> np.ndarray:
+    """Indices of the columns of ``V`` (newest first) that a QR filter after Haelterman et al.
+    (2016) keeps: beyond the first ``kept`` (always kept), column ``i`` is dropped when its part
+    orthogonal to the columns before it, ``|R_ii|`` of one QR of ``V``, is below ``eps`` times
+    its norm (nearly dependent columns of past macro steps make the least squares
+    ill-conditioned and the reused quasi-Newton step blow up)."""
+    R = np.linalg.qr(V, mode="r")
+    k = min(V.shape)  # beyond the k-th a column is dependent
+    ok = np.zeros(V.shape[1], bool)
+    ok[:k] = np.abs(np.diag(R)[:k]) > eps * np.linalg.norm(V[:, :k], axis=0)
+    ok[:kept] = True
+    return np.flatnonzero(ok)
+
+
 class IQNILS(Acceleration):
     """IQN-ILS with the columns of the last ``reuse`` macro steps (0: none)."""
 
-    def __init__(self, relaxation: float = 0.5, reuse: int = 8, rcond: float = 1e-10):
+    def __init__(self, relaxation: float = 0.5, reuse: int = 8, rcond: float = 1e-10,
+                 filter: float = FILTER):
         super().__init__(relaxation)
         if reuse < 0:
             raise ValueError(f"reuse: {reuse!r}; allowed >= 0")
-        self.reuse, self.rcond = int(reuse), rcond
+        self.reuse, self.rcond, self.filter = int(reuse), rcond, float(filter)
         self._old: list[tuple[np.ndarray, np.ndarray]] = []  # (V, W) unscaled, newest first
 
     def _start(self):
@@ -104,8 +123,9 @@ class IQNILS(Acceleration):
             return x + self.relaxation * r
         V = self._scaled(np.array([c[0] for c in cols]).T)  # kept unscaled: the scale
         W = np.array([c[1] for c in cols]).T                # changes between macro steps
-        c, *_ = np.linalg.lstsq(V, -self._scaled(r), rcond=self.rcond)
-        return gx + W @ c
+        keep = qr_filter(V, self.filter, len(self._cols))  # this macro step's: all kept
+        c, *_ = np.linalg.lstsq(V[:, keep], -self._scaled(r), rcond=self.rcond)
+        return gx + W[:, keep] @ c
 
     def finish(self):
         if self.reuse and self._cols:
