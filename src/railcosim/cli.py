@@ -297,29 +297,30 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
         incomparable,
         plot_comparison,
     )
-    from .io.results import open_result
+    from .io.results import opened_result
     for p in (reference, other):
         _readable(p)
     if plot:
         _output(plot, ".png", overwrite, protect=(reference, other))
-    diffs = case_differences(reference, other)
-    if diffs:
-        console.print("case fields that differ (A vs B): " + "; ".join(
-            f"{k} {_show(a)} vs {_show(b)}" for k, a, b in diffs))
-    bad = incomparable(diffs)
-    if bad and not force:
-        _fail(f"the results differ in {', '.join(bad)}: not comparable point by point; "
-              "--force to compare anyway")
-    for p in (reference, other):
-        with open_result(p) as ds:
+    with opened_result(reference) as a, opened_result(other) as b:  # each opened once
+        diffs = case_differences(a, b)
+        if diffs:
+            console.print("case fields that differ (A vs B): " + "; ".join(
+                f"{k} {_show(x)} vs {_show(y)}" for k, x, y in diffs))
+        bad = incomparable(diffs)
+        if bad and not force:
+            _fail(f"the results differ in {', '.join(bad)}: not comparable point by point; "
+                  "--force to compare anyway")
+        for p, ds in ((reference, a), (other, b)):
             status, until = ds.attrs.get("status", "?"), ds.attrs.get("completed_until")
-        note = "" if status == "completed" else "  (partial: compared up to there)"
-        console.print(f"{p}: status {status}, completed until {until} s{note}",
-                      highlight=False)
-    console.print(format_comparison(compare_results(reference, other)))
-    if plot:
-        png = _plot(plot_comparison, reference, other, plot, ("A (reference)", "B"), overwrite)
-        console.print(f"plot {png}")
+            note = "" if status == "completed" else "  (partial: compared up to there)"
+            console.print(f"{p}: status {status}, completed until {until} s{note}")
+        metrics = compare_results(a, b)
+        metrics.update(reference=str(reference), candidate=str(other))  # as given, not titles
+        console.print(format_comparison(metrics))
+        if plot:
+            png = _plot(plot_comparison, a, b, plot, ("A (reference)", "B"), overwrite)
+            console.print(f"plot {png}")
 
 
 @app.command()
