@@ -13,7 +13,7 @@ import pytest
 
 from railcosim.integrate.hht import factorize
 from railcosim.model.soil import SOIL_PRESETS, Footprint, build_model, hemisphere_mesh
-from railcosim.model.soil.boundary import dof_components
+from railcosim.model.soil.boundary import basis_dofs
 
 PARAMS = SOIL_PRESETS["medium"].with_(radius=20.0, rayleigh_beta=0.0)
 NU, E = PARAMS.poisson_ratio, PARAMS.young_modulus
@@ -25,7 +25,8 @@ def point_load_settlement(order, h_near, h_far, growth, r):
                            symmetry=True, points=[(0.0, 0.0)])
     model = build_model(params, [], mesh)
     b = model.basis
-    load = np.flatnonzero((dof_components(b) == 2) & (np.linalg.norm(b.doflocs, axis=0) < 1e-9))
+    doflocs, comp = basis_dofs(b)
+    load = np.flatnonzero((comp == 2) & (np.linalg.norm(doflocs, axis=0) < 1e-9))
     assert load.size == 1
     f_full = np.zeros(b.N)
     f_full[load] = -0.5  # P = 1 N downward, half on the symmetric half model

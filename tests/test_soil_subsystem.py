@@ -249,3 +249,30 @@ def test_probe_matrix_equals_the_basis_probes(model, order):
     expected = (m.basis.probes(pts).tocsr()[2 * n:3 * n] @ m.T).tocsr()
     got = m.probe_matrix(xy)
     assert got.shape == expected.shape and (got != expected).nnz == 0
+
+
+def test_closed_form_p1_model_equals_scikit_fem(model):
+    """The P1 model built without a basis (closed-form boundary, DOFs, relabelled reduction)
+    equals scikit-fem's facet quadrature and the products T^T A T, to roundoff."""
+    from railcosim.model.soil.assembly import elastic_basis, elastic_matrices
+    from railcosim.model.soil.boundary import (
+        basis_dofs,
+        boundary_matrices,
+        footing_dofs,
+        reduction,
+        symmetry_dofs,
+        tolerance,
+    )
+
+    basis = elastic_basis(model.mesh, 1)
+    doflocs, comp = basis_dofs(basis)
+    tol = tolerance(model.mesh.p)
+    T = reduction(basis.N, symmetry_dofs(doflocs, comp, tol),
+                  footing_dofs(doflocs, comp, tol, model.footprints))
+    assert (T != model.T).nnz == 0
+    (K, M), (C_b, K_b) = elastic_matrices(basis, PARAMS), boundary_matrices(basis, PARAMS)
+    for A, R in ((K + K_b, model.K), (M, model.M), (C_b, model.C)):
+        expected = T.T @ A @ T
+        assert abs(R - expected).max() <= 1e-13 * abs(expected).max()
+    # only the rows of the dashpots' vertices: the others are roundoff in scikit-fem's sum
+    assert np.flatnonzero(np.diff(model.C.indptr)).size < model.n_dofs / 2

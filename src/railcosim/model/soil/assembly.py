@@ -10,10 +10,12 @@ barycentric coordinates, volume ``V``:
     K_(a i)(b j) = V (lambda g_a,i g_b,j + G (g_a,j g_b,i + delta_ij g_a . g_b)),
     M_(a i)(b j) = rho V (1 + delta_ab) delta_ij / 20,
 
-about ten times faster than scikit-fem's generic quadrature, which P2 uses.
+accumulated on the vertex-pair pattern by a compiled loop over the elements (numba), about
+100 times faster than scikit-fem's generic quadrature, which P2 uses.
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 from skfem import BilinearForm, CellBasis, ElementTetP1, ElementTetP2, ElementVector, MeshTet1, asm
@@ -37,63 +39,78 @@ def _is_p1(basis: CellBasis) -> bool:
     return basis.elem.maxdeg == 1
 
 
-_CHUNK = 40_000  # elements per block of the closed-form P1 assembly (bounds the memory)
-
-
-def _p1_assemble(basis: CellBasis, *element_matrices) -> list[sp.csr_matrix]:
-    """Sums of ``element_matrices(g, V)`` (each (n, 12, 12), local DOF 3 a + i) over the
-    tetrahedra, ``g`` (n, 4, 3) the gradients of the barycentric coordinates, ``V`` (n,).
-
-    Assembled by 3x3 vertex blocks (scikit-fem numbers the P1 vector DOFs 3 node + i) on the
-    vertex pattern, found once for all the matrices: 16 block entries per element to sort
-    instead of 144 per matrix."""
-    mesh = basis.mesh
-    n_nodes, t = mesh.p.shape[1], mesh.t
+def vertex_pattern(t: np.ndarray, n_nodes: int) -> tuple[sp.csr_matrix, np.ndarray]:
+    """The sorted vertex-pair pattern of the tetrahedra ``t`` (4, n_el) and the entry of each
+    element's local vertex pair (a, b) in it (index 16 e + 4 a + b): 16 pairs per element to
+    sort, found once for all the matrices, instead of 144 per matrix."""
     a, b = np.divmod(np.arange(16), 4)
     rows, cols = t[a].T.ravel(), t[b].T.ravel()  # element-major: (n_el, 16) pairs
     pattern = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n_nodes, n_nodes))
     pattern.sort_indices()
-    keys = np.repeat(np.arange(n_nodes, dtype=np.int64), np.diff(pattern.indptr)) * n_nodes
-    pos = np.searchsorted(keys + pattern.indices, rows.astype(np.int64) * n_nodes + cols)
-    blocks = [np.zeros((pattern.nnz, 9)) for _ in element_matrices]
-    for start in range(0, t.shape[1], _CHUNK):
-        X = mesh.p[:, t[:, start:start + _CHUNK]].transpose(2, 1, 0)  # (n, 4 nodes, 3)
-        J = (X[:, 1:] - X[:, :1]).transpose(0, 2, 1)  # columns x_k - x_0
-        inv = np.linalg.inv(J)  # rows: gradients of the barycentric coordinates 1..3
-        g = np.concatenate([-inv.sum(axis=1, keepdims=True), inv], axis=1)
-        V = np.abs(np.linalg.det(J)) / 6.0
-        p = pos[16 * start:16 * (start + len(V))]
-        for out, matrices in zip(blocks, element_matrices, strict=True):
-            Ae = matrices(g, V).reshape(-1, 4, 3, 4, 3).transpose(0, 1, 3, 2, 4).reshape(-1, 9)
-            for k in range(9):
-                out[:, k] += np.bincount(p, weights=Ae[:, k], minlength=pattern.nnz)
-    n = 3 * n_nodes
-    return [sp.bsr_matrix((B.reshape(-1, 3, 3), pattern.indices, pattern.indptr),
-                          shape=(n, n)).tocsr() for B in blocks]
+    return pattern, pattern_positions(pattern, rows, cols)
 
 
-def _p1_stiffness(g: np.ndarray, V: np.ndarray, lam: float, mu: float) -> np.ndarray:
-    gV = g * V[:, None, None]
-    Ke = (lam * gV)[:, :, :, None, None] * g[:, None, None, :, :]  # (e, a, i, b, j)
-    Ke += (mu * gV)[:, :, None, None, :] * g.transpose(0, 2, 1)[:, None, :, :, None]
-    dots = np.einsum("eak,ebk->eab", gV, g)  # V g_a . g_b
-    for i in range(3):
-        Ke[:, :, i, :, i] += mu * dots
-    return Ke.reshape(-1, 12, 12)
+def pattern_positions(pattern: sp.csr_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """Entry of each pair (rows, cols) in the sorted ``pattern`` (every pair must be in it)."""
+    n = pattern.shape[1]
+    keys = np.repeat(np.arange(pattern.shape[0], dtype=np.int64), np.diff(pattern.indptr)) * n
+    return np.searchsorted(keys + pattern.indices, rows.astype(np.int64) * n + cols)
 
 
-def _p1_mass(V: np.ndarray, rho: float) -> np.ndarray:
-    local = np.kron(np.ones((4, 4)) + np.eye(4), np.eye(3)) / 20.0
-    return rho * V[:, None, None] * local
+@numba.njit(cache=True, nogil=True)
+def _p1_blocks(p, t, pos, lam, mu, rho, K, m):  # pragma: no cover - compiled
+    """Add each tetrahedron's 3x3 stiffness blocks K_(a i)(b j) to ``K[pos, 3 i + j]`` and its
+    mass coefficient rho V (1 + delta_ab) / 20 to ``m[pos]`` (module docstring)."""
+    g = np.empty((4, 3))
+    J = np.empty((3, 3))
+    for e in range(t.shape[1]):
+        for k in range(3):
+            for r in range(3):
+                J[r, k] = p[r, t[k + 1, e]] - p[r, t[0, e]]
+        c00 = J[1, 1] * J[2, 2] - J[1, 2] * J[2, 1]
+        c01 = J[1, 2] * J[2, 0] - J[1, 0] * J[2, 2]
+        c02 = J[1, 0] * J[2, 1] - J[1, 1] * J[2, 0]
+        det = J[0, 0] * c00 + J[0, 1] * c01 + J[0, 2] * c02
+        # rows of J^-1: the gradients of the barycentric coordinates 1..3
+        g[1, 0], g[2, 0], g[3, 0] = c00 / det, c01 / det, c02 / det
+        g[1, 1] = (J[0, 2] * J[2, 1] - J[0, 1] * J[2, 2]) / det
+        g[2, 1] = (J[0, 0] * J[2, 2] - J[0, 2] * J[2, 0]) / det
+        g[3, 1] = (J[0, 1] * J[2, 0] - J[0, 0] * J[2, 1]) / det
+        g[1, 2] = (J[0, 1] * J[1, 2] - J[0, 2] * J[1, 1]) / det
+        g[2, 2] = (J[0, 2] * J[1, 0] - J[0, 0] * J[1, 2]) / det
+        g[3, 2] = (J[0, 0] * J[1, 1] - J[0, 1] * J[1, 0]) / det
+        for i in range(3):
+            g[0, i] = -(g[1, i] + g[2, i] + g[3, i])
+        V = abs(det) / 6.0
+        for a in range(4):
+            for b in range(4):
+                q = pos[16 * e + 4 * a + b]
+                dot = g[a, 0] * g[b, 0] + g[a, 1] * g[b, 1] + g[a, 2] * g[b, 2]
+                for i in range(3):
+                    for j in range(3):
+                        v = lam * g[a, i] * g[b, j] + mu * g[a, j] * g[b, i]
+                        if i == j:
+                            v += mu * dot
+                        K[q, 3 * i + j] += V * v
+                m[q] += rho * V * (2.0 if a == b else 1.0) / 20.0
 
 
-def _p1_stiffness_of(params: SoilParams):
-    lam, mu = params.lame_lambda, params.shear_modulus
-    return lambda g, V: _p1_stiffness(g, V, lam, mu)
+def block_matrix(pattern: sp.csr_matrix, blocks: np.ndarray) -> sp.csr_matrix:
+    """The (3 n, 3 n) matrix of 3x3 ``blocks`` (nnz, 9) on the vertex ``pattern`` (DOF 3 node
+    + i, scikit-fem's numbering of the P1 vector DOFs)."""
+    n = 3 * pattern.shape[0]
+    return sp.bsr_matrix((blocks.reshape(-1, 3, 3), pattern.indices, pattern.indptr),
+                         shape=(n, n)).tocsr()
 
 
-def _p1_mass_of(params: SoilParams):
-    return lambda g, V: _p1_mass(V, params.density)
+def p1_matrices(mesh: MeshTet1, params: SoilParams) -> tuple[sp.csr_matrix, sp.csr_matrix]:
+    """Closed-form P1 stiffness K [N/m] and consistent mass M [kg] (module docstring)."""
+    t = np.ascontiguousarray(mesh.t, dtype=np.int64)
+    pattern, pos = vertex_pattern(t, mesh.p.shape[1])
+    K, m = np.zeros((pattern.nnz, 9)), np.zeros(pattern.nnz)
+    _p1_blocks(np.ascontiguousarray(mesh.p, dtype=float), t, pos, params.lame_lambda,
+               params.shear_modulus, params.density, K, m)
+    return block_matrix(pattern, K), block_matrix(pattern, m[:, None] * np.eye(3).ravel())
 
 
 def _stiffness_basis(basis: CellBasis) -> CellBasis:
@@ -115,7 +132,7 @@ def _mass(u, v, w):
 def stiffness_matrix(basis: CellBasis, params: SoilParams) -> sp.csr_matrix:
     """K [N/m] of the isotropic elastic solid."""
     if _is_p1(basis):
-        return _p1_assemble(basis, _p1_stiffness_of(params))[0]
+        return p1_matrices(basis.mesh, params)[0]
     return asm(_elasticity, _stiffness_basis(basis), lam=params.lame_lambda,
                mu=params.shear_modulus).tocsr()
 
@@ -123,15 +140,14 @@ def stiffness_matrix(basis: CellBasis, params: SoilParams) -> sp.csr_matrix:
 def mass_matrix(basis: CellBasis, params: SoilParams) -> sp.csr_matrix:
     """Consistent mass M [kg]."""
     if _is_p1(basis):
-        return _p1_assemble(basis, _p1_mass_of(params))[0]
+        return p1_matrices(basis.mesh, params)[1]
     return asm(_mass, basis, rho=params.density).tocsr()
 
 
 def elastic_matrices(basis: CellBasis, params: SoilParams) -> tuple[sp.csr_matrix, sp.csr_matrix]:
     """K [N/m] and M [kg] (:func:`stiffness_matrix`, :func:`mass_matrix`); P1 in one pass."""
     if _is_p1(basis):
-        K, M = _p1_assemble(basis, _p1_stiffness_of(params), _p1_mass_of(params))
-        return K, M
+        return p1_matrices(basis.mesh, params)
     return stiffness_matrix(basis, params), mass_matrix(basis, params)
 
 

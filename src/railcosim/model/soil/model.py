@@ -20,8 +20,18 @@ from skfem import MeshTet1
 from skfem.assembly import Dofs
 from skfem.mapping import MappingAffine
 
-from .assembly import elastic_basis, elastic_matrices, element, lumped_mass
-from .boundary import boundary_matrices, footing_dofs, reduce_matrix, reduction, symmetry_dofs
+from .assembly import elastic_basis, elastic_matrices, element, lumped_mass, p1_matrices
+from .boundary import (
+    basis_dofs,
+    boundary_matrices,
+    footing_dofs,
+    p1_boundary_matrices,
+    p1_dofs,
+    reduce_matrix,
+    reduction,
+    symmetry_dofs,
+    tolerance,
+)
 from .mesh import Footprint, soil_mesh
 from .params import SoilParams
 
@@ -106,17 +116,25 @@ def _vertical_probes(mesh: MeshTet1, order: int, pts: np.ndarray) -> sp.csr_matr
 
 
 def build_model(params: SoilParams, footprints: list[Footprint], mesh) -> SoilModel:
-    """Assemble and reduce the soil matrices on ``mesh`` with rigid ``footprints``."""
-    basis = elastic_basis(mesh, params.element_order)
-    K, M = elastic_matrices(basis, params)
-    C_b, K_b = boundary_matrices(basis, params)
-    fixed = symmetry_dofs(basis) if params.symmetry else np.zeros(0, dtype=np.int64)
-    T = reduction(basis.N, fixed, footing_dofs(basis, footprints))
+    """Assemble and reduce the soil matrices on ``mesh`` with rigid ``footprints`` (P1 in
+    closed form, without a scikit-fem basis; P2 by scikit-fem's quadrature)."""
+    basis = None
+    if params.element_order == 1:
+        (K, M), (C_b, K_b) = p1_matrices(mesh, params), p1_boundary_matrices(mesh.p, mesh.t, params)
+        doflocs, comp = p1_dofs(mesh.p)
+    else:
+        basis = elastic_basis(mesh, params.element_order)
+        (K, M), (C_b, K_b) = elastic_matrices(basis, params), boundary_matrices(basis, params)
+        doflocs, comp = basis_dofs(basis)
+    tol = tolerance(mesh.p)
+    fixed = symmetry_dofs(doflocs, comp, tol) if params.symmetry else np.zeros(0, dtype=np.int64)
+    T = reduction(len(comp), fixed, footing_dofs(doflocs, comp, tol, footprints))
     n_foot = len(footprints)
     footing = np.arange(T.shape[1] - n_foot, T.shape[1])
     model = SoilModel(params, mesh, footprints, T, reduce_matrix(T, M),
                       reduce_matrix(T, K + K_b), reduce_matrix(T, C_b), footing)
-    model.basis = basis  # already built
+    if basis is not None:
+        model.basis = basis  # already built
     return model
 
 
