@@ -37,6 +37,7 @@ def same(a, b):
         assert A.shape == B.shape and (A != B).nnz == 0, name
     np.testing.assert_array_equal(a.footing, b.footing)
     np.testing.assert_array_equal(a.static, b.static)
+    np.testing.assert_array_equal(a.ordering, b.ordering)
     assert a.footprints == b.footprints
     xy = np.array([[0.3, 0.0], [1.0, 2.0]])
     assert (a.probe_matrix(xy) != b.probe_matrix(xy)).nnz == 0

@@ -78,7 +78,7 @@ def test_static_start_factorises_once(model, monkeypatch):
 
     calls = []
     real = module.factorize
-    monkeypatch.setattr(module, "factorize", lambda A: calls.append(A.shape) or real(A))
+    monkeypatch.setattr(module, "factorize", lambda A, *a: calls.append(A.shape) or real(A, *a))
     fresh = dataclasses.replace(model, static=None)
     soil = make(fresh)
     w = [soil.get_outputs()["footing_displacement"].copy()]
@@ -276,3 +276,25 @@ def test_closed_form_p1_model_equals_scikit_fem(model):
         assert abs(R - expected).max() <= 1e-13 * abs(expected).max()
     # only the rows of the dashpots' vertices: the others are roundoff in scikit-fem's sum
     assert np.flatnonzero(np.diff(model.C.indptr)).size < model.n_dofs / 2
+
+
+def test_hht_reuses_the_static_factorisation_ordering(model):
+    """The HHT matrix is factorised with the ordering of K's factorisation (same pattern): the
+    same step as with its own ordering, to roundoff; a wrong ordering is refused."""
+    pytest.importorskip("pypardiso")
+    from railcosim.cosim.soil import static_response
+    from railcosim.integrate.hht import HHTAlpha
+
+    static_response(model)
+    n = model.n_dofs
+    assert np.array_equal(np.sort(model.ordering), np.arange(1, n + 1))
+    f = np.zeros(n)
+    f[model.footing] = -1e4
+    x = []
+    for ordering in (None, model.ordering):
+        hht = HHTAlpha(model.M, model.C, model.K, 1e-3, ordering=ordering)
+        hht.step(f)
+        x.append(hht.x)
+    np.testing.assert_allclose(x[1], x[0], rtol=1e-12, atol=1e-12 * np.abs(x[0]).max())
+    with pytest.raises(ValueError, match="permutation"):
+        HHTAlpha(model.M, model.C, model.K, 1e-3, ordering=model.ordering[::2])

@@ -17,12 +17,15 @@ from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
 def static_response(model: SoilModel) -> np.ndarray:
     """S = (K_r + K_b,r)^-1 E [m/N] of ``model`` (column k: the static q under a unit force at
     footing k): one factorisation (freed after) and one solve with a column per footing; kept
-    on the model, and stored with it in the on-disk cache."""
+    on the model with the factorisation's fill-reducing ordering, and stored with them in the
+    on-disk cache."""
     if model.static is None:
         n, k = model.n_dofs, len(model.footing)
         E = np.zeros((n, k), order="F")
         E[model.footing, np.arange(k)] = 1.0
-        model.static = factorize(model.K)(E)
+        solve = factorize(model.K, model.ordering)
+        model.static = solve(E)
+        model.ordering = getattr(solve, "ordering", None)
     return model.static
 
 
@@ -81,7 +84,7 @@ class SoilSubsystem(Subsystem):
             beta = m.params.rayleigh_beta
             if self.method == "hht":
                 integ = HHTAlpha(m.M, m.C, m.K, dt, alpha=self.alpha, rayleigh_beta=beta,
-                                 name=self.name, limit=m.params.radius)
+                                 name=self.name, limit=m.params.radius, ordering=m.ordering)
             else:
                 integ = CentralDifference(m.m_lumped, m.C, m.K, dt, rayleigh_beta=beta,
                                           name=self.name, limit=m.params.radius)

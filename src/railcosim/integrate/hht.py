@@ -54,26 +54,35 @@ def _mkl_runtime() -> ctypes.CDLL:
 
 
 class _PardisoCholesky:
-    """MKL PARDISO factorisation of a symmetric positive definite matrix (mtype 2, upper part)."""
+    """MKL PARDISO factorisation of a symmetric positive definite matrix (mtype 2, upper part).
 
-    def __init__(self, A: sp.spmatrix):
+    ``ordering``: a fill-reducing permutation (PARDISO's, 1-based) to use instead of METIS's
+    (about 0.4 s of the analysis at 80k DOFs), e.g. the :attr:`ordering` of a factorisation of
+    a matrix with the same sparsity pattern; without one, METIS's is kept in :attr:`ordering`.
+    """
+
+    def __init__(self, A: sp.spmatrix, ordering: np.ndarray | None = None):
+        n = A.shape[0]
+        if ordering is not None and not np.array_equal(np.sort(ordering), np.arange(1, n + 1)):
+            raise ValueError(f"ordering is not a permutation of 1..{n}")
         self._pardiso = mkl_runtime().pardiso
         self._pardiso.restype = None
         self._pt = np.zeros(64, dtype=np.int64)  # PARDISO's handle (64-bit platforms)
-        self._perm = np.zeros(0, dtype=np.int32)
-        # own settings (iparm[0] = 1): METIS ordering; iparm[24] = 0 (forward/backward
-        # substitution): threaded, 104 ms at 189k DOFs on 2 cores, where 1 takes 205 ms and
-        # 2 112 ms.
+        self.n = n
+        # own settings (iparm[0] = 1): METIS ordering, returned in perm (iparm[4] = 2) or the
+        # given one (1); iparm[24] = 0 (forward/backward substitution): threaded, 104 ms at
+        # 189k DOFs on 2 cores, where 1 takes 205 ms and 2 112 ms.
         # Threaded solves are not bitwise reproducible (last-bit differences in ~1 of 40 solves);
         # the CNR mode iparm[33] = n_threads is, at twice the substitution time (213 ms).
         self._iparm = np.zeros(64, dtype=np.int32)
-        self._iparm[[0, 1, 24]] = (1, 2, 0)
+        self._iparm[[0, 1, 4, 24]] = (1, 2, 2 if ordering is None else 1, 0)
+        # PARDISO reads the permutation from it, or writes METIS's into it
+        self.ordering = np.zeros(n, np.int32) if ordering is None else np.array(ordering, np.int32)
         U = sp.triu(A, format="csr")
         U.sort_indices()
         self._data = np.ascontiguousarray(U.data, dtype=np.float64)
         self._ia = (U.indptr + 1).astype(np.int32)
         self._ja = (U.indices + 1).astype(np.int32)
-        self.n = A.shape[0]
         self._call(12, np.zeros(self.n))
 
     def _call(self, phase: int, b: np.ndarray) -> np.ndarray:
@@ -87,7 +96,7 @@ class _PardisoCholesky:
             ctypes.byref(ctypes.c_int32(1)), ctypes.byref(ctypes.c_int32(2)),
             ctypes.byref(ctypes.c_int32(phase)), ctypes.byref(ctypes.c_int32(self.n)),
             self._data.ctypes.data_as(f64), self._ia.ctypes.data_as(i32),
-            self._ja.ctypes.data_as(i32), self._perm.ctypes.data_as(i32),
+            self._ja.ctypes.data_as(i32), self.ordering.ctypes.data_as(i32),
             ctypes.byref(ctypes.c_int32(1 if b.ndim == 1 else b.shape[1])),
             self._iparm.ctypes.data_as(i32), ctypes.byref(ctypes.c_int32(0)),
             b.ctypes.data_as(f64), x.ctypes.data_as(f64), ctypes.byref(err))
@@ -120,14 +129,16 @@ def sparse_backend() -> str:
         return "SuperLU (scipy)"
 
 
-def factorize(A: sp.spmatrix):
+def factorize(A: sp.spmatrix, ordering: np.ndarray | None = None):
     """Factorise a sparse symmetric positive definite ``A`` once; returns ``solve(b)``.
 
     MKL PARDISO (pypardiso) when available, else CHOLMOD (scikit-sparse), else SuperLU
-    (:func:`sparse_backend` names the one in use).
+    (:func:`sparse_backend` names the one in use).  With PARDISO, ``solve.ordering`` is its
+    fill-reducing permutation, which ``ordering`` gives back to a later factorisation of the
+    same pattern (the others ignore it).
     """
     try:
-        return _PardisoCholesky(A)
+        return _PardisoCholesky(A, ordering)
     except ImportError:
         pass
     try:
@@ -277,11 +288,14 @@ class HHTAlpha(LinearIntegrator):
         HHT parameters; beta and gamma default to (1 - alpha)^2 / 4 and 1/2 - alpha.
     rayleigh_beta : float
         Extra stiffness-proportional damping [s]: total damping C + rayleigh_beta K.
+    ordering : array or None
+        Fill-reducing permutation of the effective matrix (:func:`factorize`), e.g. that of a
+        factorisation of K, whose pattern it shares; None: METIS's.
     """
 
     def __init__(self, M, C, K, dt: float, alpha: float = -0.05, beta: float | None = None,
                  gamma: float | None = None, *, rayleigh_beta: float = 0.0, name: str = "hht",
-                 limit: float = np.inf):
+                 limit: float = np.inf, ordering: np.ndarray | None = None):
         super().__init__(C, K, dt, rayleigh_beta, name, limit)
         if not -1.0 / 3.0 <= alpha <= 0.0:
             raise ValueError(f"alpha must be in [-1/3, 0], got {alpha!r}")
@@ -292,7 +306,7 @@ class HHTAlpha(LinearIntegrator):
         c1 = (1.0 + alpha) * self.gamma * self.dt
         k1 = (1.0 + alpha) * self.beta * self.dt ** 2
         effective = self.M + c1 * (self.C + self.rayleigh_beta * self.K) + k1 * self.K
-        self.solve = factorize(effective.tocsr())
+        self.solve = factorize(effective.tocsr(), ordering)
 
     def consistent_acceleration(self) -> None:
         """a = M^-1 (f - C v - K x) (factorises M once; for small systems and tests)."""

@@ -1,7 +1,7 @@
 """On-disk cache of assembled soils: a second run on the same soil skips meshing and assembly.
 
 An entry holds the mesh (vertices, tetrahedra), the footprints, the reduction ``T``, the
-reduced matrices and the static response (when computed) of a
+reduced matrices, the static response and its factorisation's ordering (when computed) of a
 :class:`~railcosim.model.soil.model.SoilModel`, as float/int arrays in a ``.npz`` (read without
 pickle), keyed by the SHA-256 of everything the model depends on: the
 soil parameters, the sleeper positions, the cache format, and the railcosim, gmsh and
@@ -27,7 +27,7 @@ from pathlib import Path
 import numpy as np
 import scipy.sparse as sp
 
-FORMAT = 2  # 2: with the static response
+FORMAT = 3  # 2: with the static response; 3: closed-form P1 assembly, with the ordering
 _MATRICES = ("T", "M", "K", "C")
 _REPORT: contextvars.ContextVar = contextvars.ContextVar("soil_cache_report", default=None)
 
@@ -78,8 +78,9 @@ def _pack(model) -> dict[str, np.ndarray]:
     out = {"p": mesh.p, "t": mesh.t, "footing": model.footing,
            "footprints": np.array([[f.x0, f.x1, f.y0, f.y1, f.disk] for f in model.footprints],
                                   float).reshape(-1, 5)}
-    if model.static is not None:
-        out["static"] = model.static
+    for name in ("static", "ordering"):
+        if getattr(model, name) is not None:
+            out[name] = getattr(model, name)
     for name in _MATRICES:
         A = sp.csr_matrix(getattr(model, name))
         out.update({f"{name}.data": A.data, f"{name}.indices": A.indices,
@@ -95,9 +96,9 @@ def _unpack(z, params):
     mats = {name: sp.csr_matrix((z[f"{name}.data"], z[f"{name}.indices"], z[f"{name}.indptr"]),
                                 shape=tuple(z[f"{name}.shape"])) for name in _MATRICES}
     footprints = [Footprint(*row[:4], disk=bool(row[4])) for row in z["footprints"]]
-    static = z["static"] if "static" in z.files else None
+    optional = {name: z[name] for name in ("static", "ordering") if name in z.files}
     return SoilModel(params, MeshTet1(z["p"], z["t"]), footprints, footing=z["footing"],
-                     static=static, **mats)
+                     **optional, **mats)
 
 
 def _evict(folder: Path, max_bytes: float) -> None:

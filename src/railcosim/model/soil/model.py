@@ -40,7 +40,8 @@ from .params import SoilParams
 class SoilModel:
     """Assembled, reduced soil: matrices act on q (free DOFs, then one DOF per footing);
     ``static`` (n_dofs, n_footings): the static response S, None until computed
-    (:func:`railcosim.cosim.soil.static_response`)."""
+    (:func:`railcosim.cosim.soil.static_response`); ``ordering``: the fill-reducing permutation
+    of that factorisation of K (PARDISO's), which the HHT matrix, of the same pattern, reuses."""
 
     params: SoilParams
     mesh: MeshTet1
@@ -51,6 +52,7 @@ class SoilModel:
     C: sp.csr_matrix
     footing: np.ndarray
     static: np.ndarray | None = field(default=None, repr=False)
+    ordering: np.ndarray | None = field(default=None, repr=False)
 
     @property
     def n_dofs(self) -> int:
