@@ -98,3 +98,20 @@ def test_factorize_without_pardiso(monkeypatch):
     assert hht.sparse_backend() == "SuperLU (scipy)"
     np.testing.assert_allclose(hht.factorize(A)(b), expected, rtol=1e-10)
     np.testing.assert_allclose(A @ hht.factorize(A)(b), b, rtol=1e-10)
+
+
+def test_background_factorisation():
+    """Factorised in a background thread: the same steps; a failed factorisation raises at the
+    first step."""
+    one = sp.csr_matrix([[1.0]])
+    ahead = HHTAlpha(one, 0 * one, OMEGA ** 2 * one, 1e-3, background=True)
+    now = oscillator(1e-3)
+    for integ in (ahead, now):
+        integ.set_state([1.0], [0.0], [-OMEGA ** 2], [0.0], 0.0)
+        for _ in range(10):
+            integ.step(np.zeros(1))
+    np.testing.assert_allclose(ahead.x, now.x, rtol=1e-14)
+    broken = HHTAlpha(one, 0 * one, OMEGA ** 2 * one, 1e-3, background=True)
+    broken.solve = type(broken.solve)(lambda: 1 / 0)
+    with pytest.raises(ZeroDivisionError):
+        broken.step(np.zeros(1))

@@ -56,6 +56,7 @@ def test_warm_entry_equals_built_model(folder):
 def test_damaged_entry_is_rebuilt(folder):
     build, calls = counting_build()
     soil_cache.cached_soil_model(PARAMS, X, build)
+    soil_cache.flush()  # stored in the background
     (entry,) = folder.glob("soil-*.npz")
     entry.write_bytes(entry.read_bytes()[:1000])  # truncated
     lines = []
@@ -89,6 +90,7 @@ def test_reports_hit_miss_and_path(folder, monkeypatch):
         monkeypatch.setenv("RAILCOSIM_CACHE", "off")
         soil_cache.cached_soil_model(PARAMS, X, build)
     soil_cache.cached_soil_model(PARAMS, X, build)  # outside: silent
+    soil_cache.flush()
     (entry,) = folder.glob("soil-*.npz")
     assert lines == [f"soil model: on-disk cache miss, mesh and assembly (to be stored in {entry})",
                      f"soil model: on-disk cache hit, {entry}",

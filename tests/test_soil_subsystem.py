@@ -298,3 +298,15 @@ def test_hht_reuses_the_static_factorisation_ordering(model):
     np.testing.assert_allclose(x[1], x[0], rtol=1e-12, atol=1e-12 * np.abs(x[0]).max())
     with pytest.raises(ValueError, match="permutation"):
         HHTAlpha(model.M, model.C, model.K, 1e-3, ordering=model.ordering[::2])
+
+
+def test_macro_step_factorised_in_the_background(model):
+    """Given the macro step, the HHT matrix is factorised from the first initialisation on:
+    the same steps as when factorised at the first step."""
+    ahead, later = make(model, macro_step=1e-3), make(model)
+    assert list(ahead._integrators) == [1e-3] and not later._integrators
+    for k in range(3):
+        for soil in (ahead, later):
+            soil.do_step(k * 1e-3, 1e-3)
+    np.testing.assert_allclose(ahead.get_outputs()["footing_displacement"],
+                               later.get_outputs()["footing_displacement"], rtol=1e-12)

@@ -50,13 +50,18 @@ class SoilSubsystem(Subsystem):
     snapshot_times, snapshots :
         At the first step reaching each time [s], ``snapshots.write(t, model, q)`` (e.g. a
         :class:`railcosim.io.vtu.SurfaceSeries`: VTU files and ``surface.pvd``).
+    macro_step : float or None
+        The run's (first) macro step H when known: the HHT matrix of its step is then
+        factorised in a background thread from the first :meth:`initialize` on, overlapping
+        the rest of the set-up (the static start, the other subsystems).
     """
 
     input_order = 2  # the ballast forces at every micro-step end: any polynomial
 
     def __init__(self, params: SoilParams, sleeper_x, probes=None, method: str = "hht",
                  dt: float | None = None, snapshot_times=(), snapshots=None,
-                 name: str = "soil", model: SoilModel | None = None, alpha: float = -0.05):
+                 name: str = "soil", model: SoilModel | None = None, alpha: float = -0.05,
+                 macro_step: float | None = None):
         if method not in ("hht", "explicit"):
             raise ValueError(f"method must be 'hht' or 'explicit', got {method!r}")
         self.name, self.method, self.dt, self.alpha = name, method, dt, float(alpha)
@@ -75,16 +80,18 @@ class SoilSubsystem(Subsystem):
         self._values, self._rates, self._second = np.zeros(n), np.zeros(n), np.zeros(n)
         self.snapshot_times = sorted(snapshot_times)
         self.snapshots = snapshots
+        self._macro_step = macro_step if method == "hht" else None
 
     # -- integrators ---------------------------------------------------------------------
-    def _integrator(self, dt: float | None):
+    def _integrator(self, dt: float | None, background: bool = False):
         key = None if dt is None else round(dt, 15)
         if key not in self._integrators:
             m = self.model
             beta = m.params.rayleigh_beta
             if self.method == "hht":
                 integ = HHTAlpha(m.M, m.C, m.K, dt, alpha=self.alpha, rayleigh_beta=beta,
-                                 name=self.name, limit=m.params.radius, ordering=m.ordering)
+                                 name=self.name, limit=m.params.radius, ordering=m.ordering,
+                                 background=background)
             else:
                 integ = CentralDifference(m.m_lumped, m.C, m.K, dt, rayleigh_beta=beta,
                                           name=self.name, limit=m.params.radius)
@@ -112,6 +119,9 @@ class SoilSubsystem(Subsystem):
         q = static_response(self.model) @ f[self.model.footing]
         zero = np.zeros_like(q)
         self._state = np.concatenate([[t0], q, zero, zero, f])
+        if self._macro_step is not None:  # once: factorise while the set-up goes on
+            H, self._macro_step = self._macro_step, None
+            self._integrator(H / self._micro_steps(H), background=True)
 
     def set_inputs(self, values, rates=None, second=None) -> None:
         self._values = np.asarray(values["ballast_force"], float).copy()
@@ -119,10 +129,14 @@ class SoilSubsystem(Subsystem):
             np.zeros_like(self._values) if not d else np.asarray(d["ballast_force"], float).copy()
             for d in (rates, second))
 
-    def do_step(self, t: float, H: float) -> StepReport:
+    def _micro_steps(self, H: float) -> int:
+        """Number of own steps in a macro step H."""
         own = self.dt if self.dt is not None else (H if self.method == "hht"
                                                    else self._integrator(None).dt)
-        n = max(1, int(np.ceil(H / own - 1e-9)))
+        return max(1, int(np.ceil(H / own - 1e-9)))
+
+    def do_step(self, t: float, H: float) -> StepReport:
+        n = self._micro_steps(H)
         integ = self._integrator(H / n)
         integ.restore(self._state)
         integ.t = t

@@ -20,6 +20,7 @@ import glob
 import importlib.util
 import os
 import sys
+import threading
 
 import numba
 import numpy as np
@@ -147,6 +148,32 @@ def factorize(A: sp.spmatrix, ordering: np.ndarray | None = None):
         import scipy.sparse.linalg as spla
         return spla.splu(sp.csc_matrix(A)).solve
     return cholesky(sp.csc_matrix(A))
+
+
+class _Pending:
+    """``solve(b)`` of ``make(*args)`` (a factorisation) run in a background thread, waited for
+    at the first solve, where its error, if any, is raised: the caller's other set-up work
+    (another subsystem's, the static start) overlaps the factorisation."""
+
+    def __init__(self, make, *args):
+        self._solve, self._error = None, None
+        self._thread = threading.Thread(target=self._run, args=(make, args), daemon=True,
+                                        name="factorize")
+        self._thread.start()
+
+    def _run(self, make, args) -> None:
+        try:
+            self._solve = make(*args)
+        except Exception as exc:  # noqa: BLE001 - re-raised by the first solve
+            self._error = exc
+
+    def __call__(self, b: np.ndarray) -> np.ndarray:
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        if self._error is not None:
+            raise self._error
+        return self._solve(b)
 
 
 class _MKLMatrix:
@@ -291,11 +318,14 @@ class HHTAlpha(LinearIntegrator):
     ordering : array or None
         Fill-reducing permutation of the effective matrix (:func:`factorize`), e.g. that of a
         factorisation of K, whose pattern it shares; None: METIS's.
+    background : bool
+        Factorise the effective matrix in a background thread, waited for at the first step.
     """
 
     def __init__(self, M, C, K, dt: float, alpha: float = -0.05, beta: float | None = None,
                  gamma: float | None = None, *, rayleigh_beta: float = 0.0, name: str = "hht",
-                 limit: float = np.inf, ordering: np.ndarray | None = None):
+                 limit: float = np.inf, ordering: np.ndarray | None = None,
+                 background: bool = False):
         super().__init__(C, K, dt, rayleigh_beta, name, limit)
         if not -1.0 / 3.0 <= alpha <= 0.0:
             raise ValueError(f"alpha must be in [-1/3, 0], got {alpha!r}")
@@ -306,7 +336,8 @@ class HHTAlpha(LinearIntegrator):
         c1 = (1.0 + alpha) * self.gamma * self.dt
         k1 = (1.0 + alpha) * self.beta * self.dt ** 2
         effective = self.M + c1 * (self.C + self.rayleigh_beta * self.K) + k1 * self.K
-        self.solve = factorize(effective.tocsr(), ordering)
+        args = (effective.tocsr(), ordering)
+        self.solve = _Pending(factorize, *args) if background else factorize(*args)
 
     def consistent_acceleration(self) -> None:
         """a = M^-1 (f - C v - K x) (factorises M once; for small systems and tests)."""

@@ -5,9 +5,9 @@ reduced matrices, the static response and its factorisation's ordering (when com
 :class:`~railcosim.model.soil.model.SoilModel`, as float/int arrays in a ``.npz`` (read without
 pickle), keyed by the SHA-256 of everything the model depends on: the
 soil parameters, the sleeper positions, the cache format, and the railcosim, gmsh and
-scikit-fem versions.  Entries are written to a temporary name and renamed into place; a
-damaged or unreadable entry is rebuilt; a cache that cannot be written is skipped (the run
-goes on).  The oldest entries are removed beyond ``RAILCOSIM_CACHE_MAX_GB`` (default 8 GB).
+scikit-fem versions.  Entries are written to a temporary name and renamed into place, by a
+background thread (the run goes on meanwhile; a later look-up and the interpreter's exit wait
+for it); a damaged or unreadable entry is rebuilt; a cache that cannot be written is skipped.  The oldest entries are removed beyond ``RAILCOSIM_CACHE_MAX_GB`` (default 8 GB).
 
 Where: ``$RAILCOSIM_CACHE_DIR``, else ``$XDG_CACHE_HOME/railcosim``, else
 ``~/.cache/railcosim``; ``RAILCOSIM_CACHE=off`` disables it.  Inside :func:`reporting`, each
@@ -21,6 +21,7 @@ import dataclasses
 import hashlib
 import json
 import os
+import threading
 import zipfile
 from pathlib import Path
 
@@ -30,6 +31,7 @@ import scipy.sparse as sp
 FORMAT = 3  # 2: with the static response; 3: closed-form P1 assembly, with the ordering
 _MATRICES = ("T", "M", "K", "C")
 _REPORT: contextvars.ContextVar = contextvars.ContextVar("soil_cache_report", default=None)
+_WRITING: list[threading.Thread] = []  # entries being stored
 
 
 @contextlib.contextmanager
@@ -101,6 +103,12 @@ def _unpack(z, params):
                      **optional, **mats)
 
 
+def flush() -> None:
+    """Wait until the entries being written are stored."""
+    while _WRITING:
+        _WRITING.pop().join()
+
+
 def _evict(folder: Path, max_bytes: float) -> None:
     entries = sorted(folder.glob("soil-*.npz"), key=lambda p: p.stat().st_mtime, reverse=True)
     total = 0
@@ -117,6 +125,7 @@ def cached_soil_model(params, sleeper_x, build):
     if folder is None:
         _report("mesh and assembly (on-disk cache off)")
         return build(params, sleeper_x), False
+    flush()
     path = folder / f"soil-{soil_key(params, sleeper_x)}.npz"
     if path.exists():
         _report(f"on-disk cache hit, {path}")
@@ -130,14 +139,21 @@ def cached_soil_model(params, sleeper_x, build):
     except (OSError, ValueError, KeyError, IndexError, TypeError, EOFError, zipfile.BadZipFile):
         _report(f"damaged on-disk cache entry, mesh and assembly (to replace {path})")
     model = build(params, sleeper_x)
+    writer = threading.Thread(target=_store, args=(path, _pack(model)), name="soil-cache")
+    writer.start()  # not a daemon: the interpreter's exit waits for it
+    _WRITING.append(writer)
+    return model, False
+
+
+def _store(path: Path, arrays: dict[str, np.ndarray]) -> None:
+    """Write the entry ``path`` atomically, then evict the oldest beyond the size limit."""
     tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
     try:
-        folder.mkdir(parents=True, exist_ok=True)
+        path.parent.mkdir(parents=True, exist_ok=True)
         with open(tmp, "wb") as fh:
-            np.savez(fh, **_pack(model))
+            np.savez(fh, **arrays)
         os.replace(tmp, path)
-        _evict(folder, float(os.environ.get("RAILCOSIM_CACHE_MAX_GB", "8")) * 1e9)
+        _evict(path.parent, float(os.environ.get("RAILCOSIM_CACHE_MAX_GB", "8")) * 1e9)
     except OSError:  # read-only or full disk: the run goes on without the cache
         with contextlib.suppress(OSError):
             tmp.unlink()
-    return model, False

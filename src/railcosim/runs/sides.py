@@ -61,9 +61,12 @@ def snapshot_dir(case, out: str | Path) -> str | None:
     return str(Path(out).with_suffix("")) + "_soil" if case.foundation.snapshot_times else None
 
 
-def soil_subsystem(case, out: str | Path | None = None, names=None) -> Renamed:
+def soil_subsystem(case, out: str | Path | None = None, names=None,
+                   stepped: bool = True) -> Renamed:
     """The soil side of ``case`` (probes :meth:`Case.soil_probes`; VTU snapshots next to
-    ``out``), its coupling variables named ``names`` (default :data:`SOIL_NAMES`)."""
+    ``out``), its coupling variables named ``names`` (default :data:`SOIL_NAMES`); ``stepped``:
+    it will be stepped at ``cosim.macro_step`` (its HHT matrix factorised in the background
+    from its first initialisation on)."""
     f = case.foundation
     x = case.track.centred_sleeper_x
     snap_dir = snapshot_dir(case, out) if out is not None else None
@@ -71,7 +74,8 @@ def soil_subsystem(case, out: str | Path | None = None, names=None) -> Renamed:
     soil = SoilSubsystem(params, x, case.soil_probes(), method=f.method, dt=f.dt,
                          snapshot_times=f.snapshot_times,
                          snapshots=SurfaceSeries(snap_dir) if snap_dir else None,
-                         model=_soil_model(params, tuple(x)), alpha=f.hht_alpha)
+                         model=_soil_model(params, tuple(x)), alpha=f.hht_alpha,
+                         macro_step=case.cosim.macro_step if stepped else None)
     return Renamed(soil, names or SOIL_NAMES)
 
 
@@ -114,7 +118,7 @@ def equivalent_foundation(case, tol: float = 1e-4,
     (1 - nu); Lysmer & Richart 1966), ``c_s`` the shear-wave speed.
     """
     f = case.foundation
-    soil = soil_subsystem(case)  # named as in the soil co-simulation
+    soil = soil_subsystem(case, stepped=False)  # named as in the soil co-simulation
     (forces,) = start_guess(case)[1].values()
     n = len(forces)
     zero = {"foundation.b.x": np.zeros(n), "foundation.b.v": np.zeros(n)}
