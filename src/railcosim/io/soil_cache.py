@@ -7,7 +7,8 @@ pickle), keyed by the SHA-256 of everything the model depends on: the
 soil parameters, the sleeper positions, the cache format, and the railcosim, gmsh and
 scikit-fem versions.  Entries are written to a temporary name and renamed into place, by a
 background thread (the run goes on meanwhile; a later look-up and the interpreter's exit wait
-for it); a damaged or unreadable entry is rebuilt; a cache that cannot be written is skipped.  The oldest entries are removed beyond ``RAILCOSIM_CACHE_MAX_GB`` (default 8 GB).
+for it); a damaged or unreadable entry is rebuilt; a cache that cannot be written is skipped.
+The oldest entries are removed beyond ``RAILCOSIM_CACHE_MAX_GB`` (default 8 GB).
 
 Where: ``$RAILCOSIM_CACHE_DIR``, else ``$XDG_CACHE_HOME/railcosim``, else
 ``~/.cache/railcosim``; ``RAILCOSIM_CACHE=off`` disables it.  Inside :func:`reporting`, each

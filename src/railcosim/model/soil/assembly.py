@@ -44,17 +44,17 @@ def vertex_pattern(t: np.ndarray, n_nodes: int) -> tuple[sp.csr_matrix, np.ndarr
     element's local vertex pair (a, b) in it (index 16 e + 4 a + b): 16 pairs per element to
     sort, found once for all the matrices, instead of 144 per matrix."""
     a, b = np.divmod(np.arange(16), 4)
-    rows, cols = t[a].T.ravel(), t[b].T.ravel()  # element-major: (n_el, 16) pairs
-    pattern = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(n_nodes, n_nodes))
-    pattern.sort_indices()
-    return pattern, pattern_positions(pattern, rows, cols)
-
-
-def pattern_positions(pattern: sp.csr_matrix, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
-    """Entry of each pair (rows, cols) in the sorted ``pattern`` (every pair must be in it)."""
-    n = pattern.shape[1]
-    keys = np.repeat(np.arange(pattern.shape[0], dtype=np.int64), np.diff(pattern.indptr)) * n
-    return np.searchsorted(keys + pattern.indices, rows.astype(np.int64) * n + cols)
+    keys = t[a].T.ravel().astype(np.int64) * n_nodes + t[b].T.ravel()  # element-major pairs
+    order = np.argsort(keys, kind="stable")
+    sorted_keys = keys[order]
+    first = np.r_[True, sorted_keys[1:] != sorted_keys[:-1]]
+    pos = np.empty(keys.size, dtype=np.int64)
+    pos[order] = np.cumsum(first) - 1
+    pairs = sorted_keys[first]
+    indptr = np.searchsorted(pairs, np.arange(n_nodes + 1, dtype=np.int64) * n_nodes)
+    pattern = sp.csr_matrix((np.ones(pairs.size), pairs % n_nodes, indptr),
+                            shape=(n_nodes, n_nodes))
+    return pattern, pos
 
 
 @numba.njit(cache=True, nogil=True)

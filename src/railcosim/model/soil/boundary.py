@@ -43,11 +43,16 @@ def absorbing_facets(basis: CellBasis) -> np.ndarray:
 def absorbing_triangles(p: np.ndarray, t: np.ndarray) -> np.ndarray:
     """Vertices (3, n) of the boundary triangles of the tetrahedra ``t`` on the hemispherical
     surface: the faces of one tetrahedron only, not on z = 0 nor on y = 0."""
-    faces = np.sort(np.hstack([t[[0, 1, 2]], t[[0, 1, 3]], t[[0, 2, 3]], t[[1, 2, 3]]]), axis=0)
-    faces = faces[:, np.lexsort(faces[::-1])]
+    faces = np.sort(np.hstack([t[[0, 1, 2]], t[[0, 1, 3]], t[[0, 2, 3]], t[[1, 2, 3]]]),
+                    axis=0).astype(np.int64)
+    n = p.shape[1]
+    if n ** 3 < 2 ** 63:  # one integer key per face
+        order = np.argsort((faces[0] * n + faces[1]) * n + faces[2])
+    else:
+        order = np.lexsort(faces[::-1])
+    faces = faces[:, order]
     same = np.all(faces[:, 1:] == faces[:, :-1], axis=0)
-    once = ~(np.r_[same, False] | np.r_[False, same])
-    faces = faces[:, once]
+    faces = faces[:, ~(np.r_[same, False] | np.r_[False, same])]
     return faces[:, _curved(p, faces)]
 
 
