@@ -70,13 +70,14 @@ class _PardisoCholesky:
         self._pardiso.restype = None
         self._pt = np.zeros(64, dtype=np.int64)  # PARDISO's handle (64-bit platforms)
         self.n = n
-        # own settings (iparm[0] = 1): METIS ordering, returned in perm (iparm[4] = 2) or the
-        # given one (1); iparm[24] = 0 (forward/backward substitution): threaded, 104 ms at
-        # 189k DOFs on 2 cores, where 1 takes 205 ms and 2 112 ms.
+        # own settings (iparm[0] = 1): METIS ordering, its OpenMP version (iparm[1] = 3: the
+        # same permutation as the serial one, 2, at 80k DOFs), returned in perm (iparm[4] = 2)
+        # or the given one (1); iparm[24] = 0 (forward/backward substitution): threaded,
+        # 104 ms at 189k DOFs on 2 cores, where 1 takes 205 ms and 2 112 ms.
         # Threaded solves are not bitwise reproducible (last-bit differences in ~1 of 40 solves);
         # the CNR mode iparm[33] = n_threads is, at twice the substitution time (213 ms).
         self._iparm = np.zeros(64, dtype=np.int32)
-        self._iparm[[0, 1, 4, 24]] = (1, 2, 2 if ordering is None else 1, 0)
+        self._iparm[[0, 1, 4, 24]] = (1, 3, 2 if ordering is None else 1, 0)
         # PARDISO reads the permutation from it, or writes METIS's into it
         self.ordering = np.zeros(n, np.int32) if ordering is None else np.array(ordering, np.int32)
         U = sp.triu(A, format="csr")
