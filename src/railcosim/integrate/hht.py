@@ -70,8 +70,8 @@ class _PardisoCholesky:
         self._pardiso.restype = None
         self._pt = np.zeros(64, dtype=np.int64)  # PARDISO's handle (64-bit platforms)
         self.n = n
-        # own settings (iparm[0] = 1): METIS ordering, its OpenMP version (iparm[1] = 3: the
-        # same permutation as the serial one, 2, at 80k DOFs), returned in perm (iparm[4] = 2)
+        # own settings (iparm[0] = 1): METIS ordering, its OpenMP version (iparm[1] = 3, threaded:
+        # the same permutation as the serial 2 at 80k DOFs), returned in perm (iparm[4] = 2)
         # or the given one (1); iparm[24] = 0 (forward/backward substitution): threaded,
         # 104 ms at 189k DOFs on 2 cores, where 1 takes 205 ms and 2 112 ms.
         # Threaded solves are not bitwise reproducible (last-bit differences in ~1 of 40 solves);
