@@ -1,4 +1,4 @@
-"""Finite element matrices of the linear elastic soil, vectorised over elements.
+"""Finite element matrices of the linear elastic soil (P1: a compiled loop over elements).
 
 K u = f with sigma = lambda tr(eps) I + 2 G eps, consistent mass M = int rho u.v dV, and the
 HRZ lumped mass (diagonal of M scaled to keep the total mass; equal to row-sum lumping for P1
