@@ -78,7 +78,7 @@ def test_static_start_factorises_once(model, monkeypatch):
 
     calls = []
     real = module.factorize
-    monkeypatch.setattr(module, "factorize", lambda A: calls.append(A.shape) or real(A))
+    monkeypatch.setattr(module, "factorize", lambda A, *a: calls.append(A.shape) or real(A, *a))
     fresh = dataclasses.replace(model, static=None)
     soil = make(fresh)
     w = [soil.get_outputs()["footing_displacement"].copy()]
@@ -249,3 +249,64 @@ def test_probe_matrix_equals_the_basis_probes(model, order):
     expected = (m.basis.probes(pts).tocsr()[2 * n:3 * n] @ m.T).tocsr()
     got = m.probe_matrix(xy)
     assert got.shape == expected.shape and (got != expected).nnz == 0
+
+
+def test_closed_form_p1_model_equals_scikit_fem(model):
+    """The P1 model built without a basis (closed-form boundary, DOFs, relabelled reduction)
+    equals scikit-fem's facet quadrature and the products T^T A T, to roundoff."""
+    from railcosim.model.soil.assembly import elastic_basis, elastic_matrices
+    from railcosim.model.soil.boundary import (
+        basis_dofs,
+        boundary_matrices,
+        footing_dofs,
+        reduction,
+        symmetry_dofs,
+        tolerance,
+    )
+
+    basis = elastic_basis(model.mesh, 1)
+    doflocs, comp = basis_dofs(basis)
+    tol = tolerance(model.mesh.p)
+    T = reduction(basis.N, symmetry_dofs(doflocs, comp, tol),
+                  footing_dofs(doflocs, comp, tol, model.footprints))
+    assert (T != model.T).nnz == 0
+    (K, M), (C_b, K_b) = elastic_matrices(basis, PARAMS), boundary_matrices(basis, PARAMS)
+    for A, R in ((K + K_b, model.K), (M, model.M), (C_b, model.C)):
+        expected = T.T @ A @ T
+        assert abs(R - expected).max() <= 1e-13 * abs(expected).max()
+    # only the rows of the dashpots' vertices: the others are roundoff in scikit-fem's sum
+    assert np.flatnonzero(np.diff(model.C.indptr)).size < model.n_dofs / 2
+
+
+def test_hht_reuses_the_static_factorisation_ordering(model):
+    """The HHT matrix is factorised with the ordering of K's factorisation (same pattern): the
+    same step as with its own ordering, to roundoff; a wrong ordering is refused."""
+    pytest.importorskip("pypardiso")
+    from railcosim.cosim.soil import static_response
+    from railcosim.integrate.hht import HHTAlpha
+
+    static_response(model)
+    n = model.n_dofs
+    assert np.array_equal(np.sort(model.ordering), np.arange(1, n + 1))
+    f = np.zeros(n)
+    f[model.footing] = -1e4
+    x = []
+    for ordering in (None, model.ordering):
+        hht = HHTAlpha(model.M, model.C, model.K, 1e-3, ordering=ordering)
+        hht.step(f)
+        x.append(hht.x)
+    np.testing.assert_allclose(x[1], x[0], rtol=1e-12, atol=1e-12 * np.abs(x[0]).max())
+    with pytest.raises(ValueError, match="permutation"):
+        HHTAlpha(model.M, model.C, model.K, 1e-3, ordering=model.ordering[::2])
+
+
+def test_macro_step_factorised_in_the_background(model):
+    """Given the macro step, the HHT matrix is factorised from the first initialisation on:
+    the same steps as when factorised at the first step."""
+    ahead, later = make(model, macro_step=1e-3), make(model)
+    assert list(ahead._integrators) == [1e-3] and not later._integrators
+    for k in range(3):
+        for soil in (ahead, later):
+            soil.do_step(k * 1e-3, 1e-3)
+    np.testing.assert_allclose(ahead.get_outputs()["footing_displacement"],
+                               later.get_outputs()["footing_displacement"], rtol=1e-12)
