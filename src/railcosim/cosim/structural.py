@@ -19,7 +19,13 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SubsystemDiverged
-from ..integrate.newmark import IntegrationError, Newmark, contact_vector, static_equilibrium
+from ..integrate.newmark import (
+    IntegrationError,
+    Newmark,
+    compiled,
+    contact_vector,
+    static_equilibrium,
+)
 from ..integrate.newmark_kernel import contact_geometry
 from ..model.assembly import assemble
 from ..model.system import System
@@ -29,15 +35,57 @@ ENERGY_CHECK_EVERY = 64  # macro steps between kinetic-energy checks
 
 
 @numba.njit(cache=True)
-def _csr_matvec(indptr, indices, data, x):
-    """y = A x for A in CSR arrays (compiled: no per-call overhead of a scipy product)."""
-    y = np.zeros(indptr.size - 1)
-    for i in range(y.size):
+def _csr_matvec(indptr, indices, data, x, out):
+    """out = A x for A in CSR arrays (compiled: no per-call overhead of a scipy product)."""
+    for i in range(out.size):
         acc = 0.0
         for k in range(indptr[i], indptr[i + 1]):
             acc += data[k] * x[indices[k]]
-        y[i] = acc
-    return y
+        out[i] = acc
+
+
+@numba.njit(cache=True)
+def _spread_add(indptr, indices, data, k, x, d, v, out):
+    """out += V (k x + d v): element forces ``k x + d v`` (N) spread onto the DOFs by the CSR
+    arrays of V (n_dofs, n_elements), in place."""
+    for i in range(out.size):
+        acc = 0.0
+        for j in range(indptr[i], indptr[i + 1]):
+            e = indices[j]
+            acc += data[j] * (k[e] * x[e] + d[e] * v[e])
+        out[i] += acc
+
+
+@numba.njit(cache=True)
+def _spring_forces(indptr, indices, data, x, v, x_in, v_in, k, d, sign, damped, out):
+    """Forces (N) of cut spring-dampers: ``k delta + d sign (V^T v - v_in)`` with
+    ``delta = sign (V^T x - x_in)`` (``V^T`` in CSR arrays; without ``damped`` ``k delta``)."""
+    for i in range(out.size):
+        tx = 0.0
+        tv = 0.0
+        for j in range(indptr[i], indptr[i + 1]):
+            tx += data[j] * x[indices[j]]
+            tv += data[j] * v[indices[j]]
+        f = k[i] * (sign * (tx - x_in[i]))
+        if damped:
+            f = f + d[i] * sign * (tv - v_in[i])
+        out[i] = f
+
+
+@numba.njit(cache=True)
+def _inputs_at(u, r, c, tau, s, quadratic, now, rate):
+    """Inputs ``tau`` s after they were set (values ``u``, rates ``r``, second derivatives
+    ``c``): ``now = u + r tau`` and ``rate = r``, or with ``quadratic``
+    ``now = u + tau (r + tau / 2 c)`` and the slope ``rate = r + c s`` at ``s``."""
+    if quadratic:
+        h = tau / 2
+        for i in range(u.size):
+            now[i] = u[i] + tau * (r[i] + h * c[i])
+            rate[i] = r[i] + c[i] * s
+    else:
+        for i in range(u.size):
+            now[i] = u[i] + r[i] * tau
+            rate[i] = r[i]
 
 
 @numba.njit(cache=True)
@@ -64,19 +112,19 @@ def _hertz_forces(own, other, sign, hertz, out):
 
 class TipMatrix:
     """The tip vectors of the cut spring-dampers as the columns of V (n_dofs, n_elements):
-    ``spread(f) = V f`` loads the DOFs with element forces, ``read(x) = V^T x`` reads the tips."""
+    ``V f`` loads the DOFs with element forces (:attr:`v`, CSR arrays), ``read(x) = V^T x``
+    reads the tips (:attr:`vt`)."""
 
     def __init__(self, V):
         V = sp.csr_matrix(V)
         self.v = (V.indptr, V.indices, V.data)
         Vt = V.T.tocsr()
-        self._vt = (Vt.indptr, Vt.indices, Vt.data)
-
-    def spread(self, f: np.ndarray) -> np.ndarray:
-        return _csr_matvec(*self.v, np.ascontiguousarray(f, dtype=float))
+        self.vt = (Vt.indptr, Vt.indices, Vt.data)
 
     def read(self, x: np.ndarray) -> np.ndarray:
-        return _csr_matvec(*self._vt, np.ascontiguousarray(x, dtype=float))
+        out = np.empty(self.vt[0].size - 1)
+        _csr_matvec(*self.vt, x, out)
+        return out
 
 
 _QUANTITIES = (("displacement", "m", "rad"), ("velocity", "m/s", "rad/s"),
@@ -263,31 +311,61 @@ class Cut:
         self.outputs = ({f"{group}.{self.own}.{q}": n_el for q in kin} if partner_role == "X"
                         else {f"{group}.force": n_el})
 
-    def apply(self, integ, now: dict, rate: dict) -> None:
-        """This cut's inputs ``now`` ramped at ``rate`` into the integrator: the prescribed
-        contact ends, or added to the loads ``f0 + f1 tau``."""
-        g = self.group
+    def bind(self, integ, s, now: dict, rate: dict) -> None:
+        """Bind the integrator ``integ`` of the structure ``s`` and the subsystem's buffers
+        ``now`` / ``rate`` (``name -> view``: the inputs at the integrator's time and their
+        rates, filled before each :meth:`apply` and :meth:`get_outputs`) once: the per-step
+        calls then reach compiled code with no look-up."""
+        g, zeros = self.group, np.zeros(self.n_el)
+        tip = f"{g}.{self.partner}"
+        x_in = now.get(f"{tip}.x")
+        v_in = now.get(f"{tip}.v", zeros)
+        sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
+        self._integ, self._s = integ, s
+        self._now_x = x_in
         if g == "contact":
-            key = f"{g}.{self.partner}.x" if self.role == "X" else f"{g}.force"
-            integ.c_p0[self.cut_contacts] = now[key]
-            integ.c_p1[self.cut_contacts] = rate[key]
-        elif self.role == "X":
-            tip = f"{g}.{self.partner}"
-            integ.f0 += self.V.spread(self.k * now[f"{tip}.x"] + self.d * now.get(f"{tip}.v", 0.0))
-            integ.f1 += self.V.spread(self.k * rate[f"{tip}.x"]
-                                      + self.d * rate.get(f"{tip}.v", 0.0))
+            key = f"{tip}.x" if self.role == "X" else f"{g}.force"
+            c = self.cut_contacts
+            self._where = (slice(c[0], c[-1] + 1) if c == list(range(c[0], c[-1] + 1))
+                           else self._cut)
+            self._in, self._in_rate = now[key], rate[key]
+            self._force = (_hertz_forces, [None, x_in, sign, self._hertz, None])
         else:
-            sign = -1.0 if self.own == "a" else 1.0
-            integ.f0 += self.V.spread(sign * now[f"{g}.force"])
-            integ.f1 += self.V.spread(sign * rate[f"{g}.force"])
+            if self.role == "X":
+                k, d = self.k, self.d
+                terms = [(x_in, v_in), (rate[f"{tip}.x"], rate.get(f"{tip}.v", zeros))]
+            else:  # the partner's element forces, compression positive: -sign f on own tips
+                k, d = np.full(self.n_el, -sign), zeros
+                terms = [(now[f"{g}.force"], zeros), (rate[f"{g}.force"], zeros)]
+            loads = [(*self.V.v, k, x, d, v, f)
+                     for (x, v), f in zip(terms, (integ.f0, integ.f1), strict=True)]
+            self._loads = [(compiled(_spread_add, a), a) for a in loads]
+            args = (*self.V.vt, integ.x, integ.v, x_in if x_in is not None else zeros, v_in,
+                    self.k, self.d, sign, self.damped, np.empty(self.n_el))
+            self._force = (compiled(_spring_forces, args), list(args))
+        self._out_x = f"{g}.{self.own}.x"
+        self._out_v = f"{g}.{self.own}.v" if self.damped else None
+        self._out_f = f"{g}.force"
 
-    def own_x(self, integ, s) -> np.ndarray:
+    def apply(self) -> None:
+        """This cut's bound inputs and rates into the integrator: the prescribed contact ends,
+        or added to the loads ``f0 + f1 tau``."""
+        if self.group == "contact":
+            integ = self._integ
+            integ.c_p0[self._where] = self._in
+            integ.c_p1[self._where] = self._in_rate
+        else:
+            for kernel, args in self._loads:
+                kernel(*args)
+
+    def own_x(self) -> np.ndarray:
         """Displacement of the own tips (m)."""
+        integ = self._integ
         if self.group != "contact":
             return self.V.read(integ.x)
         if self.own == "a":
             return integ.x[self._wheels]
-        out = np.empty(self.n_el)
+        s, out = self._s, np.empty(self.n_el)
         off = _rail_points(integ.x, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0, s.rail_L,
                            integ.t, self._cut, out)
         if off >= 0:
@@ -295,26 +373,23 @@ class Cut:
                              f"{integ.t:.7g} s")
         return out
 
-    def element_force(self, integ, s, input_now) -> np.ndarray:
-        """Force of the held cut elements from the own state and the current inputs (N)."""
-        tip = f"{self.group}.{self.partner}"
-        sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
+    def element_force(self) -> np.ndarray:
+        """Force (N) of the held cut elements from the own state and the bound inputs now."""
+        kernel, args = self._force
+        out = args[-1] = np.empty(self.n_el)
         if self.group == "contact":
-            out = np.empty(self.n_el)
-            _hertz_forces(self.own_x(integ, s), input_now(f"{tip}.x"), sign, self._hertz, out)
-            return out
-        delta = sign * (self.own_x(integ, s) - input_now(f"{tip}.x"))
-        if not self.damped:
-            return self.k * delta
-        return self.k * delta + self.d * sign * (self.V.read(integ.v) - input_now(f"{tip}.v"))
-
-    def get_outputs(self, integ, s, input_now) -> dict[str, np.ndarray]:
-        if self.partner_role == "T":
-            return {f"{self.group}.force": self.element_force(integ, s, input_now)}
-        out = {f"{self.group}.{self.own}.x": self.own_x(integ, s)}
-        if self.damped:  # velocities of the own tips (m/s; contacts have no damping)
-            out[f"{self.group}.{self.own}.v"] = self.V.read(integ.v)
+            args[0] = self.own_x()
+        kernel(*args)
         return out
+
+    def get_outputs(self, out: dict) -> None:
+        """This cut's outputs into ``out`` (fresh arrays)."""
+        if self.partner_role == "T":
+            out[self._out_f] = self.element_force()
+            return
+        out[self._out_x] = self.own_x()
+        if self._out_v:  # velocities of the own tips (m/s; contacts have no damping)
+            out[self._out_v] = self.V.read(self._integ.v)
 
 
 class StructuralSubsystem(Subsystem):
@@ -355,9 +430,14 @@ class StructuralSubsystem(Subsystem):
         self.outputs = {k: n for c in self.cuts for k, n in c.outputs.items()}
         self.feedthrough = tuple(k for k in self.outputs if k.endswith(".force"))
         self._loads = any(c.group != "contact" for c in self.cuts)
-        self._u: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
-        self._r: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
-        self._c: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
+        # the inputs as set (values, rates, second derivatives) and at the integrator's time
+        # (values, rates): flat buffers, each seen by name through views bound once
+        n_in = sum(self.inputs.values())
+        self._set, self._at = np.zeros((3, n_in)), np.zeros((2, n_in))
+        self._u, self._r, self._c = (self._views(b) for b in self._set)
+        now, rate = (self._views(b) for b in self._at)
+        for cut in self.cuts:
+            cut.bind(self.integ, s, now, rate)
         self._quadratic = False
         self._t_set = self._t_applied = 0.0
         self._calls = 0
@@ -365,19 +445,32 @@ class StructuralSubsystem(Subsystem):
         # X-T: the contact force of the X side (the T side receives it), both sides in X-X
         self._recording = StructureRecording(system, s, bool(np.all(self.integ.c_mode == 0)),
                                              **(record or {}))
+        self._inputs_at = compiled(_inputs_at, (*self._set, 0.0, 0.0, False, *self._at))
+
+    def _views(self, buf: np.ndarray) -> dict[str, np.ndarray]:
+        """``name -> view`` of a flat buffer of the inputs, in the order of :attr:`inputs`."""
+        pos = np.cumsum([0, *self.inputs.values()])
+        return {k: buf[pos[i]:pos[i + 1]] for i, k in enumerate(self.inputs)}
 
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None, second=None) -> None:
         for k, u in self._u.items():  # in place: no per-step allocation
             u[:] = values[k]
-            for store, given in ((self._r, rates), (self._c, second)):
-                if given is None:
-                    store[k].fill(0.0)
-                else:
-                    store[k][:] = given[k]
-        self._quadratic = second is not None and any(np.any(c) for c in self._c.values())
+        for flat, store, given in ((self._set[1], self._r, rates), (self._set[2], self._c, second)):
+            if given is None:
+                flat.fill(0.0)
+            else:
+                for k, u in store.items():
+                    u[:] = given[k]
+        self._quadratic = second is not None and bool(np.any(self._set[2]))
         self._t_set = self.integ.t
         self._apply_inputs()
+
+    def _inputs_now(self, h: float = 0.0) -> None:
+        """The bound buffers of the inputs and rates at the integrator's time (a quadratic
+        input's rate: the chord's slope over the next ``h`` s)."""
+        tau = self.integ.t - self._t_set
+        self._inputs_at(*self._set, tau, tau + h / 2, self._quadratic, *self._at)
 
     def _apply_inputs(self, h: float = 0.0) -> None:
         """Loads / prescribed contact ends of the integrator from the inputs at its time
@@ -385,27 +478,19 @@ class StructuralSubsystem(Subsystem):
         chord of a quadratic input)."""
         integ = self.integ
         self._t_applied = integ.t
-        tau = integ.t - self._t_set
-        now = {k: self._input_now(k) for k in self.inputs}
-        rate = ({k: self._r[k] + self._c[k] * (tau + h / 2) for k in self.inputs}
-                if self._quadratic else self._r)
+        self._inputs_now(h)
         if self._loads:  # the spring groups add to the loads; a contact sets its own ends
             integ.f0[:] = self.s.load
             integ.f1[:] = 0.0
         for cut in self.cuts:
-            cut.apply(integ, now, rate)
-
-    def _input_now(self, key: str) -> np.ndarray:
-        tau = self.integ.t - self._t_set
-        if self._quadratic:
-            return self._u[key] + tau * (self._r[key] + tau / 2 * self._c[key])
-        return self._u[key] + self._r[key] * tau
+            cut.apply()
 
     # -- outputs -----------------------------------------------------------------------------
     def get_outputs(self) -> dict[str, np.ndarray]:
+        self._inputs_now()
         out = {}
         for cut in self.cuts:
-            out.update(cut.get_outputs(self.integ, self.s, self._input_now))
+            cut.get_outputs(out)
         return out
 
     # -- integration -------------------------------------------------------------------------
@@ -462,8 +547,7 @@ class StructuralSubsystem(Subsystem):
         return StepReport(c1[2] - c0[2], c1[0] - c0[0], c1[1] - c0[1], c1[3] - c0[3])
 
     def save_state(self) -> np.ndarray:
-        return np.concatenate([self.integ.state(), [self._t_set], *self._u.values(),
-                               *self._r.values(), *self._c.values()])
+        return np.concatenate([self.integ.state(), [self._t_set], self._set.ravel()])
 
     def dynamic_slice(self) -> slice:
         return slice(1, 1 + 3 * self.s.n)  # after t in Newmark.state()
@@ -472,12 +556,8 @@ class StructuralSubsystem(Subsystem):
         k = len(self.integ.state())
         self.integ.restore(state[:k])
         self._t_set = float(state[k])
-        pos = k + 1
-        for store in (self._u, self._r, self._c):
-            for key, n in self.inputs.items():
-                store[key][:] = state[pos:pos + n]
-                pos += n
-        self._quadratic = any(np.any(c) for c in self._c.values())
+        self._set.ravel()[:] = state[k + 1:]
+        self._quadratic = bool(np.any(self._set[2]))
         self._apply_inputs()
 
     def recording(self) -> Recording:

@@ -232,7 +232,7 @@ class Newmark:
             ctl[nk.ADAPTIVE], ctl[nk.REC_EVERY] = self.adaptive, every
             self.sc[nk.SC_TICK] = base / per
             last = self._last = (duration, record_every, rec, base / per, args,
-                                 _compiled(nk.advance, args))
+                                 compiled(nk.advance, args))
         tick, args, kernel = last[3], last[4], last[5]
         ctl = self.ctl
         ctl[nk.TICKS] = 0
@@ -249,7 +249,7 @@ class Newmark:
         return int(self.clock[nk.ACCEPTED]) - accepted0
 
 
-def _compiled(dispatcher, args):
+def compiled(dispatcher, args):
     """The machine code of ``dispatcher`` for exactly these argument types: calling it skips
     numba's type dispatch (~0.4 µs of a call with 20 arrays), safe as ``args`` stay these
     arrays (the dispatcher itself if that overload is not found)."""
