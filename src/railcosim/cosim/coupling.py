@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..errors import CoSimulationDiverged, SubsystemDiverged
@@ -56,7 +57,6 @@ class Layout:
                 pos += n
         self.entries, self.size = entries, pos
         self.by_src = [[e for e in entries if e.src == j] for j in range(len(subsystems))]
-        self._targets = [[(e.name, e.slice) for e in by] for by in self.by_src]
 
     def buffer(self) -> np.ndarray:
         return np.zeros(self.size)
@@ -82,17 +82,48 @@ class Layout:
             pos += n
         return out
 
-    def gather(self, buf: np.ndarray, src: int, t: float, config: str, entries=None) -> None:
-        """Write the outputs of subsystem ``src`` into ``buf`` (its ``entries``, default all),
-        each checked finite (else :class:`CoSimulationDiverged` naming it and ``t``)."""
-        out = self.subs[src].get_outputs()
-        for k, v in out.items():
-            if not math.isfinite(np.add.reduce(v, None)):  # = v.sum(), without its wrapper
-                raise CoSimulationDiverged(
-                    SubsystemDiverged(self.subs[src].name, t, f"coupling variable {k}"), config)
-        for name, where in (self._targets[src] if entries is None
-                            else [(e.name, e.slice) for e in entries]):
+    def targets(self, src: int, entries=None) -> "Targets":
+        """Where :meth:`gather` writes the outputs of ``src`` (its ``entries``, default all)."""
+        return Targets(src, self.by_src[src] if entries is None else entries,
+                       self.subs[src].outputs)
+
+    def gather(self, buf: np.ndarray, targets: "Targets", t: float, config: str) -> None:
+        """Write the outputs of subsystem ``targets.src`` into ``buf`` at ``targets``, each
+        checked finite (else :class:`CoSimulationDiverged` naming it and ``t``)."""
+        sub = self.subs[targets.src]
+        out = sub.get_outputs()
+        for name, where in targets.pairs:
             buf[where] = out[name]
+        if not (_finite_at(buf, targets.index) and all(  # the written ones, then the others
+                math.isfinite(np.add.reduce(out[k], None)) for k in targets.unwritten)):
+            k = next(k for k, v in out.items() if not math.isfinite(np.add.reduce(v, None)))
+            raise CoSimulationDiverged(SubsystemDiverged(sub.name, t, f"coupling variable {k}"),
+                                       config)
+
+
+class Targets:
+    """Outputs of subsystem ``src`` written into the coupling vector at the slices of
+    ``entries`` (:attr:`pairs`: ``(name, slice)``; :attr:`index`: their positions), and the
+    outputs it does not write there (:attr:`unwritten`, still checked finite)."""
+
+    def __init__(self, src: int, entries, outputs):
+        self.src = src
+        self.pairs = [(e.name, e.slice) for e in entries]
+        self.index = np.concatenate([np.arange(w.start, w.stop, dtype=np.int64)
+                                     for _, w in self.pairs] or [np.zeros(0, np.int64)])
+        self.unwritten = [k for k in outputs if k not in {n for n, _ in self.pairs}]
+
+    def __bool__(self) -> bool:
+        return bool(self.pairs)
+
+
+@numba.njit(cache=True)
+def _finite_at(buf, index):
+    """``buf[index]`` all finite (compiled: one call per gather, no temporary)."""
+    for i in index:
+        if not math.isfinite(buf[i]):
+            return False
+    return True
 
 
 class Extrapolation:

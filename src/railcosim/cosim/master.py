@@ -40,7 +40,7 @@ SCHEMES = ("jacobi", "gauss_seidel")
 FEEDTHROUGH = ("held", "exchange")
 
 
-@dataclass
+@dataclass(slots=True)
 class MacroReport:
     t: float
     reports: list[StepReport] = field(default_factory=list)
@@ -80,12 +80,15 @@ class Jacobi(Scheme):
             for sub, u0, r in zip(subs, m.u0_views, m.rate_views, strict=False):
                 sub.set_inputs(u0, r)
         remote = self._remote
-        for i in remote:  # all steps under way (concurrent when remote) before any wait
-            subs[i].start_step(t, H)
-        reports = [None if self._local[i] is None else self._local[i](t, H)
-                   for i in range(len(subs))]  # the in-process ones meanwhile
-        for i in remote:
-            reports[i] = subs[i].wait_step()
+        if remote:
+            for i in remote:  # all steps under way (concurrent when remote) before any wait
+                subs[i].start_step(t, H)
+            reports = [None if f is None else f(t, H)
+                       for f in self._local]  # the in-process ones meanwhile
+            for i in remote:
+                reports[i] = subs[i].wait_step()
+        else:
+            reports = [f(t, H) for f in self._local]
         if m.feedthrough == "held":
             for i in range(len(subs)):
                 m.gather(i, t + H)
@@ -106,8 +109,7 @@ class GaussSeidel(Scheme):
         lay = master.layout
         self.interpolation = interpolation
         self.iterated = [e for e in lay.entries if e.src > e.dst]
-        self._fwd = [[e for e in lay.by_src[j] if e.dst > j] for j in range(len(master.subs))]
-        self._bwd = [[e for e in lay.by_src[j] if e.dst < j] for j in range(len(master.subs))]
+        self._fwd, self._bwd = master.forward, master.backward
         self._fresh = [lay.index([e for e in lay.entries if e.dst == j and e.src < j])
                        for j in range(len(master.subs))]
 
@@ -187,6 +189,11 @@ class Master:
         self.subs = subsystems
         self.scheme, self.feedthrough, self.config = scheme, feedthrough, config
         self.layout = lay = Layout(subsystems)
+        n = range(len(subsystems))
+        self._targets = [lay.targets(i) for i in n]
+        # the outputs towards later / earlier subsystems (Gauss-Seidel, the static start)
+        self.forward = [lay.targets(j, [e for e in lay.by_src[j] if e.dst > j]) for j in n]
+        self.backward = [lay.targets(j, [e for e in lay.by_src[j] if e.dst < j]) for j in n]
         self.u, self.u0, self.rate, self.second = (lay.buffer() for _ in range(4))
         self.u_views, self.u0_views = lay.views(self.u), lay.views(self.u0)
         self.rate_views, self.second_views = lay.views(self.rate), lay.views(self.second)
@@ -201,8 +208,11 @@ class Master:
         self._it = lay.index(self._scheme.iterated)
         self._blocks = lay.blocks(self._scheme.iterated)
         subs = subsystems
-        self._feed_order = sorted(range(len(subs)), key=lambda i: bool(subs[i].feedthrough))
-        self._dsts = [sorted({e.dst for e in lay.by_src[i]}) for i in range(len(subs))]
+        # the "exchange" feed-through: kinematics first, each output to its receivers
+        self._exchange = [(self._targets[i], [(subs[j].set_inputs, self.u_views[j]) for j in
+                                              sorted({e.dst for e in lay.by_src[i]})])
+                          for i in sorted(n, key=lambda i: bool(subs[i].feedthrough))
+                          if self._targets[i]]
         self.t = 0.0
 
     def _make_scheme(self, interpolation: int) -> Scheme:
@@ -218,18 +228,22 @@ class Master:
                                  f"{self.subs[e.dst].name} takes linear ones only")
 
     # -- helpers -----------------------------------------------------------------------------
-    def gather(self, src: int, t: float, entries=None) -> None:
-        """The outputs of ``src`` at ``t`` into the coupling vector (checked finite)."""
-        if entries is None or entries:
-            self.layout.gather(self.u, src, t, self.config, entries)
+    def gather(self, src: int, t: float, targets=None) -> None:
+        """The outputs of ``src`` at ``t`` into the coupling vector (checked finite), at
+        ``targets`` (:class:`~railcosim.cosim.coupling.Targets`; default: all its entries)."""
+        if targets is None:
+            targets = self._targets[src]
+        if targets:
+            self.layout.gather(self.u, targets, t, self.config)
 
     def exchange(self, t: float) -> None:
         """Every subsystem's outputs at ``t`` passed on, kinematics first, then the forces
         that depend on them (the ``"exchange"`` feed-through)."""
-        for i in self._feed_order:
-            self.gather(i, t)
-            for j in self._dsts[i]:
-                self.subs[j].set_inputs(self.u_views[j])
+        gather, u, config = self.layout.gather, self.u, self.config
+        for targets, receivers in self._exchange:
+            gather(u, targets, t, config)
+            for set_inputs, values in receivers:
+                set_inputs(values)
 
     @staticmethod
     def _residual(r: np.ndarray, g: np.ndarray, blocks, ref=None) -> float:
@@ -297,9 +311,9 @@ class Master:
             u[idx] = x
             for j, sub in enumerate(self.subs):
                 sub.initialize(t0, views[j])
-                self.gather(j, t0, [e for e in self.layout.by_src[j] if e.dst > j])
+                self.gather(j, t0, self.forward[j])
             for j in range(len(self.subs)):
-                self.gather(j, t0, [e for e in self.layout.by_src[j] if e.dst < j])
+                self.gather(j, t0, self.backward[j])
             return u[idx].copy()
 
         it, res = self._fixed_point(statics, u[idx].copy(), Aitken(1.0), maxit, tol,

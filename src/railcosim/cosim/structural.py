@@ -445,7 +445,8 @@ class StructuralSubsystem(Subsystem):
         # X-T: the contact force of the X side (the T side receives it), both sides in X-X
         self._recording = StructureRecording(system, s, bool(np.all(self.integ.c_mode == 0)),
                                              **(record or {}))
-        self._inputs_at = compiled(_inputs_at, (*self._set, 0.0, 0.0, False, *self._at))
+        self._rows = (tuple(self._set), tuple(self._at))  # the rows as views, bound once
+        self._inputs_at = compiled(_inputs_at, (*self._rows[0], 0.0, 0.0, False, *self._rows[1]))
 
     def _views(self, buf: np.ndarray) -> dict[str, np.ndarray]:
         """``name -> view`` of a flat buffer of the inputs, in the order of :attr:`inputs`."""
@@ -470,7 +471,8 @@ class StructuralSubsystem(Subsystem):
         """The bound buffers of the inputs and rates at the integrator's time (a quadratic
         input's rate: the chord's slope over the next ``h`` s)."""
         tau = self.integ.t - self._t_set
-        self._inputs_at(*self._set, tau, tau + h / 2, self._quadratic, *self._at)
+        (u, r, c), (now, rate) = self._rows
+        self._inputs_at(u, r, c, tau, tau + h / 2, self._quadratic, now, rate)
 
     def _apply_inputs(self, h: float = 0.0) -> None:
         """Loads / prescribed contact ends of the integrator from the inputs at its time

@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 
-@dataclass
+@dataclass(slots=True)
 class StepReport:
     """What a subsystem did over one macro step."""
 

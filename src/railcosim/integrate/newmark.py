@@ -26,6 +26,7 @@ STATUS_TEXT = {
 }
 
 
+_TICKS, _SC_T_START, _ACCEPTED = nk.TICKS, nk.SC_T_START, nk.ACCEPTED  # per-call slots
 RECORD_BYTES = 64 * 2**20  # a record buffer holds at most this many bytes of rows
 
 
@@ -233,20 +234,20 @@ class Newmark:
             self.sc[nk.SC_TICK] = base / per
             last = self._last = (duration, record_every, rec, base / per, args,
                                  compiled(nk.advance, args))
-        tick, args, kernel = last[3], last[4], last[5]
-        ctl = self.ctl
-        ctl[nk.TICKS] = 0
-        t_start = self.sc[nk.SC_T_START] = self.t
-        accepted0 = int(self.clock[nk.ACCEPTED])
+        _, _, _, tick, args, kernel = last
+        ctl, clock = self.ctl, self.clock
+        ctl[_TICKS] = 0
+        t_start = self.sc[_SC_T_START] = self.t
+        accepted0 = clock[_ACCEPTED]
         status = kernel(*args)
-        self.t = t_start + ctl[nk.TICKS] * tick
-        if status == nk.BUFFER_FULL:
-            return int(self.clock[nk.ACCEPTED]) - accepted0  # caller flushes and calls again
         if status != nk.DONE:
+            self.t = t_start + ctl[_TICKS] * tick
+            if status == nk.BUFFER_FULL:
+                return int(clock[_ACCEPTED] - accepted0)  # caller flushes and calls again
             raise IntegrationError(status, self.t, force_limit_text(self.c_force, self.force_limit)
                                    if status == nk.FORCE_LIMIT else None)
         self.t = t_start + duration
-        return int(self.clock[nk.ACCEPTED]) - accepted0
+        return int(clock[_ACCEPTED] - accepted0)
 
 
 def compiled(dispatcher, args):
