@@ -94,7 +94,7 @@ class Layout:
         out = sub.get_outputs()
         for name, where in targets.pairs:
             buf[where] = out[name]
-        if not (_finite_at(buf, targets.index) and all(  # the written ones, then the others
+        if not _finite_at(buf, targets.index) or (targets.unwritten and not all(  # the others
                 math.isfinite(np.add.reduce(out[k], None)) for k in targets.unwritten)):
             k = next(k for k, v in out.items() if not math.isfinite(np.add.reduce(v, None)))
             raise CoSimulationDiverged(SubsystemDiverged(sub.name, t, f"coupling variable {k}"),

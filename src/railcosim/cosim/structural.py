@@ -73,10 +73,12 @@ def _spring_forces(indptr, indices, data, x, v, x_in, v_in, k, d, sign, damped, 
 
 
 @numba.njit(cache=True)
-def _inputs_at(u, r, c, tau, s, quadratic, now, rate):
+def _inputs_at(u, r, c, tau, s, quadratic, now, rate, src, p0, p1, dst, apply):
     """Inputs ``tau`` s after they were set (values ``u``, rates ``r``, second derivatives
     ``c``): ``now = u + r tau`` and ``rate = r``, or with ``quadratic``
-    ``now = u + tau (r + tau / 2 c)`` and the slope ``rate = r + c s`` at ``s``."""
+    ``now = u + tau (r + tau / 2 c)`` and the slope ``rate = r + c s`` at ``s``; with
+    ``apply``, entries ``src`` of them are the prescribed contact ends ``p0[dst]``, ``p1[dst]``
+    of the integrator."""
     if quadratic:
         h = tau / 2
         for i in range(u.size):
@@ -86,13 +88,21 @@ def _inputs_at(u, r, c, tau, s, quadratic, now, rate):
         for i in range(u.size):
             now[i] = u[i] + r[i] * tau
             rate[i] = r[i]
+    if apply:
+        for i in range(src.size):
+            p0[dst[i]] = now[src[i]]
+            p1[dst[i]] = rate[src[i]]
 
 
 @numba.njit(cache=True)
-def _rail_points(x, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cuts, out):
-    """Rail deflection under the wheels ``cuts`` at ``t`` (Hermite interpolation, the
-    kernel's geometry) into ``out``; returns -1, or the position in ``cuts`` of a wheel off
-    the rail."""
+def _contact_tips(x, wheels, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cuts, out):
+    """Displacement (m) of the own tips of the contacts ``cuts`` at ``t`` into ``out``: the
+    wheel DOFs ``wheels`` when given, else the rail under the wheels (Hermite interpolation,
+    the kernel's geometry); returns -1, or the position in ``cuts`` of a wheel off the rail."""
+    if wheels.size:
+        for j in range(wheels.size):
+            out[j] = x[wheels[j]]
+        return -1
     N = np.empty(4)
     for j in range(cuts.size):
         e = contact_geometry(cuts[j], t, c_x0, c_speed, rail_x0, rail_L, rail_dofs.shape[0], N)
@@ -321,15 +331,16 @@ class Cut:
         x_in = now.get(f"{tip}.x")
         v_in = now.get(f"{tip}.v", zeros)
         sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
-        self._integ, self._s = integ, s
+        self._integ = integ
         self._now_x = x_in
         if g == "contact":
-            key = f"{tip}.x" if self.role == "X" else f"{g}.force"
-            c = self.cut_contacts
-            self._where = (slice(c[0], c[-1] + 1) if c == list(range(c[0], c[-1] + 1))
-                           else self._cut)
-            self._in, self._in_rate = now[key], rate[key]
-            self._force = (_hertz_forces, [None, x_in, sign, self._hertz, None])
+            out = np.empty(self.n_el)
+            wheels = self._wheels if self.own == "a" else np.zeros(0, np.int64)
+            args = [integ.x, wheels, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0,
+                    s.rail_L, 0.0, self._cut, out]
+            self._tips = (compiled(_contact_tips, args), args)
+            args = [out, x_in if x_in is not None else zeros, sign, self._hertz, out]
+            self._force = (compiled(_hertz_forces, args), args)
         else:
             if self.role == "X":
                 k, d = self.k, self.d
@@ -347,27 +358,26 @@ class Cut:
         self._out_v = f"{g}.{self.own}.v" if self.damped else None
         self._out_f = f"{g}.force"
 
+    @property
+    def held_input(self) -> str:
+        """The input a contact cut prescribes to its contacts (the partner's end or force)."""
+        return f"{self.group}.{self.partner}.x" if self.role == "X" else f"{self.group}.force"
+
     def apply(self) -> None:
-        """This cut's bound inputs and rates into the integrator: the prescribed contact ends,
-        or added to the loads ``f0 + f1 tau``."""
-        if self.group == "contact":
-            integ = self._integ
-            integ.c_p0[self._where] = self._in
-            integ.c_p1[self._where] = self._in_rate
-        else:
-            for kernel, args in self._loads:
-                kernel(*args)
+        """A spring group's bound inputs and rates added to the loads ``f0 + f1 tau`` (a
+        contact's are its prescribed ends, :func:`_inputs_at`)."""
+        for kernel, args in self._loads:
+            kernel(*args)
 
     def own_x(self) -> np.ndarray:
         """Displacement of the own tips (m)."""
         integ = self._integ
         if self.group != "contact":
             return self.V.read(integ.x)
-        if self.own == "a":
-            return integ.x[self._wheels]
-        s, out = self._s, np.empty(self.n_el)
-        off = _rail_points(integ.x, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0, s.rail_L,
-                           integ.t, self._cut, out)
+        kernel, args = self._tips
+        args[7] = integ.t
+        out = args[-1] = np.empty(self.n_el)
+        off = kernel(*args)
         if off >= 0:
             raise ValueError(f"contact {self.cut_contacts[off]} is off the rail at t = "
                              f"{integ.t:.7g} s")
@@ -429,24 +439,31 @@ class StructuralSubsystem(Subsystem):
         self.inputs = {k: n for c in self.cuts for k, n in c.inputs.items()}
         self.outputs = {k: n for c in self.cuts for k, n in c.outputs.items()}
         self.feedthrough = tuple(k for k in self.outputs if k.endswith(".force"))
-        self._loads = any(c.group != "contact" for c in self.cuts)
+        self._springs = [c for c in self.cuts if c.group != "contact"]
+        self._feeds = any(c.partner_role == "T" for c in self.cuts)
         # the inputs as set (values, rates, second derivatives) and at the integrator's time
         # (values, rates): flat buffers, each seen by name through views bound once
-        n_in = sum(self.inputs.values())
-        self._set, self._at = np.zeros((3, n_in)), np.zeros((2, n_in))
+        sizes = list(self.inputs.values())
+        pos = dict(zip(self.inputs, np.cumsum([0, *sizes]).tolist(), strict=False))
+        self._set, self._at = np.zeros((3, sum(sizes))), np.zeros((2, sum(sizes)))
         self._u, self._r, self._c = (self._views(b) for b in self._set)
         now, rate = (self._views(b) for b in self._at)
         for cut in self.cuts:
             cut.bind(self.integ, s, now, rate)
+        contacts = [c for c in self.cuts if c.group == "contact"]
+        src = [pos[c.held_input] + j for c in contacts for j in range(c.n_el)]
+        dst = [i for c in contacts for i in c.cut_contacts]
+        self._at_args = [*self._set, 0.0, 0.0, False, *self._at, np.array(src, np.int64),
+                         self.integ.c_p0, self.integ.c_p1, np.array(dst, np.int64), False]
+        self._inputs_at = compiled(_inputs_at, self._at_args)
         self._quadratic = False
+        self._zero = [True, True]  # rates, second derivatives known zero (fills skipped)
         self._t_set = self._t_applied = 0.0
         self._calls = 0
         self.start = None if start is None else np.array(start, float)
         # X-T: the contact force of the X side (the T side receives it), both sides in X-X
         self._recording = StructureRecording(system, s, bool(np.all(self.integ.c_mode == 0)),
                                              **(record or {}))
-        self._rows = (tuple(self._set), tuple(self._at))  # the rows as views, bound once
-        self._inputs_at = compiled(_inputs_at, (*self._rows[0], 0.0, 0.0, False, *self._rows[1]))
 
     def _views(self, buf: np.ndarray) -> dict[str, np.ndarray]:
         """``name -> view`` of a flat buffer of the inputs, in the order of :attr:`inputs`."""
@@ -457,22 +474,26 @@ class StructuralSubsystem(Subsystem):
     def set_inputs(self, values, rates=None, second=None) -> None:
         for k, u in self._u.items():  # in place: no per-step allocation
             u[:] = values[k]
-        for flat, store, given in ((self._set[1], self._r, rates), (self._set[2], self._c, second)):
-            if given is None:
-                flat.fill(0.0)
-            else:
+        for i, store, given in ((0, self._r, rates), (1, self._c, second)):
+            if given is not None:
                 for k, u in store.items():
                     u[:] = given[k]
+                self._zero[i] = False
+            elif not self._zero[i]:
+                self._set[1 + i].fill(0.0)
+                self._zero[i] = True
         self._quadratic = second is not None and bool(np.any(self._set[2]))
         self._t_set = self.integ.t
         self._apply_inputs()
 
-    def _inputs_now(self, h: float = 0.0) -> None:
+    def _inputs_now(self, h: float = 0.0, apply: bool = False) -> None:
         """The bound buffers of the inputs and rates at the integrator's time (a quadratic
-        input's rate: the chord's slope over the next ``h`` s)."""
+        input's rate: the chord's slope over the next ``h`` s); with ``apply`` also the
+        prescribed contact ends."""
         tau = self.integ.t - self._t_set
-        (u, r, c), (now, rate) = self._rows
-        self._inputs_at(u, r, c, tau, tau + h / 2, self._quadratic, now, rate)
+        a = self._at_args
+        a[3], a[4], a[5], a[-1] = tau, tau + h / 2, self._quadratic, apply
+        self._inputs_at(*a)
 
     def _apply_inputs(self, h: float = 0.0) -> None:
         """Loads / prescribed contact ends of the integrator from the inputs at its time
@@ -480,16 +501,17 @@ class StructuralSubsystem(Subsystem):
         chord of a quadratic input)."""
         integ = self.integ
         self._t_applied = integ.t
-        self._inputs_now(h)
-        if self._loads:  # the spring groups add to the loads; a contact sets its own ends
+        self._inputs_now(h, True)
+        if self._springs:  # the spring groups add to the loads
             integ.f0[:] = self.s.load
             integ.f1[:] = 0.0
-        for cut in self.cuts:
-            cut.apply()
+            for cut in self._springs:
+                cut.apply()
 
     # -- outputs -----------------------------------------------------------------------------
     def get_outputs(self) -> dict[str, np.ndarray]:
-        self._inputs_now()
+        if self._feeds:  # the forces it outputs depend on the inputs now
+            self._inputs_now()
         out = {}
         for cut in self.cuts:
             cut.get_outputs(out)
@@ -525,9 +547,10 @@ class StructuralSubsystem(Subsystem):
 
     def do_step(self, t: float, H: float) -> StepReport:
         integ = self.integ
-        if abs(integ.t - t) > 1e-9 * max(H, 1e-300) + 1e-15:
-            raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {integ.t} s")
-        if integ.t != self._t_applied:  # a second step on the same inputs: ramp on from here
+        now = integ.t
+        if abs(now - t) > 1e-9 * max(H, 1e-300) + 1e-15:
+            raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {now} s")
+        if now != self._t_applied:  # a second step on the same inputs: ramp on from here
             self._apply_inputs()
         c0 = integ.clock.tolist()  # newton iterations, rejected, accepted, above tolerance
         try:
@@ -559,6 +582,7 @@ class StructuralSubsystem(Subsystem):
         self.integ.restore(state[:k])
         self._t_set = float(state[k])
         self._set.ravel()[:] = state[k + 1:]
+        self._zero = [False, False]
         self._quadratic = bool(np.any(self._set[2]))
         self._apply_inputs()
 
