@@ -59,9 +59,6 @@ class Scheme:
     def pass_(self, t: float, H: float, rates: bool) -> list[StepReport]:
         """Step every subsystem from ``t`` to ``t + H`` and exchange; with ``rates`` the
         iterated inputs vary as ``u0 + s * rate`` (the master's buffers)."""
-        return self._impl(t, H, rates)
-
-    def _impl(self, t, H, rates):
         raise NotImplementedError
 
 
@@ -74,7 +71,7 @@ class Jacobi(Scheme):
                        for s in subs]
         self._remote = [i for i, f in enumerate(self._local) if f is None]
 
-    def _impl(self, t, H, rates):
+    def pass_(self, t, H, rates):
         m, subs = self.m, self.m.subs
         if rates:
             for sub, u0, r in zip(subs, m.u0_views, m.rate_views, strict=False):
@@ -113,7 +110,7 @@ class GaussSeidel(Scheme):
         self._fresh = [lay.index([e for e in lay.entries if e.dst == j and e.src < j])
                        for j in range(len(master.subs))]
 
-    def _impl(self, t, H, rates):
+    def pass_(self, t, H, rates):
         m, subs = self.m, self.m.subs
         reports = []
         for j, sub in enumerate(subs):

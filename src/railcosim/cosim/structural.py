@@ -26,7 +26,7 @@ from ..integrate.newmark import (
     contact_vector,
     static_equilibrium,
 )
-from ..integrate.newmark_kernel import contact_geometry
+from ..integrate.newmark_kernel import CF_P0, CF_P1, contact_geometry
 from ..model.assembly import assemble
 from ..model.system import System
 from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
@@ -73,12 +73,13 @@ def _spring_forces(indptr, indices, data, x, v, x_in, v_in, k, d, sign, damped, 
 
 
 @numba.njit(cache=True)
-def _inputs_at(u, r, c, tau, s, quadratic, now, rate, src, p0, p1, dst, apply):
-    """Inputs ``tau`` s after they were set (values ``u``, rates ``r``, second derivatives
-    ``c``): ``now = u + r tau`` and ``rate = r``, or with ``quadratic``
-    ``now = u + tau (r + tau / 2 c)`` and the slope ``rate = r + c s`` at ``s``; with
-    ``apply``, entries ``src`` of them are the prescribed contact ends ``p0[dst]``, ``p1[dst]``
-    of the integrator."""
+def _inputs_at(given, tau, s, quadratic, at, contacts, cf, apply):
+    """Inputs ``tau`` s after they were set (rows of ``given``: values ``u``, rates ``r``,
+    second derivatives ``c``) into the rows of ``at``: ``now = u + r tau`` and ``rate = r``,
+    or with ``quadratic`` ``now = u + tau (r + tau / 2 c)`` and the slope ``rate = r + c s``
+    at ``s``; with ``apply``, entries ``contacts[0]`` of them are the prescribed ends of the
+    contacts ``contacts[1]`` (rows ``CF_P0``, ``CF_P1`` of the integrator's ``cf``)."""
+    u, r, c, now, rate = given[0], given[1], given[2], at[0], at[1]
     if quadratic:
         h = tau / 2
         for i in range(u.size):
@@ -89,35 +90,35 @@ def _inputs_at(u, r, c, tau, s, quadratic, now, rate, src, p0, p1, dst, apply):
             now[i] = u[i] + r[i] * tau
             rate[i] = r[i]
     if apply:
-        for i in range(src.size):
-            p0[dst[i]] = now[src[i]]
-            p1[dst[i]] = rate[src[i]]
+        for i in range(contacts.shape[1]):
+            cf[CF_P0, contacts[1, i]] = now[contacts[0, i]]
+            cf[CF_P1, contacts[1, i]] = rate[contacts[0, i]]
 
 
 @numba.njit(cache=True)
-def _contact_tips(x, wheels, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cuts, out):
+def _contact_outputs(x, wheels, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cuts, other,
+                     sign, hertz, force, out):
     """Displacement (m) of the own tips of the contacts ``cuts`` at ``t`` into ``out``: the
     wheel DOFs ``wheels`` when given, else the rail under the wheels (Hermite interpolation,
-    the kernel's geometry); returns -1, or the position in ``cuts`` of a wheel off the rail."""
+    the kernel's geometry); with ``force`` instead their Hertz forces (N)
+    ``hertz max(delta, 0)^1.5``, ``delta = sign (own - other)`` (m).  Returns -1, or the
+    position in ``cuts`` of a wheel off the rail."""
     if wheels.size:
         for j in range(wheels.size):
             out[j] = x[wheels[j]]
-        return -1
-    N = np.empty(4)
-    for j in range(cuts.size):
-        e = contact_geometry(cuts[j], t, c_x0, c_speed, rail_x0, rail_L, rail_dofs.shape[0], N)
-        if e < 0:
-            return j
-        d = rail_dofs[e]
-        out[j] = N[0] * x[d[0]] + N[1] * x[d[1]] + N[2] * x[d[2]] + N[3] * x[d[3]]
+    else:
+        N = np.empty(4)
+        for j in range(cuts.size):
+            e = contact_geometry(cuts[j], t, c_x0, c_speed, rail_x0, rail_L, rail_dofs.shape[0],
+                                 N)
+            if e < 0:
+                return j
+            d = rail_dofs[e]
+            out[j] = N[0] * x[d[0]] + N[1] * x[d[1]] + N[2] * x[d[2]] + N[3] * x[d[3]]
+    if force:
+        for j in range(out.size):
+            out[j] = hertz[j] * max(sign * (out[j] - other[j]), 0.0) ** 1.5
     return -1
-
-
-@numba.njit(cache=True)
-def _hertz_forces(own, other, sign, hertz, out):
-    """Hertz forces ``K max(delta, 0)^1.5`` (N) with ``delta = sign (own - other)`` (m)."""
-    for j in range(own.size):
-        out[j] = hertz[j] * max(sign * (own[j] - other[j]), 0.0) ** 1.5
 
 
 class TipMatrix:
@@ -334,13 +335,11 @@ class Cut:
         self._integ = integ
         self._now_x = x_in
         if g == "contact":
-            out = np.empty(self.n_el)
             wheels = self._wheels if self.own == "a" else np.zeros(0, np.int64)
             args = [integ.x, wheels, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0,
-                    s.rail_L, 0.0, self._cut, out]
-            self._tips = (compiled(_contact_tips, args), args)
-            args = [out, x_in if x_in is not None else zeros, sign, self._hertz, out]
-            self._force = (compiled(_hertz_forces, args), args)
+                    s.rail_L, 0.0, self._cut, x_in if x_in is not None else zeros, sign,
+                    self._hertz, self.partner_role == "T", np.empty(self.n_el)]
+            self._contact = (compiled(_contact_outputs, args), args)
         else:
             if self.role == "X":
                 k, d = self.k, self.d
@@ -369,12 +368,11 @@ class Cut:
         for kernel, args in self._loads:
             kernel(*args)
 
-    def own_x(self) -> np.ndarray:
-        """Displacement of the own tips (m)."""
+    def _contact_now(self) -> np.ndarray:
+        """The contact cut's outputs now: the own tips' displacements (m) or, towards a T
+        side, the Hertz forces (N)."""
         integ = self._integ
-        if self.group != "contact":
-            return self.V.read(integ.x)
-        kernel, args = self._tips
+        kernel, args = self._contact
         args[7] = integ.t
         out = args[-1] = np.empty(self.n_el)
         off = kernel(*args)
@@ -383,23 +381,18 @@ class Cut:
                              f"{integ.t:.7g} s")
         return out
 
-    def element_force(self) -> np.ndarray:
-        """Force (N) of the held cut elements from the own state and the bound inputs now."""
-        kernel, args = self._force
-        out = args[-1] = np.empty(self.n_el)
-        if self.group == "contact":
-            args[0] = self.own_x()
-        kernel(*args)
-        return out
-
     def get_outputs(self, out: dict) -> None:
         """This cut's outputs into ``out`` (fresh arrays)."""
-        if self.partner_role == "T":
-            out[self._out_f] = self.element_force()
-            return
-        out[self._out_x] = self.own_x()
-        if self._out_v:  # velocities of the own tips (m/s; contacts have no damping)
-            out[self._out_v] = self.V.read(self._integ.v)
+        if self.group == "contact":
+            out[self._out_f if self.partner_role == "T" else self._out_x] = self._contact_now()
+        elif self.partner_role == "T":  # the spring-dampers' forces from the inputs now
+            kernel, args = self._force
+            out[self._out_f] = args[-1] = np.empty(self.n_el)
+            kernel(*args)
+        else:
+            out[self._out_x] = self.V.read(self._integ.x)
+            if self._out_v:  # velocities of the own tips (m/s)
+                out[self._out_v] = self.V.read(self._integ.v)
 
 
 class StructuralSubsystem(Subsystem):
@@ -453,8 +446,9 @@ class StructuralSubsystem(Subsystem):
         contacts = [c for c in self.cuts if c.group == "contact"]
         src = [pos[c.held_input] + j for c in contacts for j in range(c.n_el)]
         dst = [i for c in contacts for i in c.cut_contacts]
-        self._at_args = [*self._set, 0.0, 0.0, False, *self._at, np.array(src, np.int64),
-                         self.integ.c_p0, self.integ.c_p1, np.array(dst, np.int64), False]
+        self._at_args = [self._set, 0.0, 0.0, False, self._at, np.array([src, dst], np.int64
+                                                                         ).reshape(2, -1),
+                         self.integ.cf, False]
         self._inputs_at = compiled(_inputs_at, self._at_args)
         self._quadratic = False
         self._zero = [True, True]  # rates, second derivatives known zero (fills skipped)
@@ -492,7 +486,7 @@ class StructuralSubsystem(Subsystem):
         prescribed contact ends."""
         tau = self.integ.t - self._t_set
         a = self._at_args
-        a[3], a[4], a[5], a[-1] = tau, tau + h / 2, self._quadratic, apply
+        a[1], a[2], a[3], a[-1] = tau, tau + h / 2, self._quadratic, apply
         self._inputs_at(*a)
 
     def _apply_inputs(self, h: float = 0.0) -> None:
