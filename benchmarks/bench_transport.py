@@ -7,13 +7,15 @@
 2. Overhead of worker processes (``cosim.processes``) against in-process: W/R X–T,
    Gauss–Seidel (and Jacobi), H = 1e-4 s, micro-step 1e-6 s; time of ``Master.step`` only.
 3. The master's cost per macro step where the sides' own work is smallest: H = micro-step
-   = 1e-6 s, in-process, W/R X–T Jacobi and R/S X–T Gauss–Seidel (wall and CPU time).
+   = 1e-6 s, in-process, W/R X–T Jacobi and R/S X–T Gauss–Seidel (wall and CPU time); and
+   the wall time per macro step of the iterated coupling (Aitken, IQN-ILS) against the
+   explicit schemes, W/R X–T at H = 1e-4 s.
 4. ``--soil``: Jacobi on the sleeper/soil split (half-car, coarse medium soil) in-process and
    over two worker processes stepping concurrently (``start_step`` on both, then
    ``wait_step``; the soil worker on all cores but one, :func:`railcosim.runs.connect.worker_env`),
    against each side stepping alone in the same configuration.
 
-Run:  python benchmarks/bench_transport.py [--quick] [--soil]
+Run:  python benchmarks/bench_transport.py [--quick] [--soil] [--master]  (--master: part 3 only)
 """
 from __future__ import annotations
 
@@ -175,6 +177,43 @@ def master_cost(n_steps: int) -> None:
               f"wall, {min(cpu) * 1e6:.1f} µs CPU (best of 5 x {n_steps})")
 
 
+def iteration_cost(n_steps: int) -> None:
+    """Wall and CPU time per macro step of the iterated coupling (Aitken, IQN-ILS, at most 30
+    passes to the default tolerance) against the explicit scheme: W/R X-T, H = 1e-4 s
+    (micro-step 1e-6 s), Jacobi ``held`` (the 28 % error case of issue 10) and Gauss-Seidel;
+    best of 3 x ``n_steps`` after 20 steps, the mean passes per macro step."""
+    from railcosim.errors import CoSimulationDiverged
+    from railcosim.io.case import load_case
+    from railcosim.runs.cosim import make_master
+    from railcosim.runs.sides import build_sides
+    H = 1e-4
+    for scheme, ft in (("jacobi", "held"), ("gauss_seidel", "exchange")):
+        for acc in ("explicit", "aitken", "iqn-ils"):
+            sets = ["solver.method='cosim'", "cosim.split='wheel_rail'", "cosim.coupling='X-T'",
+                    f"cosim.scheme='{scheme}'", f"cosim.feedthrough='{ft}'",
+                    f"cosim.macro_step={H}"]
+            if acc != "explicit":
+                sets += ["cosim.iterations.max=30", f"cosim.iterations.acceleration='{acc}'"]
+            case = load_case(None, sets)
+            m = make_master(case, build_sides(case))
+            m.initialize(0.0)
+            wall, cpu, passes = [], [], []
+            try:
+                for _ in range(20):
+                    m.step(H)
+                for _ in range(3):
+                    t0, c0 = time.perf_counter(), time.thread_time()
+                    passes += [m.step(H).iterations for _ in range(n_steps)]
+                    wall.append((time.perf_counter() - t0) / n_steps)
+                    cpu.append((time.thread_time() - c0) / n_steps)
+            except CoSimulationDiverged as exc:
+                print(f"W/R X-T {scheme:12s} {ft:8s} {acc:8s} H = 1e-4 s: {exc}")
+                continue
+            print(f"W/R X-T {scheme:12s} {ft:8s} {acc:8s} H = 1e-4 s: {min(wall) * 1e6:7.1f} µs "
+                  f"wall, {min(cpu) * 1e6:7.1f} µs CPU per macro step, "
+                  f"{np.mean(passes):.2f} passes (best of 3 x {n_steps})")
+
+
 def _alone(sides, t: float, H: float, n_steps: int) -> dict[str, float]:
     """Seconds per step of each side stepping alone (its inputs held), best of 2."""
     out = {}
@@ -227,9 +266,11 @@ def main() -> None:
     quick = "--quick" in sys.argv
     print(f"{os.uname().nodename}, {os.cpu_count()} cores; load average "
           f"{' '.join(f'{x:.2f}' for x in os.getloadavg())}")
-    latency(500 if quick else N_EXCHANGE)
-    overhead(100 if quick else 500)
+    if "--master" not in sys.argv:
+        latency(500 if quick else N_EXCHANGE)
+        overhead(100 if quick else 500)
     master_cost(2000 if quick else 20000)
+    iteration_cost(50 if quick else 300)
     if "--soil" in sys.argv:
         jacobi_soil(5 if quick else 20)
     print(f"load average after: {' '.join(f'{x:.2f}' for x in os.getloadavg())}")
