@@ -106,12 +106,16 @@ class GaussSeidel(Scheme):
         lay = master.layout
         self.interpolation = interpolation
         self.iterated = [e for e in lay.entries if e.src > e.dst]
-        self._fwd, self._bwd = master.forward, master.backward
+        self._fwd = master.forward
+        self._back = [b for b in master.backward if b]
+        self._receivers = [(master.subs[j].set_inputs, master.u_views[j])
+                           for j in sorted({e.dst for e in self.iterated})]
         self._fresh = [lay.index([e for e in lay.entries if e.dst == j and e.src < j])
                        for j in range(len(master.subs))]
 
     def pass_(self, t, H, rates):
         m, subs = self.m, self.m.subs
+        gather, u, config, end = m.layout.gather, m.u, m.config, t + H
         reports = []
         for j, sub in enumerate(subs):
             if self.interpolation == 2 and j:  # through u(t - H'), u(t), the fresh u(t + H)
@@ -128,12 +132,13 @@ class GaussSeidel(Scheme):
             elif j:
                 sub.set_inputs(m.u_views[j])
             reports.append(sub.do_step(t, H))
-            m.gather(j, t + H, self._fwd[j])
+            if self._fwd[j]:
+                gather(u, self._fwd[j], end, config)
         if self.feedback:
-            for j in range(len(subs)):
-                m.gather(j, t + H, self._bwd[j])
-            for j in sorted({e.dst for e in self.iterated}):
-                subs[j].set_inputs(m.u_views[j])
+            for targets in self._back:
+                gather(u, targets, end, config)
+            for set_inputs, values in self._receivers:
+                set_inputs(values)
         return reports
 
 

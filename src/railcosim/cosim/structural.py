@@ -122,20 +122,15 @@ def _contact_outputs(x, wheels, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cu
 
 
 class TipMatrix:
-    """The tip vectors of the cut spring-dampers as the columns of V (n_dofs, n_elements):
-    ``V f`` loads the DOFs with element forces (:attr:`v`, CSR arrays), ``read(x) = V^T x``
-    reads the tips (:attr:`vt`)."""
+    """The tip vectors of the cut spring-dampers as the columns of V (n_dofs, n_elements), as
+    CSR arrays: :attr:`v` of V (``V f`` loads the DOFs with element forces), :attr:`vt` of
+    V^T (``V^T x`` reads the tips)."""
 
     def __init__(self, V):
         V = sp.csr_matrix(V)
         self.v = (V.indptr, V.indices, V.data)
         Vt = V.T.tocsr()
         self.vt = (Vt.indptr, Vt.indices, Vt.data)
-
-    def read(self, x: np.ndarray) -> np.ndarray:
-        out = np.empty(self.vt[0].size - 1)
-        _csr_matvec(*self.vt, x, out)
-        return out
 
 
 _QUANTITIES = (("displacement", "m", "rad"), ("velocity", "m/s", "rad/s"),
@@ -353,6 +348,7 @@ class Cut:
             args = (*self.V.vt, integ.x, integ.v, x_in if x_in is not None else zeros, v_in,
                     self.k, self.d, sign, self.damped, np.empty(self.n_el))
             self._force = (compiled(_spring_forces, args), list(args))
+            self._read = compiled(_csr_matvec, (*self.V.vt, integ.x, np.empty(self.n_el)))
         self._out_x = f"{g}.{self.own}.x"
         self._out_v = f"{g}.{self.own}.v" if self.damped else None
         self._out_f = f"{g}.force"
@@ -389,10 +385,13 @@ class Cut:
             kernel, args = self._force
             out[self._out_f] = args[-1] = np.empty(self.n_el)
             kernel(*args)
-        else:
-            out[self._out_x] = self.V.read(self._integ.x)
-            if self._out_v:  # velocities of the own tips (m/s)
-                out[self._out_v] = self.V.read(self._integ.v)
+        else:  # the own tips' displacements (m) and velocities (m/s): V^T x, V^T v
+            read, vt, integ = self._read, self.V.vt, self._integ
+            out[self._out_x] = x = np.empty(self.n_el)
+            read(*vt, integ.x, x)
+            if self._out_v:
+                out[self._out_v] = v = np.empty(self.n_el)
+                read(*vt, integ.v, v)
 
 
 class StructuralSubsystem(Subsystem):
