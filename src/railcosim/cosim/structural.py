@@ -45,15 +45,24 @@ def _csr_matvec(indptr, indices, data, x, out):
 
 
 @numba.njit(cache=True)
-def _spread_add(indptr, indices, data, k, x, d, v, out):
-    """out += V (k x + d v): element forces ``k x + d v`` (N) spread onto the DOFs by the CSR
-    arrays of V (n_dofs, n_elements), in place."""
-    for i in range(out.size):
-        acc = 0.0
+def _spring_loads(indptr, indices, data, k, d, x, v, xr, vr, load, first, f0, f1):
+    """Loads ``f0 + f1 tau`` of cut spring-dampers: ``f0 += V (k x + d v)`` and
+    ``f1 += V (k xr + d vr)`` (element forces, N and N/s, spread onto the DOFs by the CSR
+    arrays of V (n_dofs, n_elements)); the ``first`` cut starts them from ``f0 = load``,
+    ``f1 = 0``."""
+    if first:
+        for i in range(f0.size):
+            f0[i] = load[i]
+            f1[i] = 0.0
+    for i in range(f0.size):
+        a0 = 0.0
+        a1 = 0.0
         for j in range(indptr[i], indptr[i + 1]):
             e = indices[j]
-            acc += data[j] * (k[e] * x[e] + d[e] * v[e])
-        out[i] += acc
+            a0 += data[j] * (k[e] * x[e] + d[e] * v[e])
+            a1 += data[j] * (k[e] * xr[e] + d[e] * vr[e])
+        f0[i] += a0
+        f1[i] += a1
 
 
 @numba.njit(cache=True)
@@ -338,13 +347,12 @@ class Cut:
         else:
             if self.role == "X":
                 k, d = self.k, self.d
-                terms = [(x_in, v_in), (rate[f"{tip}.x"], rate.get(f"{tip}.v", zeros))]
+                terms = (x_in, v_in, rate[f"{tip}.x"], rate.get(f"{tip}.v", zeros))
             else:  # the partner's element forces, compression positive: -sign f on own tips
                 k, d = np.full(self.n_el, -sign), zeros
-                terms = [(now[f"{g}.force"], zeros), (rate[f"{g}.force"], zeros)]
-            loads = [(*self.V.v, k, x, d, v, f)
-                     for (x, v), f in zip(terms, (integ.f0, integ.f1), strict=True)]
-            self._loads = [(compiled(_spread_add, a), a) for a in loads]
+                terms = (now[f"{g}.force"], zeros, rate[f"{g}.force"], zeros)
+            self._load_args = [*self.V.v, k, d, *terms, s.load, False, integ.f0, integ.f1]
+            self._loads = compiled(_spring_loads, self._load_args)
             args = (*self.V.vt, integ.x, integ.v, x_in if x_in is not None else zeros, v_in,
                     self.k, self.d, sign, self.damped, np.empty(self.n_el))
             self._force = (compiled(_spring_forces, args), list(args))
@@ -358,11 +366,13 @@ class Cut:
         """The input a contact cut prescribes to its contacts (the partner's end or force)."""
         return f"{self.group}.{self.partner}.x" if self.role == "X" else f"{self.group}.force"
 
-    def apply(self) -> None:
-        """A spring group's bound inputs and rates added to the loads ``f0 + f1 tau`` (a
-        contact's are its prescribed ends, :func:`_inputs_at`)."""
-        for kernel, args in self._loads:
-            kernel(*args)
+    def apply(self, first: bool) -> None:
+        """A spring group's bound inputs and rates added to the loads ``f0 + f1 tau``, which
+        the ``first`` group starts from the structure's loads (a contact's inputs are its
+        prescribed ends, :func:`_inputs_at`)."""
+        args = self._load_args
+        args[-3] = first
+        self._loads(*args)
 
     def _contact_now(self) -> np.ndarray:
         """The contact cut's outputs now: the own tips' displacements (m) or, towards a T
@@ -495,11 +505,8 @@ class StructuralSubsystem(Subsystem):
         integ = self.integ
         self._t_applied = integ.t
         self._inputs_now(h, True)
-        if self._springs:  # the spring groups add to the loads
-            integ.f0[:] = self.s.load
-            integ.f1[:] = 0.0
-            for cut in self._springs:
-                cut.apply()
+        for i, cut in enumerate(self._springs):  # the spring groups add to the loads
+            cut.apply(i == 0)
 
     # -- outputs -----------------------------------------------------------------------------
     def get_outputs(self) -> dict[str, np.ndarray]:
