@@ -144,22 +144,42 @@ class Extrapolation:
         self.values = [u0.copy() for _ in range(self.depth + 1)]
 
     def push(self, t: float, u: np.ndarray) -> None:
-        """Record the exchanged values ``u`` at ``t`` (most recent first)."""
+        """Record the exchanged values ``u`` at ``t`` (most recent first; into the oldest
+        record's array: no allocation)."""
         self.times = [t, *self.times[:-1]]
-        self.values = [u.copy(), *self.values[:-1]]
+        oldest = self.values[-1]
+        oldest[:] = u
+        self.values = [oldest, *self.values[:-1]]
 
-    def predict(self, t_end: float, index: np.ndarray) -> np.ndarray:
-        """Extrapolated values of the entries ``index`` at ``t_end`` (order >= 1: the master
-        holds the values of order 0 itself and, without ``depth``, pushes no history)."""
+    def _weights(self, t_end: float) -> tuple[float, ...]:
+        """Lagrange weights at ``t_end`` of the last ``order + 1`` records."""
         ts = self.times[:self.order + 1]
         for j in range(1, len(ts)):  # the constant history before the start
             if math.isnan(ts[j]):
                 ts[j] = ts[j - 1] - (t_end - ts[0])
-        out = np.zeros(len(index))
-        for j, (tj, vj) in enumerate(zip(ts, self.values, strict=False)):
-            w = math.prod((t_end - tm) / (tj - tm) for m, tm in enumerate(ts) if m != j)
-            out += w * vj[index]
+        weights = []
+        for j, tj in enumerate(ts):
+            w = 1.0  # the product from 1, as math.prod (loops: no generator per call)
+            for m, tm in enumerate(ts):
+                if m != j:
+                    w *= (t_end - tm) / (tj - tm)
+            weights.append(w)
+        return tuple(weights)
+
+    def predict(self, t_end: float, index: np.ndarray) -> np.ndarray:
+        """Extrapolated values of the entries ``index`` at ``t_end`` (order >= 1: the master
+        holds the values of order 0 itself and, without ``depth``, pushes no history)."""
+        out = np.empty(len(index))
+        _extrapolate(tuple(self.values[:self.order + 1]), self._weights(t_end), index,
+                     out, out, 1.0, out, False)
         return out
+
+    def rates(self, t_end: float, index: np.ndarray, u0: np.ndarray, H: float,
+              rate: np.ndarray) -> None:
+        """``rate[index] = (predict(t_end, index) - u0[index]) / H`` in place: the slope of
+        the line from ``u0`` at the start of the macro step to the prediction at its end."""
+        _extrapolate(tuple(self.values[:self.order + 1]), self._weights(t_end), index,
+                     u0, rate, H, u0, True)
 
     def state(self) -> dict[str, np.ndarray]:
         return {"history_t": np.array(self.times),
@@ -169,6 +189,20 @@ class Extrapolation:
         if "history_t" in state:
             self.times = [float(t) for t in state["history_t"]]
             self.values = [np.array(state[f"history/{j}"], float) for j in range(len(self.times))]
+
+
+@numba.njit(cache=True)
+def _extrapolate(values, weights, index, u0, rate, H, out, slope):
+    """``p_i = sum_j weights[j] values[j][index[i]]`` (summed from 0 in the order of ``j``)
+    into ``out[i]``, or with ``slope`` ``rate[index[i]] = (p_i - u0[index[i]]) / H``."""
+    for i in range(index.size):
+        p = 0.0
+        for j in range(len(values)):
+            p += weights[j] * values[j][index[i]]
+        if slope:
+            rate[index[i]] = (p - u0[index[i]]) / H
+        else:
+            out[i] = p
 
 
 def parabola(t_prev: float, u_prev: np.ndarray, t: float, u0: np.ndarray, H: float,

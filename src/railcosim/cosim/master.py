@@ -341,13 +341,12 @@ class Master:
                 self.u0[:] = self.u
             if explicit and not order:
                 rep.reports = self._scheme.pass_(t, H, False)
+            elif explicit:  # the extrapolated line (rates written in place)
+                self.predictor.rates(t + H, idx, self.u0, H, self.rate)
+                rep.reports = self._scheme.pass_(t, H, True)
             else:
                 x = self.predictor.predict(t + H, idx) if order else self.u[idx].copy()
-                if explicit:
-                    self.rate[idx] = (x - self.u0[idx]) / H
-                    rep.reports = self._scheme.pass_(t, H, True)
-                else:
-                    rep.reports, rep.iterations, rep.residual = self._iterate(t, H, x)
+                rep.reports, rep.iterations, rep.residual = self._iterate(t, H, x)
         except CoSimulationDiverged:
             raise
         except SubsystemDiverged as exc:
