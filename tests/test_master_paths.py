@@ -9,8 +9,8 @@ import pytest
 from helpers import case
 from railcosim.runs.cosim import make_master
 from railcosim.runs.sides import build_sides
-from test_coupling_iterations import rail_error
 from test_cosim_convergence import DT, monolithic_rail
+from test_coupling_iterations import rail_error
 
 WR, RS = "cosim.split='wheel_rail'", "cosim.split='rail_sleeper'"
 GS = "cosim.scheme='gauss_seidel'"

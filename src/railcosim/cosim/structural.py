@@ -337,7 +337,6 @@ class Cut:
         v_in = now.get(f"{tip}.v", zeros)
         sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
         self._integ = integ
-        self._now_x = x_in
         if g == "contact":
             wheels = self._wheels if self.own == "a" else np.zeros(0, np.int64)
             args = [integ.x, wheels, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0,
@@ -448,16 +447,15 @@ class StructuralSubsystem(Subsystem):
         sizes = list(self.inputs.values())
         pos = dict(zip(self.inputs, np.cumsum([0, *sizes]).tolist(), strict=False))
         self._set, self._at = np.zeros((3, sum(sizes))), np.zeros((2, sum(sizes)))
-        self._u, self._r, self._c = (self._views(b) for b in self._set)
-        now, rate = (self._views(b) for b in self._at)
+        self._u, self._r, self._c = (self._views(b, pos) for b in self._set)
+        now, rate = (self._views(b, pos) for b in self._at)
         for cut in self.cuts:
             cut.bind(self.integ, s, now, rate)
         contacts = [c for c in self.cuts if c.group == "contact"]
         src = [pos[c.held_input] + j for c in contacts for j in range(c.n_el)]
         dst = [i for c in contacts for i in c.cut_contacts]
-        self._at_args = [self._set, 0.0, 0.0, False, self._at, np.array([src, dst], np.int64
-                                                                         ).reshape(2, -1),
-                         self.integ.cf, False]
+        pairs = np.array([src, dst], np.int64).reshape(2, len(src))
+        self._at_args = [self._set, 0.0, 0.0, False, self._at, pairs, self.integ.cf, False]
         self._inputs_at = compiled(_inputs_at, self._at_args)
         self._quadratic = False
         self._zero = [True, True]  # rates, second derivatives known zero (fills skipped)
@@ -468,10 +466,9 @@ class StructuralSubsystem(Subsystem):
         self._recording = StructureRecording(system, s, bool(np.all(self.integ.c_mode == 0)),
                                              **(record or {}))
 
-    def _views(self, buf: np.ndarray) -> dict[str, np.ndarray]:
-        """``name -> view`` of a flat buffer of the inputs, in the order of :attr:`inputs`."""
-        pos = np.cumsum([0, *self.inputs.values()])
-        return {k: buf[pos[i]:pos[i + 1]] for i, k in enumerate(self.inputs)}
+    def _views(self, buf: np.ndarray, pos: dict[str, int]) -> dict[str, np.ndarray]:
+        """``name -> view`` of a flat buffer of the inputs (input ``k`` from ``pos[k]``)."""
+        return {k: buf[pos[k]:pos[k] + n] for k, n in self.inputs.items()}
 
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None, second=None) -> None:
