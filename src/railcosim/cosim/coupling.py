@@ -24,6 +24,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+import numba
 import numpy as np
 
 from ..errors import CoSimulationDiverged, SubsystemDiverged
@@ -56,7 +57,6 @@ class Layout:
                 pos += n
         self.entries, self.size = entries, pos
         self.by_src = [[e for e in entries if e.src == j] for j in range(len(subsystems))]
-        self._targets = [[(e.name, e.slice) for e in by] for by in self.by_src]
 
     def buffer(self) -> np.ndarray:
         return np.zeros(self.size)
@@ -82,17 +82,48 @@ class Layout:
             pos += n
         return out
 
-    def gather(self, buf: np.ndarray, src: int, t: float, config: str, entries=None) -> None:
-        """Write the outputs of subsystem ``src`` into ``buf`` (its ``entries``, default all),
-        each checked finite (else :class:`CoSimulationDiverged` naming it and ``t``)."""
-        out = self.subs[src].get_outputs()
-        for k, v in out.items():
-            if not math.isfinite(np.add.reduce(v, None)):  # = v.sum(), without its wrapper
-                raise CoSimulationDiverged(
-                    SubsystemDiverged(self.subs[src].name, t, f"coupling variable {k}"), config)
-        for name, where in (self._targets[src] if entries is None
-                            else [(e.name, e.slice) for e in entries]):
+    def targets(self, src: int, entries=None) -> "Targets":
+        """Where :meth:`gather` writes the outputs of ``src`` (its ``entries``, default all)."""
+        return Targets(src, self.by_src[src] if entries is None else entries,
+                       self.subs[src].outputs)
+
+    def gather(self, buf: np.ndarray, targets: "Targets", t: float, config: str) -> None:
+        """Write the outputs of subsystem ``targets.src`` into ``buf`` at ``targets``, each
+        checked finite (else :class:`CoSimulationDiverged` naming it and ``t``)."""
+        sub = self.subs[targets.src]
+        out = sub.get_outputs()
+        for name, where in targets.pairs:
             buf[where] = out[name]
+        if not _finite_at(buf, targets.index) or (targets.unwritten and not all(  # the others
+                math.isfinite(np.add.reduce(out[k], None)) for k in targets.unwritten)):
+            k = next(k for k, v in out.items() if not math.isfinite(np.add.reduce(v, None)))
+            raise CoSimulationDiverged(SubsystemDiverged(sub.name, t, f"coupling variable {k}"),
+                                       config)
+
+
+class Targets:
+    """Outputs of subsystem ``src`` written into the coupling vector at the slices of
+    ``entries`` (:attr:`pairs`: ``(name, slice)``; :attr:`index`: their positions), and the
+    outputs it does not write there (:attr:`unwritten`, still checked finite)."""
+
+    def __init__(self, src: int, entries, outputs):
+        self.src = src
+        self.pairs = [(e.name, e.slice) for e in entries]
+        self.index = np.concatenate([np.arange(w.start, w.stop, dtype=np.int64)
+                                     for _, w in self.pairs] or [np.zeros(0, np.int64)])
+        self.unwritten = [k for k in outputs if k not in {n for n, _ in self.pairs}]
+
+    def __bool__(self) -> bool:
+        return bool(self.pairs)
+
+
+@numba.njit(cache=True)
+def _finite_at(buf, index):
+    """``buf[index]`` all finite (compiled: one call per gather, no temporary)."""
+    for i in index:
+        if not math.isfinite(buf[i]):
+            return False
+    return True
 
 
 class Extrapolation:
@@ -113,22 +144,42 @@ class Extrapolation:
         self.values = [u0.copy() for _ in range(self.depth + 1)]
 
     def push(self, t: float, u: np.ndarray) -> None:
-        """Record the exchanged values ``u`` at ``t`` (most recent first)."""
+        """Record the exchanged values ``u`` at ``t`` (most recent first; into the oldest
+        record's array: no allocation)."""
         self.times = [t, *self.times[:-1]]
-        self.values = [u.copy(), *self.values[:-1]]
+        oldest = self.values[-1]
+        oldest[:] = u
+        self.values = [oldest, *self.values[:-1]]
 
-    def predict(self, t_end: float, index: np.ndarray) -> np.ndarray:
-        """Extrapolated values of the entries ``index`` at ``t_end`` (order >= 1: the master
-        holds the values of order 0 itself and, without ``depth``, pushes no history)."""
+    def _weights(self, t_end: float) -> tuple[float, ...]:
+        """Lagrange weights at ``t_end`` of the last ``order + 1`` records."""
         ts = self.times[:self.order + 1]
         for j in range(1, len(ts)):  # the constant history before the start
             if math.isnan(ts[j]):
                 ts[j] = ts[j - 1] - (t_end - ts[0])
-        out = np.zeros(len(index))
-        for j, (tj, vj) in enumerate(zip(ts, self.values, strict=False)):
-            w = math.prod((t_end - tm) / (tj - tm) for m, tm in enumerate(ts) if m != j)
-            out += w * vj[index]
+        weights = []
+        for j, tj in enumerate(ts):
+            w = 1.0  # the product from 1, as math.prod (loops: no generator per call)
+            for m, tm in enumerate(ts):
+                if m != j:
+                    w *= (t_end - tm) / (tj - tm)
+            weights.append(w)
+        return tuple(weights)
+
+    def predict(self, t_end: float, index: np.ndarray) -> np.ndarray:
+        """Extrapolated values of the entries ``index`` at ``t_end`` (order >= 1: the master
+        holds the values of order 0 itself and, without ``depth``, pushes no history)."""
+        out = np.empty(len(index))
+        _extrapolate(tuple(self.values[:self.order + 1]), self._weights(t_end), index,
+                     out, out, 1.0, out, False)
         return out
+
+    def rates(self, t_end: float, index: np.ndarray, u0: np.ndarray, H: float,
+              rate: np.ndarray) -> None:
+        """``rate[index] = (predict(t_end, index) - u0[index]) / H`` in place: the slope of
+        the line from ``u0`` at the start of the macro step to the prediction at its end."""
+        _extrapolate(tuple(self.values[:self.order + 1]), self._weights(t_end), index,
+                     u0, rate, H, u0, True)
 
     def state(self) -> dict[str, np.ndarray]:
         return {"history_t": np.array(self.times),
@@ -138,6 +189,20 @@ class Extrapolation:
         if "history_t" in state:
             self.times = [float(t) for t in state["history_t"]]
             self.values = [np.array(state[f"history/{j}"], float) for j in range(len(self.times))]
+
+
+@numba.njit(cache=True)
+def _extrapolate(values, weights, index, u0, rate, H, out, slope):
+    """``p_i = sum_j weights[j] values[j][index[i]]`` (summed from 0 in the order of ``j``)
+    into ``out[i]``, or with ``slope`` ``rate[index[i]] = (p_i - u0[index[i]]) / H``."""
+    for i in range(index.size):
+        p = 0.0
+        for j in range(len(values)):
+            p += weights[j] * values[j][index[i]]
+        if slope:
+            rate[index[i]] = (p - u0[index[i]]) / H
+        else:
+            out[i] = p
 
 
 def parabola(t_prev: float, u_prev: np.ndarray, t: float, u0: np.ndarray, H: float,

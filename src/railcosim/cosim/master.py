@@ -40,7 +40,7 @@ SCHEMES = ("jacobi", "gauss_seidel")
 FEEDTHROUGH = ("held", "exchange")
 
 
-@dataclass
+@dataclass(slots=True)
 class MacroReport:
     t: float
     reports: list[StepReport] = field(default_factory=list)
@@ -59,9 +59,6 @@ class Scheme:
     def pass_(self, t: float, H: float, rates: bool) -> list[StepReport]:
         """Step every subsystem from ``t`` to ``t + H`` and exchange; with ``rates`` the
         iterated inputs vary as ``u0 + s * rate`` (the master's buffers)."""
-        return self._impl(t, H, rates)
-
-    def _impl(self, t, H, rates):
         raise NotImplementedError
 
 
@@ -74,18 +71,21 @@ class Jacobi(Scheme):
                        for s in subs]
         self._remote = [i for i, f in enumerate(self._local) if f is None]
 
-    def _impl(self, t, H, rates):
+    def pass_(self, t, H, rates):
         m, subs = self.m, self.m.subs
         if rates:
             for sub, u0, r in zip(subs, m.u0_views, m.rate_views, strict=False):
                 sub.set_inputs(u0, r)
         remote = self._remote
-        for i in remote:  # all steps under way (concurrent when remote) before any wait
-            subs[i].start_step(t, H)
-        reports = [None if self._local[i] is None else self._local[i](t, H)
-                   for i in range(len(subs))]  # the in-process ones meanwhile
-        for i in remote:
-            reports[i] = subs[i].wait_step()
+        if remote:
+            for i in remote:  # all steps under way (concurrent when remote) before any wait
+                subs[i].start_step(t, H)
+            reports = [None if f is None else f(t, H)
+                       for f in self._local]  # the in-process ones meanwhile
+            for i in remote:
+                reports[i] = subs[i].wait_step()
+        else:
+            reports = [f(t, H) for f in self._local]
         if m.feedthrough == "held":
             for i in range(len(subs)):
                 m.gather(i, t + H)
@@ -106,13 +106,16 @@ class GaussSeidel(Scheme):
         lay = master.layout
         self.interpolation = interpolation
         self.iterated = [e for e in lay.entries if e.src > e.dst]
-        self._fwd = [[e for e in lay.by_src[j] if e.dst > j] for j in range(len(master.subs))]
-        self._bwd = [[e for e in lay.by_src[j] if e.dst < j] for j in range(len(master.subs))]
+        self._fwd = master.forward
+        self._back = [b for b in master.backward if b]
+        self._receivers = [(master.subs[j].set_inputs, master.u_views[j])
+                           for j in sorted({e.dst for e in self.iterated})]
         self._fresh = [lay.index([e for e in lay.entries if e.dst == j and e.src < j])
                        for j in range(len(master.subs))]
 
-    def _impl(self, t, H, rates):
+    def pass_(self, t, H, rates):
         m, subs = self.m, self.m.subs
+        gather, u, config, end = m.layout.gather, m.u, m.config, t + H
         reports = []
         for j, sub in enumerate(subs):
             if self.interpolation == 2 and j:  # through u(t - H'), u(t), the fresh u(t + H)
@@ -129,12 +132,13 @@ class GaussSeidel(Scheme):
             elif j:
                 sub.set_inputs(m.u_views[j])
             reports.append(sub.do_step(t, H))
-            m.gather(j, t + H, self._fwd[j])
+            if self._fwd[j]:
+                gather(u, self._fwd[j], end, config)
         if self.feedback:
-            for j in range(len(subs)):
-                m.gather(j, t + H, self._bwd[j])
-            for j in sorted({e.dst for e in self.iterated}):
-                subs[j].set_inputs(m.u_views[j])
+            for targets in self._back:
+                gather(u, targets, end, config)
+            for set_inputs, values in self._receivers:
+                set_inputs(values)
         return reports
 
 
@@ -187,6 +191,11 @@ class Master:
         self.subs = subsystems
         self.scheme, self.feedthrough, self.config = scheme, feedthrough, config
         self.layout = lay = Layout(subsystems)
+        n = range(len(subsystems))
+        self._targets = [lay.targets(i) for i in n]
+        # the outputs towards later / earlier subsystems (Gauss-Seidel, the static start)
+        self.forward = [lay.targets(j, [e for e in lay.by_src[j] if e.dst > j]) for j in n]
+        self.backward = [lay.targets(j, [e for e in lay.by_src[j] if e.dst < j]) for j in n]
         self.u, self.u0, self.rate, self.second = (lay.buffer() for _ in range(4))
         self.u_views, self.u0_views = lay.views(self.u), lay.views(self.u0)
         self.rate_views, self.second_views = lay.views(self.rate), lay.views(self.second)
@@ -201,8 +210,11 @@ class Master:
         self._it = lay.index(self._scheme.iterated)
         self._blocks = lay.blocks(self._scheme.iterated)
         subs = subsystems
-        self._feed_order = sorted(range(len(subs)), key=lambda i: bool(subs[i].feedthrough))
-        self._dsts = [sorted({e.dst for e in lay.by_src[i]}) for i in range(len(subs))]
+        # the "exchange" feed-through: kinematics first, each output to its receivers
+        self._exchange = [(self._targets[i], [(subs[j].set_inputs, self.u_views[j]) for j in
+                                              sorted({e.dst for e in lay.by_src[i]})])
+                          for i in sorted(n, key=lambda i: bool(subs[i].feedthrough))
+                          if self._targets[i]]
         self.t = 0.0
 
     def _make_scheme(self, interpolation: int) -> Scheme:
@@ -218,18 +230,22 @@ class Master:
                                  f"{self.subs[e.dst].name} takes linear ones only")
 
     # -- helpers -----------------------------------------------------------------------------
-    def gather(self, src: int, t: float, entries=None) -> None:
-        """The outputs of ``src`` at ``t`` into the coupling vector (checked finite)."""
-        if entries is None or entries:
-            self.layout.gather(self.u, src, t, self.config, entries)
+    def gather(self, src: int, t: float, targets=None) -> None:
+        """The outputs of ``src`` at ``t`` into the coupling vector (checked finite), at
+        ``targets`` (:class:`~railcosim.cosim.coupling.Targets`; default: all its entries)."""
+        if targets is None:
+            targets = self._targets[src]
+        if targets:
+            self.layout.gather(self.u, targets, t, self.config)
 
     def exchange(self, t: float) -> None:
         """Every subsystem's outputs at ``t`` passed on, kinematics first, then the forces
         that depend on them (the ``"exchange"`` feed-through)."""
-        for i in self._feed_order:
-            self.gather(i, t)
-            for j in self._dsts[i]:
-                self.subs[j].set_inputs(self.u_views[j])
+        gather, u, config = self.layout.gather, self.u, self.config
+        for targets, receivers in self._exchange:
+            gather(u, targets, t, config)
+            for set_inputs, values in receivers:
+                set_inputs(values)
 
     @staticmethod
     def _residual(r: np.ndarray, g: np.ndarray, blocks, ref=None) -> float:
@@ -297,9 +313,9 @@ class Master:
             u[idx] = x
             for j, sub in enumerate(self.subs):
                 sub.initialize(t0, views[j])
-                self.gather(j, t0, [e for e in self.layout.by_src[j] if e.dst > j])
+                self.gather(j, t0, self.forward[j])
             for j in range(len(self.subs)):
-                self.gather(j, t0, [e for e in self.layout.by_src[j] if e.dst < j])
+                self.gather(j, t0, self.backward[j])
             return u[idx].copy()
 
         it, res = self._fixed_point(statics, u[idx].copy(), Aitken(1.0), maxit, tol,
@@ -325,13 +341,12 @@ class Master:
                 self.u0[:] = self.u
             if explicit and not order:
                 rep.reports = self._scheme.pass_(t, H, False)
+            elif explicit:  # the extrapolated line (rates written in place)
+                self.predictor.rates(t + H, idx, self.u0, H, self.rate)
+                rep.reports = self._scheme.pass_(t, H, True)
             else:
                 x = self.predictor.predict(t + H, idx) if order else self.u[idx].copy()
-                if explicit:
-                    self.rate[idx] = (x - self.u0[idx]) / H
-                    rep.reports = self._scheme.pass_(t, H, True)
-                else:
-                    rep.reports, rep.iterations, rep.residual = self._iterate(t, H, x)
+                rep.reports, rep.iterations, rep.residual = self._iterate(t, H, x)
         except CoSimulationDiverged:
             raise
         except SubsystemDiverged as exc:

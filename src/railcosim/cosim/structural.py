@@ -19,8 +19,14 @@ import numpy as np
 import scipy.sparse as sp
 
 from ..errors import SubsystemDiverged
-from ..integrate.newmark import IntegrationError, Newmark, contact_vector, static_equilibrium
-from ..integrate.newmark_kernel import contact_geometry
+from ..integrate.newmark import (
+    IntegrationError,
+    Newmark,
+    compiled,
+    contact_vector,
+    static_equilibrium,
+)
+from ..integrate.newmark_kernel import CF_P0, CF_P1, contact_geometry
 from ..model.assembly import assemble
 from ..model.system import System
 from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
@@ -29,54 +35,111 @@ ENERGY_CHECK_EVERY = 64  # macro steps between kinetic-energy checks
 
 
 @numba.njit(cache=True)
-def _csr_matvec(indptr, indices, data, x):
-    """y = A x for A in CSR arrays (compiled: no per-call overhead of a scipy product)."""
-    y = np.zeros(indptr.size - 1)
-    for i in range(y.size):
+def _csr_matvec(indptr, indices, data, x, out):
+    """out = A x for A in CSR arrays (compiled: no per-call overhead of a scipy product)."""
+    for i in range(out.size):
         acc = 0.0
         for k in range(indptr[i], indptr[i + 1]):
             acc += data[k] * x[indices[k]]
-        y[i] = acc
-    return y
+        out[i] = acc
 
 
 @numba.njit(cache=True)
-def _rail_points(x, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cuts, out):
-    """Rail deflection under the wheels ``cuts`` at ``t`` (Hermite interpolation, the
-    kernel's geometry) into ``out``; returns -1, or the position in ``cuts`` of a wheel off
-    the rail."""
-    N = np.empty(4)
-    for j in range(cuts.size):
-        e = contact_geometry(cuts[j], t, c_x0, c_speed, rail_x0, rail_L, rail_dofs.shape[0], N)
-        if e < 0:
-            return j
-        d = rail_dofs[e]
-        out[j] = N[0] * x[d[0]] + N[1] * x[d[1]] + N[2] * x[d[2]] + N[3] * x[d[3]]
+def _spring_loads(indptr, indices, data, k, d, x, v, xr, vr, load, first, f0, f1):
+    """Loads ``f0 + f1 tau`` of cut spring-dampers: ``f0 += V (k x + d v)`` and
+    ``f1 += V (k xr + d vr)`` (element forces, N and N/s, spread onto the DOFs by the CSR
+    arrays of V (n_dofs, n_elements)); the ``first`` cut starts them from ``f0 = load``,
+    ``f1 = 0``."""
+    if first:
+        for i in range(f0.size):
+            f0[i] = load[i]
+            f1[i] = 0.0
+    for i in range(f0.size):
+        a0 = 0.0
+        a1 = 0.0
+        for j in range(indptr[i], indptr[i + 1]):
+            e = indices[j]
+            a0 += data[j] * (k[e] * x[e] + d[e] * v[e])
+            a1 += data[j] * (k[e] * xr[e] + d[e] * vr[e])
+        f0[i] += a0
+        f1[i] += a1
+
+
+@numba.njit(cache=True)
+def _spring_forces(indptr, indices, data, x, v, x_in, v_in, k, d, sign, damped, out):
+    """Forces (N) of cut spring-dampers: ``k delta + d sign (V^T v - v_in)`` with
+    ``delta = sign (V^T x - x_in)`` (``V^T`` in CSR arrays; without ``damped`` ``k delta``)."""
+    for i in range(out.size):
+        tx = 0.0
+        tv = 0.0
+        for j in range(indptr[i], indptr[i + 1]):
+            tx += data[j] * x[indices[j]]
+            tv += data[j] * v[indices[j]]
+        f = k[i] * (sign * (tx - x_in[i]))
+        if damped:
+            f = f + d[i] * sign * (tv - v_in[i])
+        out[i] = f
+
+
+@numba.njit(cache=True)
+def _inputs_at(given, tau, s, quadratic, at, contacts, cf, apply):
+    """Inputs ``tau`` s after they were set (rows of ``given``: values ``u``, rates ``r``,
+    second derivatives ``c``) into the rows of ``at``: ``now = u + r tau`` and ``rate = r``,
+    or with ``quadratic`` ``now = u + tau (r + tau / 2 c)`` and the slope ``rate = r + c s``
+    at ``s``; with ``apply``, entries ``contacts[0]`` of them are the prescribed ends of the
+    contacts ``contacts[1]`` (rows ``CF_P0``, ``CF_P1`` of the integrator's ``cf``)."""
+    u, r, c, now, rate = given[0], given[1], given[2], at[0], at[1]
+    if quadratic:
+        h = tau / 2
+        for i in range(u.size):
+            now[i] = u[i] + tau * (r[i] + h * c[i])
+            rate[i] = r[i] + c[i] * s
+    else:
+        for i in range(u.size):
+            now[i] = u[i] + r[i] * tau
+            rate[i] = r[i]
+    if apply:
+        for i in range(contacts.shape[1]):
+            cf[CF_P0, contacts[1, i]] = now[contacts[0, i]]
+            cf[CF_P1, contacts[1, i]] = rate[contacts[0, i]]
+
+
+@numba.njit(cache=True)
+def _contact_outputs(x, wheels, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cuts, other,
+                     sign, hertz, force, out):
+    """Displacement (m) of the own tips of the contacts ``cuts`` at ``t`` into ``out``: the
+    wheel DOFs ``wheels`` when given, else the rail under the wheels (Hermite interpolation,
+    the kernel's geometry); with ``force`` instead their Hertz forces (N)
+    ``hertz max(delta, 0)^1.5``, ``delta = sign (own - other)`` (m).  Returns -1, or the
+    position in ``cuts`` of a wheel off the rail."""
+    if wheels.size:
+        for j in range(wheels.size):
+            out[j] = x[wheels[j]]
+    else:
+        N = np.empty(4)
+        for j in range(cuts.size):
+            e = contact_geometry(cuts[j], t, c_x0, c_speed, rail_x0, rail_L, rail_dofs.shape[0],
+                                 N)
+            if e < 0:
+                return j
+            d = rail_dofs[e]
+            out[j] = N[0] * x[d[0]] + N[1] * x[d[1]] + N[2] * x[d[2]] + N[3] * x[d[3]]
+    if force:
+        for j in range(out.size):
+            out[j] = hertz[j] * max(sign * (out[j] - other[j]), 0.0) ** 1.5
     return -1
 
 
-@numba.njit(cache=True)
-def _hertz_forces(own, other, sign, hertz, out):
-    """Hertz forces ``K max(delta, 0)^1.5`` (N) with ``delta = sign (own - other)`` (m)."""
-    for j in range(own.size):
-        out[j] = hertz[j] * max(sign * (own[j] - other[j]), 0.0) ** 1.5
-
-
 class TipMatrix:
-    """The tip vectors of the cut spring-dampers as the columns of V (n_dofs, n_elements):
-    ``spread(f) = V f`` loads the DOFs with element forces, ``read(x) = V^T x`` reads the tips."""
+    """The tip vectors of the cut spring-dampers as the columns of V (n_dofs, n_elements), as
+    CSR arrays: :attr:`v` of V (``V f`` loads the DOFs with element forces), :attr:`vt` of
+    V^T (``V^T x`` reads the tips)."""
 
     def __init__(self, V):
         V = sp.csr_matrix(V)
         self.v = (V.indptr, V.indices, V.data)
         Vt = V.T.tocsr()
-        self._vt = (Vt.indptr, Vt.indices, Vt.data)
-
-    def spread(self, f: np.ndarray) -> np.ndarray:
-        return _csr_matvec(*self.v, np.ascontiguousarray(f, dtype=float))
-
-    def read(self, x: np.ndarray) -> np.ndarray:
-        return _csr_matvec(*self._vt, np.ascontiguousarray(x, dtype=float))
+        self.vt = (Vt.indptr, Vt.indices, Vt.data)
 
 
 _QUANTITIES = (("displacement", "m", "rad"), ("velocity", "m/s", "rad/s"),
@@ -263,58 +326,81 @@ class Cut:
         self.outputs = ({f"{group}.{self.own}.{q}": n_el for q in kin} if partner_role == "X"
                         else {f"{group}.force": n_el})
 
-    def apply(self, integ, now: dict, rate: dict) -> None:
-        """This cut's inputs ``now`` ramped at ``rate`` into the integrator: the prescribed
-        contact ends, or added to the loads ``f0 + f1 tau``."""
-        g = self.group
+    def bind(self, integ, s, now: dict, rate: dict) -> None:
+        """Bind the integrator ``integ`` of the structure ``s`` and the subsystem's buffers
+        ``now`` / ``rate`` (``name -> view``: the inputs at the integrator's time and their
+        rates, filled before each :meth:`apply` and :meth:`get_outputs`) once: the per-step
+        calls then reach compiled code with no look-up."""
+        g, zeros = self.group, np.zeros(self.n_el)
+        tip = f"{g}.{self.partner}"
+        x_in = now.get(f"{tip}.x")
+        v_in = now.get(f"{tip}.v", zeros)
+        sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
+        self._integ = integ
         if g == "contact":
-            key = f"{g}.{self.partner}.x" if self.role == "X" else f"{g}.force"
-            integ.c_p0[self.cut_contacts] = now[key]
-            integ.c_p1[self.cut_contacts] = rate[key]
-        elif self.role == "X":
-            tip = f"{g}.{self.partner}"
-            integ.f0 += self.V.spread(self.k * now[f"{tip}.x"] + self.d * now.get(f"{tip}.v", 0.0))
-            integ.f1 += self.V.spread(self.k * rate[f"{tip}.x"]
-                                      + self.d * rate.get(f"{tip}.v", 0.0))
+            wheels = self._wheels if self.own == "a" else np.zeros(0, np.int64)
+            args = [integ.x, wheels, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0,
+                    s.rail_L, 0.0, self._cut, x_in if x_in is not None else zeros, sign,
+                    self._hertz, self.partner_role == "T", np.empty(self.n_el)]
+            self._contact = (compiled(_contact_outputs, args), args)
         else:
-            sign = -1.0 if self.own == "a" else 1.0
-            integ.f0 += self.V.spread(sign * now[f"{g}.force"])
-            integ.f1 += self.V.spread(sign * rate[f"{g}.force"])
+            if self.role == "X":
+                k, d = self.k, self.d
+                terms = (x_in, v_in, rate[f"{tip}.x"], rate.get(f"{tip}.v", zeros))
+            else:  # the partner's element forces, compression positive: -sign f on own tips
+                k, d = np.full(self.n_el, -sign), zeros
+                terms = (now[f"{g}.force"], zeros, rate[f"{g}.force"], zeros)
+            self._load_args = [*self.V.v, k, d, *terms, s.load, False, integ.f0, integ.f1]
+            self._loads = compiled(_spring_loads, self._load_args)
+            args = (*self.V.vt, integ.x, integ.v, x_in if x_in is not None else zeros, v_in,
+                    self.k, self.d, sign, self.damped, np.empty(self.n_el))
+            self._force = (compiled(_spring_forces, args), list(args))
+            self._read = compiled(_csr_matvec, (*self.V.vt, integ.x, np.empty(self.n_el)))
+        self._out_x = f"{g}.{self.own}.x"
+        self._out_v = f"{g}.{self.own}.v" if self.damped else None
+        self._out_f = f"{g}.force"
 
-    def own_x(self, integ, s) -> np.ndarray:
-        """Displacement of the own tips (m)."""
-        if self.group != "contact":
-            return self.V.read(integ.x)
-        if self.own == "a":
-            return integ.x[self._wheels]
-        out = np.empty(self.n_el)
-        off = _rail_points(integ.x, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0, s.rail_L,
-                           integ.t, self._cut, out)
+    @property
+    def held_input(self) -> str:
+        """The input a contact cut prescribes to its contacts (the partner's end or force)."""
+        return f"{self.group}.{self.partner}.x" if self.role == "X" else f"{self.group}.force"
+
+    def apply(self, first: bool) -> None:
+        """A spring group's bound inputs and rates added to the loads ``f0 + f1 tau``, which
+        the ``first`` group starts from the structure's loads (a contact's inputs are its
+        prescribed ends, :func:`_inputs_at`)."""
+        args = self._load_args
+        args[-3] = first
+        self._loads(*args)
+
+    def _contact_now(self) -> np.ndarray:
+        """The contact cut's outputs now: the own tips' displacements (m) or, towards a T
+        side, the Hertz forces (N)."""
+        integ = self._integ
+        kernel, args = self._contact
+        args[7] = integ.t
+        out = args[-1] = np.empty(self.n_el)
+        off = kernel(*args)
         if off >= 0:
             raise ValueError(f"contact {self.cut_contacts[off]} is off the rail at t = "
                              f"{integ.t:.7g} s")
         return out
 
-    def element_force(self, integ, s, input_now) -> np.ndarray:
-        """Force of the held cut elements from the own state and the current inputs (N)."""
-        tip = f"{self.group}.{self.partner}"
-        sign = 1.0 if self.own == "a" else -1.0  # delta = tip_a - tip_b
+    def get_outputs(self, out: dict) -> None:
+        """This cut's outputs into ``out`` (fresh arrays)."""
         if self.group == "contact":
-            out = np.empty(self.n_el)
-            _hertz_forces(self.own_x(integ, s), input_now(f"{tip}.x"), sign, self._hertz, out)
-            return out
-        delta = sign * (self.own_x(integ, s) - input_now(f"{tip}.x"))
-        if not self.damped:
-            return self.k * delta
-        return self.k * delta + self.d * sign * (self.V.read(integ.v) - input_now(f"{tip}.v"))
-
-    def get_outputs(self, integ, s, input_now) -> dict[str, np.ndarray]:
-        if self.partner_role == "T":
-            return {f"{self.group}.force": self.element_force(integ, s, input_now)}
-        out = {f"{self.group}.{self.own}.x": self.own_x(integ, s)}
-        if self.damped:  # velocities of the own tips (m/s; contacts have no damping)
-            out[f"{self.group}.{self.own}.v"] = self.V.read(integ.v)
-        return out
+            out[self._out_f if self.partner_role == "T" else self._out_x] = self._contact_now()
+        elif self.partner_role == "T":  # the spring-dampers' forces from the inputs now
+            kernel, args = self._force
+            out[self._out_f] = args[-1] = np.empty(self.n_el)
+            kernel(*args)
+        else:  # the own tips' displacements (m) and velocities (m/s): V^T x, V^T v
+            read, vt, integ = self._read, self.V.vt, self._integ
+            out[self._out_x] = x = np.empty(self.n_el)
+            read(*vt, integ.x, x)
+            if self._out_v:
+                out[self._out_v] = v = np.empty(self.n_el)
+                read(*vt, integ.v, v)
 
 
 class StructuralSubsystem(Subsystem):
@@ -354,11 +440,25 @@ class StructuralSubsystem(Subsystem):
         self.inputs = {k: n for c in self.cuts for k, n in c.inputs.items()}
         self.outputs = {k: n for c in self.cuts for k, n in c.outputs.items()}
         self.feedthrough = tuple(k for k in self.outputs if k.endswith(".force"))
-        self._loads = any(c.group != "contact" for c in self.cuts)
-        self._u: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
-        self._r: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
-        self._c: dict[str, np.ndarray] = {k: np.zeros(n) for k, n in self.inputs.items()}
+        self._springs = [c for c in self.cuts if c.group != "contact"]
+        self._feeds = any(c.partner_role == "T" for c in self.cuts)
+        # the inputs as set (values, rates, second derivatives) and at the integrator's time
+        # (values, rates): flat buffers, each seen by name through views bound once
+        sizes = list(self.inputs.values())
+        pos = dict(zip(self.inputs, np.cumsum([0, *sizes]).tolist(), strict=False))
+        self._set, self._at = np.zeros((3, sum(sizes))), np.zeros((2, sum(sizes)))
+        self._u, self._r, self._c = (self._views(b, pos) for b in self._set)
+        now, rate = (self._views(b, pos) for b in self._at)
+        for cut in self.cuts:
+            cut.bind(self.integ, s, now, rate)
+        contacts = [c for c in self.cuts if c.group == "contact"]
+        src = [pos[c.held_input] + j for c in contacts for j in range(c.n_el)]
+        dst = [i for c in contacts for i in c.cut_contacts]
+        pairs = np.array([src, dst], np.int64).reshape(2, len(src))
+        self._at_args = [self._set, 0.0, 0.0, False, self._at, pairs, self.integ.cf, False]
+        self._inputs_at = compiled(_inputs_at, self._at_args)
         self._quadratic = False
+        self._zero = [True, True]  # rates, second derivatives known zero (fills skipped)
         self._t_set = self._t_applied = 0.0
         self._calls = 0
         self.start = None if start is None else np.array(start, float)
@@ -366,18 +466,34 @@ class StructuralSubsystem(Subsystem):
         self._recording = StructureRecording(system, s, bool(np.all(self.integ.c_mode == 0)),
                                              **(record or {}))
 
+    def _views(self, buf: np.ndarray, pos: dict[str, int]) -> dict[str, np.ndarray]:
+        """``name -> view`` of a flat buffer of the inputs (input ``k`` from ``pos[k]``)."""
+        return {k: buf[pos[k]:pos[k] + n] for k, n in self.inputs.items()}
+
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None, second=None) -> None:
         for k, u in self._u.items():  # in place: no per-step allocation
             u[:] = values[k]
-            for store, given in ((self._r, rates), (self._c, second)):
-                if given is None:
-                    store[k].fill(0.0)
-                else:
-                    store[k][:] = given[k]
-        self._quadratic = second is not None and any(np.any(c) for c in self._c.values())
+        for i, store, given in ((0, self._r, rates), (1, self._c, second)):
+            if given is not None:
+                for k, u in store.items():
+                    u[:] = given[k]
+                self._zero[i] = False
+            elif not self._zero[i]:
+                self._set[1 + i].fill(0.0)
+                self._zero[i] = True
+        self._quadratic = second is not None and bool(np.any(self._set[2]))
         self._t_set = self.integ.t
         self._apply_inputs()
+
+    def _inputs_now(self, h: float = 0.0, apply: bool = False) -> None:
+        """The bound buffers of the inputs and rates at the integrator's time (a quadratic
+        input's rate: the chord's slope over the next ``h`` s); with ``apply`` also the
+        prescribed contact ends."""
+        tau = self.integ.t - self._t_set
+        a = self._at_args
+        a[1], a[2], a[3], a[-1] = tau, tau + h / 2, self._quadratic, apply
+        self._inputs_at(*a)
 
     def _apply_inputs(self, h: float = 0.0) -> None:
         """Loads / prescribed contact ends of the integrator from the inputs at its time
@@ -385,27 +501,17 @@ class StructuralSubsystem(Subsystem):
         chord of a quadratic input)."""
         integ = self.integ
         self._t_applied = integ.t
-        tau = integ.t - self._t_set
-        now = {k: self._input_now(k) for k in self.inputs}
-        rate = ({k: self._r[k] + self._c[k] * (tau + h / 2) for k in self.inputs}
-                if self._quadratic else self._r)
-        if self._loads:  # the spring groups add to the loads; a contact sets its own ends
-            integ.f0[:] = self.s.load
-            integ.f1[:] = 0.0
-        for cut in self.cuts:
-            cut.apply(integ, now, rate)
-
-    def _input_now(self, key: str) -> np.ndarray:
-        tau = self.integ.t - self._t_set
-        if self._quadratic:
-            return self._u[key] + tau * (self._r[key] + tau / 2 * self._c[key])
-        return self._u[key] + self._r[key] * tau
+        self._inputs_now(h, True)
+        for i, cut in enumerate(self._springs):  # the spring groups add to the loads
+            cut.apply(i == 0)
 
     # -- outputs -----------------------------------------------------------------------------
     def get_outputs(self) -> dict[str, np.ndarray]:
+        if self._feeds:  # the forces it outputs depend on the inputs now
+            self._inputs_now()
         out = {}
         for cut in self.cuts:
-            out.update(cut.get_outputs(self.integ, self.s, self._input_now))
+            cut.get_outputs(out)
         return out
 
     # -- integration -------------------------------------------------------------------------
@@ -438,9 +544,10 @@ class StructuralSubsystem(Subsystem):
 
     def do_step(self, t: float, H: float) -> StepReport:
         integ = self.integ
-        if abs(integ.t - t) > 1e-9 * max(H, 1e-300) + 1e-15:
-            raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {integ.t} s")
-        if integ.t != self._t_applied:  # a second step on the same inputs: ramp on from here
+        now = integ.t
+        if abs(now - t) > 1e-9 * max(H, 1e-300) + 1e-15:
+            raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {now} s")
+        if now != self._t_applied:  # a second step on the same inputs: ramp on from here
             self._apply_inputs()
         c0 = integ.clock.tolist()  # newton iterations, rejected, accepted, above tolerance
         try:
@@ -462,8 +569,7 @@ class StructuralSubsystem(Subsystem):
         return StepReport(c1[2] - c0[2], c1[0] - c0[0], c1[1] - c0[1], c1[3] - c0[3])
 
     def save_state(self) -> np.ndarray:
-        return np.concatenate([self.integ.state(), [self._t_set], *self._u.values(),
-                               *self._r.values(), *self._c.values()])
+        return np.concatenate([self.integ.state(), [self._t_set], self._set.ravel()])
 
     def dynamic_slice(self) -> slice:
         return slice(1, 1 + 3 * self.s.n)  # after t in Newmark.state()
@@ -472,12 +578,9 @@ class StructuralSubsystem(Subsystem):
         k = len(self.integ.state())
         self.integ.restore(state[:k])
         self._t_set = float(state[k])
-        pos = k + 1
-        for store in (self._u, self._r, self._c):
-            for key, n in self.inputs.items():
-                store[key][:] = state[pos:pos + n]
-                pos += n
-        self._quadratic = any(np.any(c) for c in self._c.values())
+        self._set.ravel()[:] = state[k + 1:]
+        self._zero = [False, False]
+        self._quadratic = bool(np.any(self._set[2]))
         self._apply_inputs()
 
     def recording(self) -> Recording:
