@@ -200,9 +200,13 @@ class Master:
         self._keep_u0 = max_iterations > 1 or extrapolation or interpolation
         self._it = lay.index(self._scheme.iterated)
         self._blocks = lay.blocks(self._scheme.iterated)
-        subs = subsystems
-        self._feed_order = sorted(range(len(subs)), key=lambda i: bool(subs[i].feedthrough))
-        self._dsts = [sorted({e.dst for e in lay.by_src[i]}) for i in range(len(subs))]
+        # the exchange: every output without feed-through (kinematics) before those with it
+        # (the forces of held elements), per output: a subsystem may have both (the split in
+        # three's track: the contact's rail kinematics, the ballast's forces)
+        self._feed_order = [(i, es, sorted({e.dst for e in es})) for through in (False, True)
+                            for i, sub in enumerate(subsystems)
+                            if (es := [e for e in lay.by_src[i]
+                                       if (e.name in sub.feedthrough) == through])]
         self.t = 0.0
 
     def _make_scheme(self, interpolation: int) -> Scheme:
@@ -226,9 +230,9 @@ class Master:
     def exchange(self, t: float) -> None:
         """Every subsystem's outputs at ``t`` passed on, kinematics first, then the forces
         that depend on them (the ``"exchange"`` feed-through)."""
-        for i in self._feed_order:
-            self.gather(i, t)
-            for j in self._dsts[i]:
+        for i, entries, dsts in self._feed_order:
+            self.gather(i, t, entries)
+            for j in dsts:
                 self.subs[j].set_inputs(self.u_views[j])
 
     @staticmethod

@@ -299,10 +299,9 @@ def static_inputs(case) -> dict[str, np.ndarray]:
 
     own = in_process(case)
     upper, lower = build_sides(own)
-    order = integration_order(own, upper, lower)
-    guess = start_guess(own)
+    order, guess = ordered_start(own, [upper, lower])
     master = Master(order, own.cosim.scheme, own.cosim.feedthrough)
-    master.initialize(0.0, guess if guess is None or order[0] is upper else guess[::-1])
+    master.initialize(0.0, guess)
     for sub in (upper, lower):
         sub.terminate()
     return master.coupling_values()
@@ -313,3 +312,14 @@ def integration_order(case, *subs) -> list:
     order: Gauss–Seidel may integrate them from the lowest (``cosim.first = "lower"``)."""
     c = case.cosim
     return list(subs[::-1] if c.scheme == "gauss_seidel" and c.first == "lower" else subs)
+
+
+def ordered_start(case, subs: list) -> tuple[list, list | None]:
+    """``subs`` (uppermost first: ``[upper, lower]`` or the split in three's) in the master's
+    order (:func:`integration_order`) and their start inputs in that order for the master's
+    static fixed point (:func:`start_guess`, :func:`three_guess`; None: zeros)."""
+    order = integration_order(case, *subs)
+    if case.cosim.split == THREE:
+        return order, three_guess(case, order)
+    guess = start_guess(case)
+    return order, guess if guess is None or order[0] is subs[0] else guess[::-1]

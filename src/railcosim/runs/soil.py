@@ -17,7 +17,7 @@ from .connect import connect_sides
 from .cosim import drive, make_master
 from .monolithic import Progress, stage
 from .resume import Resume
-from .sides import integration_order, snapshot_dir, start_guess, three_guess, three_subsystems
+from .sides import ordered_start, snapshot_dir, start_guess, three_subsystems
 
 __all__ = ["run_soil_cosim", "run_two_step", "snapshot_dir"]
 
@@ -38,14 +38,9 @@ def run_soil_cosim(case, out: str | Path, progress: Progress | None = None,
     """Co-simulate vehicle/track and soil (Jacobi or Gauss–Seidel, X–T), or vehicle, track and
     soil (the split in three, Gauss–Seidel in the order vehicle, track, soil or, with
     ``cosim.first = "lower"``, the reverse)."""
-    three = case.cosim.split == THREE
-    subs = soil_sides(case, out, progress, three_subsystems if three else connect_sides)
-    order = integration_order(case, *subs)
-    if three:
-        guess = three_guess(case, order)
-    else:
-        guess = start_guess(case)  # [upper's inputs, lower's inputs]
-        guess = guess if order[0] is subs[0] else guess[::-1]
+    build = three_subsystems if case.cosim.split == THREE else connect_sides
+    subs = soil_sides(case, out, progress, build)
+    order, guess = ordered_start(case, subs)
     master = make_master(case, order)
     stage(progress, "static start (coupling fixed point)")
     n_iter = master.initialize(0.0, guess)

@@ -1,8 +1,10 @@
 """The stability and accuracy map of a case: ``railcosim stability CASE --H 1e-6:1e-3:30``.
 
 For every configuration (split x coupling type x scheme of the paper's eight, or over the soil
-the sleeper/soil split's Jacobi and Gauss-Seidel, with the case's feed-through, predictor and
-iterations, or the extrapolation orders asked for) and macro step ``H``, the spectral radius
+the sleeper/soil split's Jacobi and Gauss-Seidel, or for a case split in three, vehicle | track
+| soil, its Jacobi and Gauss-Seidel with the case's contact coupling type and order; with the
+case's feed-through, predictor and iterations, or the extrapolation orders asked for) and macro
+step ``H``, the spectral radius
 ``rho`` of the one-macro-step map linearised at the static state
 (:mod:`railcosim.cosim.stability`), at ``positions`` contact positions across a sleeper bay
 (the worst is kept), and an accuracy indicator: the relative deviation of the co-simulated
@@ -44,6 +46,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..cosim.split import THREE
 from ..cosim.stability import DENSE, EPS, StepMap
 from ..errors import SubsystemDiverged
 from ..integrate.newmark import Newmark
@@ -51,7 +54,14 @@ from ..io.results import written
 from ..model.build import build_system
 from .cosim import make_master
 from .monolithic import monolithic_static
-from .sides import SIDES, build_sides, integration_order, start_guess, structural_side
+from .sides import (
+    SIDES,
+    build_sides,
+    integration_order,
+    ordered_start,
+    structural_side,
+    three_subsystems,
+)
 
 PROBE_HZ = 50.0  # frequency of the accuracy probe (the wheel-on-track P2 band) [Hz]
 RHO_MARGIN = 1e-3  # above the difference's accuracy and the undamped modes' |lambda| = 1
@@ -67,7 +77,8 @@ def growth_steps(H: float) -> int:
 
 PAPER = [(split, coupling, scheme) for split in ("wheel_rail", "rail_sleeper")
          for coupling in ("X-X", "X-T") for scheme in ("jacobi", "gauss_seidel")]
-SOIL = [("sleeper_soil", "X-T", scheme) for scheme in ("jacobi", "gauss_seidel")]
+SCHEMES = ("jacobi", "gauss_seidel")
+SOIL = [("sleeper_soil", "X-T", scheme) for scheme in SCHEMES]
 
 
 @dataclass
@@ -126,9 +137,14 @@ def parse_sweep(text: str) -> np.ndarray:
 
 def configurations(case, extrapolations=None) -> list:
     """The cases of the paper's eight configurations, or over the soil the sleeper/soil
-    split's two schemes (x the extrapolation orders asked for)."""
+    split's two schemes, or of a case split in three its two schemes with its contact coupling
+    (x the extrapolation orders asked for)."""
+    if case.cosim.split == THREE:
+        splits = [(THREE, case.cosim.coupling, scheme) for scheme in SCHEMES]
+    else:
+        splits = SOIL if case.foundation.type == "soil" else PAPER
     out = []
-    for split, coupling, scheme in SOIL if case.foundation.type == "soil" else PAPER:
+    for split, coupling, scheme in splits:
         for p in extrapolations or [case.cosim.extrapolation]:
             cosim = case.cosim.model_copy(update=dict(split=split, coupling=coupling,
                                                       scheme=scheme, extrapolation=p))
@@ -138,7 +154,8 @@ def configurations(case, extrapolations=None) -> list:
 
 def label(case) -> str:
     c = case.cosim
-    short = {"wheel_rail": "W/R", "rail_sleeper": "R/S", "sleeper_soil": "S/S"}[c.split]
+    short = {"wheel_rail": "W/R", "rail_sleeper": "R/S", "sleeper_soil": "S/S",
+             THREE: "W/R+S/S"}[c.split]
     it = f" it<={c.iterations.max}" if c.iterations.max > 1 else ""
     return f"{short} {c.coupling} {'J' if c.scheme == 'jacobi' else 'GS'} p{c.extrapolation}{it}"
 
@@ -227,10 +244,8 @@ def _started(c, times, statics: Statics | None):
         its = c.cosim.iterations.model_copy(update=dict(tolerance=1e-13))
         c = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(iterations=its))))
     if statics is None:  # over the soil: the coupled static fixed point at each time
-        sides = build_sides(c)
-        order = integration_order(c, *sides)
-        guess = start_guess(c)
-        guess = guess if order[0] is sides[0] else guess[::-1]
+        sides = three_subsystems(c) if c.cosim.split == THREE else build_sides(c)
+        order, guess = ordered_start(c, sides)
     else:
         sides = [structural_side(c, side, statics.system, (statics.structure, statics.x[t]))
                  for side, t in zip(SIDES, times[:1] * 2, strict=True)]
@@ -321,15 +336,17 @@ class _Now:
 def run_warning(case) -> str | None:
     """The warning before a run whose configuration the map calls unstable at its macro step
     (``CHECK_POSITIONS`` contact positions, the growth test only: about a second), None when
-    it does not or the check does not apply (``cosim.check_stability = false``, not a
-    rigid-foundation co-simulation with railcosim's own sides, an adaptive macro step)."""
+    it does not or the check does not apply (``cosim.check_stability = false``, neither a
+    rigid-foundation co-simulation with railcosim's own sides nor the split in three, an
+    adaptive macro step)."""
     c = case.cosim
+    three = c.split == THREE
     if (not c.check_stability or case.solver.method != "cosim" or c.adaptive
-            or case.foundation.type != "rigid" or c.upper.fmu or c.lower.fmu):
+            or (case.foundation.type != "rigid" and not three) or c.upper.fmu or c.lower.fmu):
         return None
     H = c.macro_step
     times = contact_times(case, np.arange(CHECK_POSITIONS) / CHECK_POSITIONS)
-    statics = Statics.solve(case, times)
+    statics = None if three else Statics.solve(case, times)
     n = growth_steps(H)
     master, sides, starts = _started(case, times, statics)
     try:
