@@ -96,12 +96,14 @@ def test_explicit_split_in_three(explicit):
     """Explicit (X-T, 'exchange'): Gauss–Seidel's error against the monolithic run grows with
     H and is below 5 % of the dynamic range at H = dt (measured: 2.5 %, 11 %, 69 % at
     H = 0.2, 0.4, 0.8 ms); explicit Jacobi chatters at the contact cut (the W/R X-T Jacobi
-    instability: measured 99 %, 73 %, 22 %), far less accurate than Gauss–Seidel at H = dt."""
+    instability: measured 20 %, 48 %, 85 %; with 'held' 101 %, 76 %, 23 %, what 'exchange'
+    gave while the master evaluated the vehicle's contact force before passing it the track's
+    rail kinematics), far less accurate than Gauss–Seidel at H = dt (8x)."""
     e = [explicit["gauss_seidel", H] for H in (DT, 2 * DT, 4 * DT)]
     assert e[0] < e[1] < e[2], e
     assert e[0] < 0.05, e
     assert all(explicit["jacobi", H] > 0.1 for H in (DT, 2 * DT, 4 * DT))
-    assert explicit["jacobi", DT] > 10 * explicit["gauss_seidel", DT]
+    assert explicit["jacobi", DT] > 5 * explicit["gauss_seidel", DT]
 
 
 def test_against_two_way_soil_cosimulation(reference, explicit):
