@@ -333,7 +333,8 @@ def stability(
     overwrite: bool = OVERWRITE,
 ):
     """Spectral radius of the one-macro-step map over H for the paper's eight configurations
-    (over the soil: the sleeper/soil split, Jacobi and Gauss-Seidel)."""
+    (over the soil: the sleeper/soil split, Jacobi and Gauss-Seidel; a case split in three:
+    its Jacobi and Gauss-Seidel)."""
     from .runs.stability import parse_sweep, stability_map, summary, write_map
     c = _load(case, set_)
     _output(out, RESULT_SUFFIX, overwrite)
