@@ -18,6 +18,8 @@ TINY = (*SOIL, *THREE, "track.n_sleepers=2", "foundation.radius=1",
 # 4 sleepers: runs of 0.015 s from x = 0.3 m stay off the rail's ends
 SHORT = (*SOIL, *THREE, "track.n_sleepers=4", "foundation.radius=1.5",
          "motion.reference_position=0.3", "solver.t_end=0.015")
+HS = [2e-4, 3e-4, 5e-4]  # s: the map's and the runs' macro steps on SHORT
+SCHEMES = ["jacobi", "gauss_seidel"]
 
 
 def _step(c, H, eps=S.EPS, t=0.0):
@@ -72,12 +74,12 @@ def test_map_equals_dense_matrix(scheme, H, verdict):
 
 @pytest.fixture(scope="module")
 def short_map(tmp_path_factory):
-    """``railcosim stability`` on the 4-sleeper case at H = 0.2 and 0.5 ms."""
+    """``railcosim stability`` on the 4-sleeper case at H = 0.2, 0.3 and 0.5 ms."""
     from typer.testing import CliRunner
 
     from railcosim.cli import app
     out = tmp_path_factory.mktemp("three") / "three.nc"
-    args = ["stability", "--H", "2e-4,5e-4", "--positions", "2", "-o", str(out)]
+    args = ["stability", "--H", ",".join(map(str, HS)), "--positions", "2", "-o", str(out)]
     for o in SHORT:
         args += ["--set", o]
     res = CliRunner().invoke(app, args)
@@ -92,7 +94,7 @@ def test_map_from_the_command_line(short_map):
     out, text = short_map
     with xr.open_dataset(out) as ds:
         assert list(ds.configuration.values) == ["W/R+S/S X-T J p0", "W/R+S/S X-T GS p0"]
-        assert ds.verdict.values.tolist() == [[1, -1], [1, -1]]
+        assert ds.verdict.values.tolist() == [[1, -1, -1], [1, -1, -1]]
         assert ds.largest_stable_H.values.tolist() == [2e-4, 2e-4]
         assert np.isnan(ds.accuracy.values).all()
     assert out.with_suffix(".png").stat().st_size > 0
@@ -100,16 +102,23 @@ def test_map_from_the_command_line(short_map):
                for line in text.splitlines())
 
 
-@pytest.mark.parametrize("scheme", ["jacobi", "gauss_seidel"])
-@pytest.mark.parametrize("H, stable", [(2e-4, True), (5e-4, False)])
-def test_map_agrees_with_runs(tmp_path, short_map, scheme, H, stable):
+@pytest.mark.parametrize("scheme", SCHEMES)
+@pytest.mark.parametrize("H", HS)
+def test_map_agrees_with_runs(tmp_path, short_map, scheme, H):
     """Where the map calls the split in three stable (0.2 ms) its 0.015 s run is stable by
     the runs' criterion (railcosim.runs.watch.verdict: the contact never opens, no growing
-    swing) and ``run_warning`` is silent; where unstable (0.5 ms) the contact opens in most
-    macro steps (measured 93 % Jacobi, 60 % Gauss-Seidel) and the run is warned of."""
+    swing) and ``run_warning`` is silent; where unstable (0.3, 0.5 ms) the contact opens
+    (measured in 6 % / 2 % of the macro steps at 0.3 ms, 93 % / 60 % at 0.5 ms, Jacobi /
+    Gauss-Seidel) and the run is warned of."""
+    import xarray as xr
+
     from railcosim.io.results import open_result
     from railcosim.runs import simulate
     from railcosim.runs.watch import verdict
+    with xr.open_dataset(short_map[0]) as ds:
+        mapped = int(ds.verdict.values[SCHEMES.index(scheme), HS.index(H)])
+    assert mapped in (1, -1)
+    stable = mapped == 1
     c = case(*SHORT, f"cosim.scheme='{scheme}'", f"cosim.macro_step={H}", f"output.dt={H}")
     note = S.run_warning(c)
     assert (note is None) == stable, note
