@@ -237,9 +237,9 @@ def _accuracy(step: StepMap, sides, statics: Statics, t: float, reference) -> fl
 
 
 def _started(c, times, statics: Statics | None):
-    """The master of configuration ``c``, its sides ``[upper, lower]`` and its saved static
-    states with the contact at each of ``times`` (all solved before any step: the soil keeps
-    its static factor for them)."""
+    """The master of configuration ``c``, its subsystems (``[upper, lower]``, or vehicle,
+    track and soil) and its saved static states with the contact at each of ``times`` (all
+    solved before any step: the soil keeps its static factor for them)."""
     if c.cosim.iterations.max > 1:  # the map's difference needs a far tighter fixed point
         its = c.cosim.iterations.model_copy(update=dict(tolerance=1e-13))
         c = c.model_copy(update=dict(cosim=c.cosim.model_copy(update=dict(iterations=its))))
