@@ -210,11 +210,15 @@ class Master:
         self._it = lay.index(self._scheme.iterated)
         self._blocks = lay.blocks(self._scheme.iterated)
         subs = subsystems
-        # the "exchange" feed-through: kinematics first, each output to its receivers
-        self._exchange = [(self._targets[i], [(subs[j].set_inputs, self.u_views[j]) for j in
-                                              sorted({e.dst for e in lay.by_src[i]})])
-                          for i in sorted(n, key=lambda i: bool(subs[i].feedthrough))
-                          if self._targets[i]]
+        # the "exchange" feed-through: every output without feed-through (kinematics) before
+        # those with it (the forces of held elements), per output: a subsystem may have both
+        # (the split in three's track: the contact's rail kinematics, the ballast's forces);
+        # each group with its receivers
+        self._exchange = [(lay.targets(i, es), [(subs[j].set_inputs, self.u_views[j])
+                                                for j in sorted({e.dst for e in es})])
+                          for through in (False, True) for i, sub in enumerate(subs)
+                          if (es := [e for e in lay.by_src[i]
+                                     if (e.name in sub.feedthrough) == through])]
         self.t = 0.0
 
     def _make_scheme(self, interpolation: int) -> Scheme:
