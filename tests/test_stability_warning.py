@@ -36,11 +36,14 @@ def test_unstable_at_a_larger_macro_step():
                                  ["cosim.macro_step=5e-4"])) is not None
 
 
-@pytest.mark.parametrize("extra, warned", [([], True), (["cosim.check_stability=false"], False)])
-def test_run_warns_before_stepping(tmp_path, extra, warned):
-    """One ``warning:`` line before the run's output (``wrote``), none when switched off."""
+@pytest.mark.parametrize("extra, t_end, warned", [
+    ([], 0.005, True), (["cosim.check_stability=false"], 0.005, False), ([], 0.0005, False)])
+def test_run_warns_before_stepping(tmp_path, extra, t_end, warned):
+    """One ``warning:`` line before the run's output (``wrote``), none when switched off, nor
+    for a run too short for the growth to compound (5 macro steps at about 1.07x each: below
+    the run's own growth criterion; 50 macro steps: far above it)."""
     args = ["run", "paper/wheel_rigid_cosim_WR_XT_J", "-o", str(tmp_path / "r.nc"), "--no-plot",
-            "--set", "solver.t_end=0.001", "--set", "output.snapshot_times=[]"]
+            "--set", f"solver.t_end={t_end}", "--set", "output.snapshot_times=[]"]
     for e in extra:
         args += ["--set", e]
     res = CliRunner().invoke(app, args)

@@ -3,8 +3,10 @@ criterion of :func:`railcosim.runs.watch.verdict` (divergence, contact opened, g
 contact-force swing), the map's verdict of the same (configuration, H), and the table of both.
 
 Agreement: where the map calls a (configuration, H) unstable the run must be unstable; where it
-calls it stable the run must be stable *and* its error at most ``ERROR_BOUND``; an undetermined
-map verdict claims nothing.
+calls it stable the run must be stable *and* its error at most ``ERROR_BOUND``; where it calls
+it stable with a predicted error above ``ERROR_BOUND`` the run must not be both (unstable or
+its error above the bound); an undetermined map verdict claims nothing.  The map's predicted
+error (:func:`railcosim.runs.stability.window_error`) is set against the run's measured one.
 """
 from __future__ import annotations
 
@@ -14,10 +16,10 @@ from pathlib import Path
 import numpy as np
 
 from .io.results import written
+from .runs.stability import ERROR_BOUND
 
-ERROR_BOUND = 0.05  # largest error of a run the map calls stable (of the peak deflection)
 VERDICT = {"stable": 1, "unstable": -1, "unknown": 0}
-SHORT = {1: "S", -1: "U", 0: "?"}
+SHORT = {1: "S", -1: "U", 0: "?", 2: "E"}  # E: the map's stable, error above ERROR_BOUND
 
 
 def run_verdicts(paths: list[str]) -> tuple[np.ndarray, list[str], np.ndarray, np.ndarray]:
@@ -49,8 +51,9 @@ def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2, orders=None,
     """The stability map of ``case`` over ``Hs`` (:func:`railcosim.runs.stability.stability_map`,
     the paper's eight configurations x the extrapolation ``orders``), written to
     ``out/<name>.nc`` + ``.png`` and reused when ``out/<name>.json`` says it was made for the
-    same case, H, orders and positions: ``{"labels", "verdict", "rho" (worst over the bay)}``,
-    in :data:`~railcosim.runs.stability.PAPER` order."""
+    same case, H, orders and positions: ``{"labels", "verdict", "rho" (worst over the bay),
+    "accuracy" (predicted error, -1 unknown)}``, in :data:`~railcosim.runs.stability.PAPER`
+    order."""
     from .runs.stability import stability_map, write_map
     key = {"case": case.model_dump(mode="json"), "H": [float(h) for h in Hs],
            "orders": list(orders or []), "positions": positions}
@@ -64,7 +67,9 @@ def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2, orders=None,
     result = stability_map(case, np.asarray(Hs, float), positions, orders, jobs=jobs)
     write_map(result, out / f"{name}.nc")
     data = {"labels": result.labels, "verdict": result.verdict().tolist(),
-            "rho": np.nan_to_num(result.worst, nan=-1.0).tolist(), "wall": result.wall}
+            "rho": np.nan_to_num(result.worst, nan=-1.0).tolist(),
+            "accuracy": np.nan_to_num(result.accuracy, nan=-1.0, posinf=1e300).tolist(),
+            "wall": result.wall}
     _write_json(side, {"key": key, "map": data})
     log(f"  {name}: mapped in {result.wall:.0f} s")
     return data
@@ -74,23 +79,29 @@ def agreement(map_v: np.ndarray, run_v: np.ndarray, err: np.ndarray) -> np.ndarr
     """1 agree, -1 disagree, 0 no claim (module docstring)."""
     ok_stable = (run_v == 1) & np.isfinite(err) & (err <= ERROR_BOUND)
     return np.where(map_v == -1, np.where(run_v == -1, 1, -1),
-                    np.where(map_v == 1, np.where(ok_stable, 1, -1), 0))
+                    np.where(map_v == 1, np.where(ok_stable, 1, -1),
+                             np.where(map_v == 2, np.where(ok_stable, -1, 1), 0)))
 
 
 def summary(map_v: np.ndarray, run_v: np.ndarray, err: np.ndarray) -> str:
-    """The three claims of the map, counted: unstable -> unstable run, stable -> stable run,
-    stable -> error within ``ERROR_BOUND``."""
-    u, st = map_v == -1, map_v == 1
+    """The four claims of the map, counted: unstable -> unstable run, stable -> stable run,
+    stable -> error within ``ERROR_BOUND``, error above the bound -> the run unstable or its
+    error above the bound."""
+    u, st, e = map_v == -1, map_v == 1, map_v == 2
     ok_err = np.isfinite(err) & (err <= ERROR_BOUND)
+    bad_run = (run_v == -1) | ~ok_err
     return (f"Map unstable, run unstable: {int(np.sum(u & (run_v == -1)))} of {int(u.sum())}; "
             f"map stable, run stable: {int(np.sum(st & (run_v == 1)))} of {int(st.sum())}; "
             f"map stable, run error <= {ERROR_BOUND:.0%}: {int(np.sum(st & ok_err))} of "
-            f"{int(st.sum())}; undetermined: {int(np.sum(map_v == 0))}")
+            f"{int(st.sum())}; map stable with predicted error > {ERROR_BOUND:.0%}, run "
+            f"unstable or error > {ERROR_BOUND:.0%}: {int(np.sum(e & bad_run))} of "
+            f"{int(e.sum())}; undetermined: {int(np.sum(map_v == 0))}")
 
 
 def table(labels: list[str], Hs, map_v, rho, run_v, why, err) -> str:
     """Markdown: a row per configuration, a column per H; cell ``map/run error`` (S stable,
-    U unstable, ? undetermined or unknown), a disagreement in bold; then each disagreement."""
+    U unstable, E stable with a predicted error above ``ERROR_BOUND``, ? undetermined or
+    unknown), a disagreement in bold; then each disagreement."""
     agree = agreement(map_v, run_v, err)
     head = "| configuration | " + " | ".join(f"{h:.0e}" for h in Hs) + " |"
     lines = [head, "|---" * (len(Hs) + 1) + "|"]
@@ -107,12 +118,37 @@ def table(labels: list[str], Hs, map_v, rho, run_v, why, err) -> str:
                  f"max |monolithic| at 0.2 s); bold: they disagree. {summary(map_v, run_v, err)}"
                  f". In all, {n_claim - len(bad)} of the {n_claim} (configuration, H) the map "
                  "decides agree" + (":" if bad else "."))
+    words = {1: "stable", -1: "unstable", 2: f"stable, predicted error > {ERROR_BOUND:.0%}"}
     for k, j in bad:
         if map_v[k, j] == 1:
             what = why[k][j] or f"error {err[k, j]:.1e} > {ERROR_BOUND:.0%}"
+        elif map_v[k, j] == 2:
+            what = f"stable, error {err[k, j]:.1e}"
         else:
             what = f"the run stays bounded, error {err[k, j]:.1e}"
-        lines.append(f"- {labels[k]}, H = {Hs[j]:.0e} s: map "
-                     f"{'stable' if map_v[k, j] == 1 else 'unstable'} (worst spectral radius "
-                     f"{rho[k, j]:.4g}), run: {what}")
+        lines.append(f"- {labels[k]}, H = {Hs[j]:.0e} s: map {words[int(map_v[k, j])]} (worst "
+                     f"spectral radius {rho[k, j]:.4g}), run: {what}")
+    return "\n".join(lines) + "\n"
+
+
+def predicted(labels: list[str], Hs, map_v, acc, run_v, err) -> str:
+    """Markdown: the map's predicted error against the run's measured one, per (configuration,
+    H) the map does not call unstable, with their ratio (measured / predicted)."""
+    lines = ["| configuration | H [s] | map | predicted | measured | measured / predicted |",
+             "|---|---|---|---|---|---|"]
+    ratios = []
+    for k, lab in enumerate(labels):
+        for j, H in enumerate(Hs):
+            if map_v[k, j] not in (1, 2) or not acc[k, j] > 0:
+                continue
+            r = err[k, j] / acc[k, j] if np.isfinite(err[k, j]) else np.inf
+            ratios.append((acc[k, j], r))
+            m = "div" if not np.isfinite(err[k, j]) else f"{err[k, j]:.2e}"
+            lines.append(f"| {lab} | {H:.0e} | {SHORT[int(map_v[k, j])]}/"
+                         f"{SHORT[int(run_v[k, j])]} | {acc[k, j]:.2e} | {m} | {r:.2g} |")
+    for lo, hi in ((1e-2, np.inf), (0.0, 1e-2)):
+        rs = [r for a, r in ratios if lo <= a < hi and np.isfinite(r)]
+        if rs:
+            lines.append(f"\nPredicted error in [{lo:g}, {hi:g}): measured / predicted "
+                         f"{min(rs):.2g} .. {max(rs):.2g} over {len(rs)} (configuration, H).")
     return "\n".join(lines) + "\n"

@@ -235,8 +235,9 @@ FIG10_CONFIGS = [(s, c, sch, ft) for s in ("wheel_rail", "rail_sleeper") for c i
     ("wheel_rail", "X-T", "jacobi", "exchange"), ("rail_sleeper", "X-T", "jacobi", "exchange")]
 
 
-def _fig10_maps(quick: bool, Hs, out: Path, log: Log) -> tuple[np.ndarray, np.ndarray]:
-    """Map verdicts and worst spectral radii of :data:`FIG10_CONFIGS` over ``Hs``: the case of
+def _fig10_maps(quick: bool, Hs, out: Path, log: Log) -> tuple[np.ndarray, ...]:
+    """Map verdicts, worst spectral radii and predicted errors of :data:`FIG10_CONFIGS` over
+    ``Hs``: the case of
     the runs with ``feedthrough = "held"`` for the paper's configurations, ``"exchange"`` for the
     others (:func:`railcosim.mapcheck.mapped`)."""
     from .io.case import load_case, shipped_case
@@ -245,13 +246,13 @@ def _fig10_maps(quick: bool, Hs, out: Path, log: Log) -> tuple[np.ndarray, np.nd
     maps = {ft: mapped(load_case(shipped_case(CASE), [*_base(quick), f"cosim.feedthrough='{ft}'"]),
                        Hs, out, f"map_{ft}", log) for ft in ("held", "exchange")}
     rows = [(maps[ft], PAPER.index((s, c, sch))) for s, c, sch, ft in FIG10_CONFIGS]
-    return (np.array([m["verdict"][i] for m, i in rows]), np.array([m["rho"][i] for m, i in rows]))
+    return tuple(np.array([m[key][i] for m, i in rows]) for key in ("verdict", "rho", "accuracy"))
 
 
 def fig10(out: Path, quick: bool, log: Log) -> list[str]:
     import xarray as xr
 
-    from .mapcheck import run_verdicts, table
+    from .mapcheck import predicted, run_verdicts, table
     Hs = tuple(h for h in FIG10_H if h >= (1e-5 if quick else 0))
     jobs = [Job("monolithic", _base(quick))]
     for s, c, sch, ft in FIG10_CONFIGS:
@@ -266,7 +267,7 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
     runs = [run_verdicts(row) for row in paths]
     run_v = np.array([r[0] for r in runs])
     why = [r[1] for r in runs]
-    map_v, rho = _fig10_maps(quick, Hs, out, log)
+    map_v, rho, acc = _fig10_maps(quick, Hs, out, log)
     dims = ("config", "H")
     ds = xr.Dataset({
         "error": (dims, err, {"units": "1", "long_name": "max |rail deflection error| / max "
@@ -277,7 +278,10 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
         "swing_growth": (dims, np.array([r[3] for r in runs]), {"units": "1", "long_name":
                          "peak |F - F0| over the 2nd half / over the 2nd quarter of the run"}),
         "map_verdict": (dims, map_v.astype(np.int8),
-                        {"flag_values": "1 stable, -1 unstable, 0 undetermined"}),
+                        {"flag_values": "1 stable, -1 unstable, 0 undetermined, 2 stable but "
+                         "predicted error above the bound"}),
+        "map_predicted_error": (dims, acc, {"units": "1", "long_name": "the map's predicted "
+                                "error (railcosim.runs.stability.window_error; -1: unknown)"}),
         "map_spectral_radius": (dims, rho, {"long_name": "worst over the bay (-1: unknown)"})},
         coords={"config": labels, "H": ("H", np.array(Hs), {"units": "s"})})
     with written(out / "fig10.nc", overwrite=True) as tmp:
@@ -315,7 +319,9 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
     _save(fig, out / "fig10.png", quick)
     text = conclusions(labels, np.array(Hs), err, run_v == -1)
     text += ("\n## The stability map against the runs\n\n"
-             + table(labels, Hs, map_v, rho, run_v, why, err))
+             + table(labels, Hs, map_v, rho, run_v, why, err)
+             + "\n## The map's predicted error against the runs' error\n\n"
+             + predicted(labels, Hs, map_v, acc, run_v, err))
     with written(out / "conclusions.md", overwrite=True) as tmp:
         tmp.write_text(text)
     rows = [f"fig10 {lab}: " + " ".join(("div" if not np.isfinite(e) else f"{e:.1e}")

@@ -91,15 +91,11 @@ class StepMap:
         for sub, views in zip(m.subs, m.u_views, strict=False):
             sub.set_inputs(views)
 
-    def apply(self, d: np.ndarray, exchange: bool = False) -> np.ndarray:
-        """``J d`` (scaled); ``exchange``: first replace the coupling values of the perturbed
-        state by the subsystems' outputs (a consistent start, for accuracy probes)."""
+    def apply(self, d: np.ndarray) -> np.ndarray:
+        """``J d`` (scaled)."""
         self.calls += 1
         m = self.m
         self._write(self.w0 + self.eps * np.real(d))
-        if exchange:
-            m.exchange(m.t)
-            m.predictor.reset(m.t, m.u)
         m.step(self.H)
         return (self._read() - self.w1) / self.eps
 

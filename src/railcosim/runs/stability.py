@@ -5,34 +5,53 @@ the sleeper/soil split's Jacobi and Gauss-Seidel, with the case's feed-through, 
 iterations, or the extrapolation orders asked for) and macro step ``H``, the spectral radius
 ``rho`` of the one-macro-step map linearised at the static state
 (:mod:`railcosim.cosim.stability`), at ``positions`` contact positions across a sleeper bay
-(the worst is kept), and an accuracy indicator: the relative deviation of the co-simulated
-one-step map from the monolithic one (same micro-step) on the loaded shape set in motion
-(``v = 2 pi PROBE_HZ x_static``, ``x = a = 0``, coupling values consistent), at the first
-position (rigid foundation only: the soil has no monolithic reference here):
+(the worst is kept), and a predicted error (rigid foundation only: the soil has no monolithic
+reference here): the co-simulation and the monolithic integration of the case over an
+accuracy window of ``WINDOW`` s, both started static as a run starts and with the wheel
+reaching the case's reference position at the window's end (as the runs reach it at their
+snapshot), compared as ``reproduce fig10`` compares runs (:func:`window_error`):
 
-    accuracy = max(|dx_c - dx_m| / |dx_m|, |dv_c - dv_m| / |dv_m|)   (infinity norms)
+    accuracy = max |w_c - w_m| / max |w_m|    (rail deflection at the window's end)
+
+The one-step map cannot give this: a stable run's error is its response to the moving wheel
+load (the bowl and the sleeper-passing excitation), which a map frozen at one contact
+position does not contain; this response settles within a few sleeper bays on the
+rail/sleeper splits, so a window shorter than the run predicts it (``WINDOW``: 2.8 bays at
+300 km/h, past the start transient).  The window is skipped where the first position is
+already unstable.
 
 The static states are solved once per contact position and shared by every configuration
 and H (rigid: the monolithic statics; soil: the master's coupled static fixed point, once per
 configuration); each subsystem factorises its operator once per micro-step size.
 
-Verdicts per (configuration, H).  First the growth ``g`` over the second half of a power
+Verdicts per (configuration, H), for a run of the case's ``t_end`` (``N = t_end / H`` macro
+steps).  First the growth ``g`` over the second half (``m`` applications) of a power
 iteration of ``n = growth_steps(H)`` applications of the map (cheap, and unaffected by the
 track modes clustered at ``|lambda| = 1`` that keep ARPACK from converging on a stable map),
 stopped as soon as ``g`` exceeds ``GROWTH_UNSTABLE``; where it grew (``g > GROWTH_STABLE``),
 ARPACK (``ARPACK_RESTARTS`` restarts from the test's final direction) for the spectral
 radius, else the power iteration's mean growth per application.
-*Unstable* when at some position a converged eigenvalue exceeds ``1 + RHO_MARGIN`` in
-magnitude or ``g > GROWTH_UNSTABLE``; *stable* when at every position ``g <= GROWTH_STABLE``
-or the dominant eigenvalues converged within ``1 + RHO_MARGIN``; *undetermined* otherwise.
-Resolution: "stable" bounds the growth per macro step by ``GROWTH_STABLE^(2/n)`` (1.0014 at
-n = 1000, 1.007 at n = 200), i.e. a mode growing more slowly than that over the test's
-``n H`` seconds is not seen.  For a stable H the spectral radius reported is that bound.
+Compounding: the run flags a growth (:func:`railcosim.runs.watch.growing`) when the
+contact-force swing of its second half exceeds ``GROWTH`` times that of the quarter before,
+i.e. when a mode grows by ``GROWTH`` over about ``N / 2`` macro steps; a measured growth
+per macro step ``g^(1/m)`` (or a converged ``rho``) is therefore compounded over ``N / 2``:
+*unstable* when at some position ``g > GROWTH_STABLE`` (beyond the norm oscillation of the
+neutral modes: stable maps measure up to 1.7) and ``g^(N / 2m) > GROWTH``, or a converged
+eigenvalue has ``|lambda| > 1 + RHO_MARGIN`` and ``|lambda|^(N/2) > GROWTH``; *stable* when
+at every position ``g <= GROWTH_STABLE`` or the dominant eigenvalues converged within
+``1 + RHO_MARGIN``; *undetermined* otherwise; *stable, error above the bound* (2) when stable
+and the predicted error exceeds ``ERROR_BOUND``.
+Resolution: "stable" bounds the growth per macro step by ``GROWTH_STABLE^(1/m)`` (1.0014 at
+n = 1000, 1.007 at n = 200); compounded over a run of ``N / 2 > m`` macro steps that bound
+exceeds ``GROWTH``, so the frozen map alone does not prove a long run bounded: the predicted
+error, from the nonlinear co-simulation with the contact moving, is the second check (the
+frozen map misses instabilities the moving contact brings: ``docs/conclusions_fig10.md``).
+For a stable H the spectral radius reported is the test's measured ``g^(2/n)``.
 The largest stable H of a configuration is the largest H of the sweep with every smaller one
-stable.
+stable (verdict 1).
 
 Before a run (:func:`run_warning`): the growth test of the run's own configuration at its H,
-at ``CHECK_POSITIONS`` contact positions.
+at ``CHECK_POSITIONS`` contact positions, compounded over the run's macro steps.
 """
 from __future__ import annotations
 
@@ -44,7 +63,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cosim.stability import DENSE, EPS, StepMap
+from ..cosim.stability import DENSE, StepMap
 from ..errors import SubsystemDiverged
 from ..integrate.newmark import Newmark
 from ..io.results import written
@@ -52,8 +71,10 @@ from ..model.build import build_system
 from .cosim import make_master
 from .monolithic import monolithic_static
 from .sides import SIDES, build_sides, integration_order, start_guess, structural_side
+from .watch import GROWTH
 
-PROBE_HZ = 50.0  # frequency of the accuracy probe (the wheel-on-track P2 band) [Hz]
+ERROR_BOUND = 0.05  # largest predicted error of a "stable" verdict (of the peak deflection)
+WINDOW = 0.02  # accuracy window [s]: 2.8 sleeper bays at 300 km/h, past the start transient
 RHO_MARGIN = 1e-3  # above the difference's accuracy and the undamped modes' |lambda| = 1
 GROWTH_STABLE, GROWTH_UNSTABLE = 2.0, 10.0
 ARPACK_RESTARTS = 1  # where the perturbation grew, from its direction (k = 2)
@@ -80,7 +101,9 @@ class StabilityMap:
                                # partial (a lower bound), -1 the growth test's bound, -2 its
                                # growth per macro step (ARPACK found nothing)
     growth: np.ndarray         # (config, H, position) growth test (NaN: dense map)
-    accuracy: np.ndarray       # (config, H) (NaN: no monolithic reference, the soil)
+    accuracy: np.ndarray       # (config, H) predicted error (NaN: no monolithic reference,
+                               # the soil, or unstable at the first position)
+    t_end: float               # the run's duration [s] (the verdict's growth window)
     wall: float
 
     @property
@@ -91,7 +114,7 @@ class StabilityMap:
 
     def verdict(self) -> np.ndarray:
         """(config, H): 1 stable, -1 unstable, 0 undetermined (module docstring)."""
-        return _verdict(self.rho, self.source, self.growth)
+        return _verdict(self.rho, self.source, self.growth, self.H, self.t_end, self.accuracy)
 
     def largest_stable(self) -> list[float]:
         out = []
@@ -101,13 +124,24 @@ class StabilityMap:
         return out
 
 
-def _verdict(rho, source, growth) -> np.ndarray:
-    """Verdicts over the last axis (the positions): 1 stable, -1 unstable, 0 undetermined."""
+def _verdict(rho, source, growth, Hs, t_end: float, accuracy=None) -> np.ndarray:
+    """Verdicts over the last axis (the positions; the one before is ``Hs``) for a run of
+    ``t_end`` s (module docstring): 1 stable, -1 unstable, 0 undetermined, 2 stable but the
+    predicted error ``accuracy`` above ``ERROR_BOUND``."""
+    Hs = np.asarray(Hs, float)
+    m = np.array([growth_steps(H) - growth_steps(H) // 2 for H in Hs])[:, None]
+    half = (t_end / Hs / 2)[:, None]  # the run's growth window: its second half [macro steps]
     eig = source >= 0
-    unstable = np.any((eig & (rho > 1 + RHO_MARGIN)) | (growth > GROWTH_UNSTABLE), axis=-1)
+    with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
+        run_growth = np.where(eig, rho ** half, growth ** (half / m))
+    grows = np.where(eig, rho > 1 + RHO_MARGIN, growth > GROWTH_STABLE) & (run_growth > GROWTH)
+    unstable = np.any(grows, axis=-1)
     stable = np.all(((source == 1) & (rho <= 1 + RHO_MARGIN)) | (growth <= GROWTH_STABLE),
                     axis=-1)
-    return np.where(unstable, -1, np.where(stable, 1, 0))
+    out = np.where(unstable, -1, np.where(stable, 1, 0))
+    if accuracy is not None:
+        out = np.where((out == 1) & (accuracy > ERROR_BOUND), 2, out)
+    return out
 
 
 def parse_sweep(text: str) -> np.ndarray:
@@ -171,52 +205,64 @@ class Statics:
         where = {lab: i for i, lab in enumerate(self.structure.labels)}
         return np.array([where[lab] for lab in labels], int)
 
-    def monolithic_step(self, case, t: float, H: float, v: np.ndarray
-                        ) -> tuple[np.ndarray, np.ndarray]:
-        """Perturbation of (x, v) after one step H from x_static + 0, v (difference)."""
-        x0 = self.x[t]
-        opts = case.integrator_options()
-        ends = []
-        for scale in (0.0, 1.0):
-            nm = Newmark(self.structure, opts["dt_max"], force_limit=opts["force_limit"])
-            nm.set_state(t, x0, scale * v, np.zeros_like(x0))
-            nm.advance(H)
-            ends.append((nm.x.copy(), nm.v.copy()))
-        return ends[1][0] - ends[0][0], ends[1][1] - ends[0][1]
+
+def window_case(case):
+    """``case`` over the accuracy window: the wheel reaches its reference position at
+    ``t = WINDOW`` (as a run reaches it at its snapshot), started static at ``t = 0``."""
+    return case.model_copy(update=dict(motion=case.motion.model_copy(
+        update=dict(reference_time=WINDOW))))
 
 
-def _probe(statics: Statics, t: float) -> np.ndarray:
-    """The accuracy probe's velocity field: the loaded shape set in motion at PROBE_HZ."""
-    return 2 * np.pi * PROBE_HZ * statics.x[t]
+def window_steps(H: float) -> int:
+    """Macro steps of the accuracy window at ``H`` (at least one)."""
+    return max(int(round(WINDOW / H)), 1)
 
 
-def monolithic_probes(case, statics: Statics, t: float, Hs) -> list:
-    """``(dx_m, dv_m)`` per H: the monolithic one-step response to the probe (per unit eps)."""
-    v, out = _probe(statics, t), []
-    for H in Hs:
-        dx, dv = statics.monolithic_step(case, t, H, v * EPS)
-        out.append((dx / EPS, dv / EPS))
+def window_reference(case, Hs) -> list[np.ndarray]:
+    """The monolithic rail deflection at the window's end ``window_steps(H) H`` per H."""
+    from ..cosim.structural import StructureRecording
+    c = window_case(case)
+    system = build_system(c)
+    s, x0, f0 = monolithic_static(system)
+    nm = Newmark(s, **c.integrator_options())
+    nm.set_state(0.0, x0, np.zeros(s.n), np.zeros(s.n), f0)
+    nm.c_delta[:] = (f0 / nm.c_K) ** (2 / 3)
+    rec = StructureRecording(system, s, contacts=True, **c.recording_options())
+    ends = [window_steps(H) * H for H in Hs]
+    out = {}
+    for te in sorted(set(ends)):
+        if te > nm.t:
+            nm.advance(te - nm.t)
+        out[te] = rec.snapshot(nm.x)["rail_deflection"].copy()
+    return [out[te] for te in ends]
+
+
+def window_error(c, Hs, reference, skip) -> np.ndarray:
+    """Per H the accuracy indicator ``max |w_c - w_m| / max |w_m|`` of the rail deflection at
+    the window's end (module docstring; ``inf``: the co-simulation diverged, NaN: ``skip``)."""
+    c = window_case(c)
+    sides = build_sides(c)
+    order = integration_order(c, *sides)
+    out = np.full(len(Hs), np.nan)
+    try:
+        for hi, H in enumerate(Hs):
+            if skip[hi]:
+                continue
+            master = make_master(c, order)
+            master.initialize(0.0)
+            try:
+                for _ in range(window_steps(H)):
+                    master.step(H)
+            except SubsystemDiverged:
+                out[hi] = np.inf
+                continue
+            w = np.concatenate([sub.snapshot().get("rail_deflection", []) for sub in sides])
+            ref = reference[hi]
+            out[hi] = float(np.max(np.abs(w - ref)) / np.max(np.abs(ref)))
+    finally:
+        for sub in sides:
+            sub.terminate()
     return out
-
-
-def _accuracy(step: StepMap, sides, statics: Statics, t: float, reference) -> float:
-    """The indicator of the module docstring (``reference``: the monolithic response)."""
-    v = _probe(statics, t)
-    d = np.zeros(step.n)
-    pos, where = 0, []
-    for sub in step.m.subs:
-        n = len(sub.labels())
-        idx = statics.index(sub.labels())
-        d[pos + n:pos + 2 * n] = v[idx] / step.scale[pos + n:pos + 2 * n]
-        where.append((pos, n, idx))
-        pos += 3 * n
-    out = step.apply(d, exchange=True) * step.scale
-    dx_c, dv_c = np.zeros_like(v), np.zeros_like(v)
-    for p, n, idx in where:
-        dx_c[idx], dv_c[idx] = out[p:p + n], out[p + n:p + 2 * n]
-    dx_m, dv_m = reference
-    return max(float(np.max(np.abs(dx_c - dx_m)) / np.max(np.abs(dx_m))),
-               float(np.max(np.abs(dv_c - dv_m)) / np.max(np.abs(dv_m))))
 
 
 def _started(c, times, statics: Statics | None):
@@ -246,14 +292,13 @@ def _started(c, times, statics: Statics | None):
     return master, sides, states
 
 
-def _map_one(c, Hs, times, statics: Statics | None, probes=None):
+def _map_one(c, Hs, times, statics: Statics | None, reference=None):
     """``(rho, source, growth, accuracy)`` of configuration ``c`` over ``Hs`` (x ``times``,
-    the contact positions) (accuracy at ``times[0]`` against the monolithic ``probes``, NaN
-    without)."""
+    the contact positions) (accuracy: :func:`window_error` against the monolithic
+    ``reference``, NaN without or where the first position is already unstable)."""
     master, sides, starts = _started(c, times, statics)
     shape = (len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
-    acc = np.full(len(Hs), np.nan)
     for pi, (t, start) in enumerate(zip(times, starts, strict=True)):
         for hi, H in enumerate(Hs):
             master.restore_state(start)
@@ -267,10 +312,12 @@ def _map_one(c, Hs, times, statics: Statics | None, probes=None):
             else:
                 r, ok = step.spectral_radius(k=2, restarts=ARPACK_RESTARTS, v0=step.last)
                 rho[hi, pi], src[hi, pi] = (r, int(ok)) if np.isfinite(r) else (rate, -2)
-            if probes is not None and pi == 0:
-                acc[hi] = _accuracy(step, sides, statics, t, probes[hi])
     for sub in sides:
         sub.terminate()
+    acc = np.full(len(Hs), np.nan)
+    if reference is not None:
+        unstable = _verdict(rho[:, :1], src[:, :1], grow[:, :1], Hs, c.solver.t_end) == -1
+        acc = window_error(c, Hs, reference, unstable)
     return rho, src, grow, acc
 
 
@@ -284,7 +331,7 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     times = contact_times(case, fractions)
     Hs = np.asarray(Hs, float)
     statics = None if case.foundation.type == "soil" else Statics.solve(case, times)
-    probes = monolithic_probes(case, statics, times[0], Hs) if statics else None
+    reference = window_reference(case, Hs) if statics else None
     shape = (len(cases), len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
     acc = np.full(shape[:2], np.nan)
@@ -296,7 +343,7 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     with ProcessPoolExecutor(jobs) if jobs > 1 else nullcontext() as pool:
         run = pool.submit if pool else _Now
         futures = {(ci, tuple(g)): run(_map_one, c, Hs, [times[i] for i in g], statics,
-                                       probes if g[0] == 0 else None)
+                                       reference if g[0] == 0 else None)
                    for ci, c in enumerate(cases) for g in groups}
         for (ci, g), fut in futures.items():
             rho[ci][:, g], src[ci][:, g], grow[ci][:, g], a = fut.result()
@@ -305,7 +352,7 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
             if log and g[-1] == len(times) - 1:
                 log(f"{label(cases[ci])} mapped ({time.perf_counter() - t_wall:.1f} s)")
     return StabilityMap([label(c) for c in cases], Hs, fractions, rho, src, grow, acc,
-                        time.perf_counter() - t_wall)
+                        case.solver.t_end, time.perf_counter() - t_wall)
 
 
 class _Now:
@@ -340,7 +387,8 @@ def run_warning(case) -> str | None:
             except SubsystemDiverged as exc:
                 return (f"the stability check's perturbed macro step diverged ({exc}): the "
                         f"configuration may be unstable at H = {H:g} s")
-            if g > GROWTH_UNSTABLE:
+            if _verdict(np.ones((1, 1)), np.full((1, 1), -1), np.full((1, 1), g), [H],
+                        case.solver.t_end)[0] == -1:
                 x = case.x_front_at_zero + case.motion.speed * t
                 return (f"the stability map calls this configuration unstable at H = {H:g} s "
                         f"(a perturbation grows about {rate:.4g}x per macro step with the "
@@ -370,15 +418,18 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
                     {"long_name": "growth of a perturbation over the second half of the test"}),
          "worst_spectral_radius": (("configuration", "H"), result.worst),
          "verdict": (("configuration", "H"), result.verdict().astype(np.int8),
-                     {"flag_values": "1 stable, -1 unstable, 0 undetermined"}),
+                     {"flag_values": "1 stable, -1 unstable, 0 undetermined, 2 stable but "
+                      f"predicted error above {ERROR_BOUND:g}"}),
          "accuracy": (("configuration", "H"), result.accuracy,
-                      {"long_name": "relative deviation of the one-step map from the monolithic"}),
+                      {"long_name": "predicted error: max |rail deflection error| / max "
+                       f"|monolithic| at the end of a {WINDOW:g} s window (NaN: not computed)"}),
          "largest_stable_H": (("configuration",), np.array(result.largest_stable()),
                               {"units": "s"})},
         coords={"configuration": result.labels, "H": ("H", result.H, {"units": "s"}),
                 "position": ("position", result.positions,
                              {"long_name": "contact position in the bay / sleeper spacing"})},
-        attrs={"rho_margin": RHO_MARGIN, "wall_time_s": result.wall})
+        attrs={"rho_margin": RHO_MARGIN, "error_bound": ERROR_BOUND, "window_s": WINDOW,
+               "run_t_end_s": result.t_end, "wall_time_s": result.wall})
     with written(out, overwrite=True) as tmp:  # the CLI checked the name (--overwrite)
         ds.to_netcdf(tmp)
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
@@ -387,7 +438,8 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
         a2.loglog(result.H, result.accuracy[i], label=lab)
     a1.axhline(1 + RHO_MARGIN, color="k", lw=0.8, ls="--")
     a1.set(xlabel="H [s]", ylabel="worst spectral radius over the bay", title="stability")
-    a2.set(xlabel="H [s]", ylabel="deviation from the monolithic step", title="accuracy")
+    a2.axhline(ERROR_BOUND, color="k", lw=0.8, ls="--")
+    a2.set(xlabel="H [s]", ylabel=f"predicted error ({WINDOW:g} s window)", title="accuracy")
     a1.legend(fontsize=7)
     fig.tight_layout()
     png = out.with_suffix(".png")
@@ -401,17 +453,18 @@ def summary(result: StabilityMap) -> list[str]:
     """One line per configuration: largest stable H, worst rho, and the most accurate stable
     configuration per H."""
     lines = [f"{'configuration':24s} {'largest stable H':>17s} {'unstable':>9s} "
-             f"{'undetermined':>13s}"]
+             f"{'undetermined':>13s} {'error > ' + format(ERROR_BOUND, '.0%'):>12s}"]
     verdict = result.verdict()
     for lab, hs, v in zip(result.labels, result.largest_stable(), verdict, strict=False):
-        lines.append(f"{lab:24s} {hs:17.3g} {int(np.sum(v == -1)):9d} {int(np.sum(v == 0)):13d}")
+        lines.append(f"{lab:24s} {hs:17.3g} {int(np.sum(v == -1)):9d} {int(np.sum(v == 0)):13d}"
+                     f" {int(np.sum(v == 2)):12d}")
     for hi, H in enumerate(result.H):
         ok = verdict[:, hi] == 1
         acc = np.where(ok & ~np.isnan(result.accuracy[:, hi]), result.accuracy[:, hi], np.inf)
         if np.isfinite(acc).any():
             best = int(np.argmin(acc))
             lines.append(f"H = {H:.3g} s: most accurate stable: {result.labels[best]} "
-                         f"(deviation {acc[best]:.3g})")
+                         f"(predicted error {acc[best]:.3g})")
         elif ok.any():  # no monolithic reference (the soil)
             stable = ", ".join(lab for lab, k in zip(result.labels, ok, strict=True) if k)
             lines.append(f"H = {H:.3g} s: stable: {stable}")

@@ -1,0 +1,91 @@
+"""The map's verdicts: growth compounded over the run's macro steps (two-mass oscillator, closed
+form), the predicted error against runs of the same window, the third verdict."""
+import numpy as np
+import pytest
+
+from railcosim.cosim.master import Master
+from railcosim.cosim.stability import StepMap
+from railcosim.mapcheck import agreement
+from railcosim.runs.stability import (
+    ERROR_BOUND,
+    GROWTH,
+    RHO_MARGIN,
+    WINDOW,
+    _verdict,
+    growth_steps,
+    window_error,
+    window_reference,
+)
+from test_coupling_exact import rho, split, start
+from test_master_exact import H, scheme_matrix
+
+CONFIG = ("jacobi", "X-X", "held")  # rho = 1.014 at H = 0.02 s: a slow growth
+
+
+def _one(x) -> np.ndarray:
+    return np.full((1, 1), x)
+
+
+def test_growth_compounds_over_the_run():
+    """The closed form's rho crosses the run's growth criterion (``rho^(N/2) = GROWTH`` over
+    its second half, N = t_end / H) at ``t_c = 2 H ln GROWTH / ln rho``: the verdict of the
+    map's converged rho and of its growth test is undetermined for a run of t_c / 2 and
+    unstable for one of 2 t_c (a fixed threshold on rho alone cannot tell them apart)."""
+    upper, lower = split(CONFIG[1])
+    master = Master([upper, lower], CONFIG[0], CONFIG[2])
+    start(master, CONFIG[1])
+    step = StepMap(master, H)
+    want = rho(scheme_matrix(*CONFIG))
+    r, ok = step.spectral_radius()
+    assert ok and r == pytest.approx(want, rel=1e-6) and r > 1 + RHO_MARGIN
+    g, _ = step.growth(growth_steps(H))
+    t_c = 2 * H * np.log(GROWTH) / np.log(want)
+    for factor, expected in ((0.5, 0), (2.0, -1)):
+        by_rho = _verdict(_one(r), _one(1), _one(np.nan), [H], factor * t_c)
+        by_growth = _verdict(_one(np.nan), _one(-1), _one(g), [H], factor * t_c)
+        assert by_rho.item() == by_growth.item() == expected, (factor, g)
+
+
+def test_third_verdict_and_its_claim():
+    """Stable with a predicted error above ERROR_BOUND is verdict 2; it agrees with a run that
+    is unstable or above the bound, and disagrees with a stable run within it."""
+    stable = (_one(0.999), _one(1), _one(np.nan), [1e-4], 0.2)
+    assert _verdict(*stable, accuracy=_one(0.5 * ERROR_BOUND)).item() == 1
+    assert _verdict(*stable, accuracy=_one(2 * ERROR_BOUND)).item() == 2
+    map_v = np.array([2, 2, 2, 1])
+    run_v = np.array([-1, 1, 1, 1])
+    err = np.array([0.01, 2 * ERROR_BOUND, 0.5 * ERROR_BOUND, 0.5 * ERROR_BOUND])
+    assert agreement(map_v, run_v, err).tolist() == [1, 1, -1, 1]
+
+
+SMALL = ("track.n_sleepers=31", "motion.reference_time=0.01", "solver.t_end=0.02",
+         "solver.dt=1e-5", "output.dt=1e-5", "output.snapshot_times=[]",
+         "cosim.split='rail_sleeper'", "cosim.coupling='X-X'", "cosim.scheme='jacobi'",
+         "cosim.feedthrough='held'")
+
+
+@pytest.mark.slow
+def test_predicted_error_is_that_of_the_window_run(tmp_path, monkeypatch):
+    """window_error = the error reproduce fig10 measures between a co-simulated and a
+    monolithic run (result files) of the window (t_end = reference_time = WINDOW); on this
+    case at H = 1e-3 s it is above ERROR_BOUND, at H = 1e-5 s well below, and the map's
+    verdict at 1e-3 s is 2 (stable, predicted error above the bound)."""
+    from helpers import case
+    from railcosim.reproduce import _error
+    from railcosim.runs import simulate
+    from railcosim.runs import stability as S
+    c = case(*SMALL)
+    Hs = [1e-5, 1e-3]
+    got = window_error(c, Hs, window_reference(c, Hs), [False, False])
+    win = (f"solver.t_end={WINDOW}", f"motion.reference_time={WINDOW}",
+           f"output.snapshot_times=[{WINDOW}]")
+    simulate(case(*SMALL, *win), tmp_path / "mono.nc")
+    simulate(case(*SMALL, *win, "solver.method='cosim'", "cosim.macro_step=1e-3"),
+             tmp_path / "cosim.nc")
+    want = _error(tmp_path / "mono.nc", tmp_path / "cosim.nc", t=WINDOW)
+    assert got[1] == pytest.approx(want, rel=1e-6)
+    assert got[1] > ERROR_BOUND > 5 * got[0]
+    monkeypatch.setattr(S, "PAPER", [("rail_sleeper", "X-X", "jacobi")])
+    result = S.stability_map(c, [1e-3], positions=1)
+    assert result.accuracy[0, 0] == pytest.approx(got[1], rel=1e-9)
+    assert result.verdict().item() == 2
