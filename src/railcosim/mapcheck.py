@@ -54,9 +54,12 @@ def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2, orders=None,
     same case, H, orders and positions: ``{"labels", "verdict", "rho" (worst over the bay),
     "accuracy" (predicted error, -1 unknown)}``, in :data:`~railcosim.runs.stability.PAPER`
     order."""
-    from .runs.stability import stability_map, write_map
+    from .runs import stability as S
+    # a map made with other verdict rules is not reused
     key = {"case": case.model_dump(mode="json"), "H": [float(h) for h in Hs],
-           "orders": list(orders or []), "positions": positions}
+           "orders": list(orders or []), "positions": positions,
+           "rules": [S.RHO_MARGIN, S.GROWTH_STABLE, S.GROWTH_UNSTABLE, S.GROWTH, ERROR_BOUND,
+                     S.WINDOW, S.MOVING_TIME, S.MOVING_CAP, S.PATH_POINTS]}
     side = out / f"{name}.json"
     if side.exists():
         earlier = json.loads(side.read_text())
@@ -64,8 +67,8 @@ def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2, orders=None,
             log(f"  {name}: stability map (earlier run)")
             return earlier["map"]
     log(f"  {name}: stability map over {len(Hs)} H ...")
-    result = stability_map(case, np.asarray(Hs, float), positions, orders, jobs=jobs)
-    write_map(result, out / f"{name}.nc")
+    result = S.stability_map(case, np.asarray(Hs, float), positions, orders, jobs=jobs)
+    S.write_map(result, out / f"{name}.nc")
     data = {"labels": result.labels, "verdict": result.verdict().tolist(),
             "rho": np.nan_to_num(result.worst, nan=-1.0).tolist(),
             "accuracy": np.nan_to_num(result.accuracy, nan=-1.0, posinf=1e300).tolist(),

@@ -26,6 +26,8 @@ once per step size and reuse it for every application.
 """
 from __future__ import annotations
 
+from itertools import repeat
+
 import numpy as np
 import scipy.sparse.linalg as spla
 
@@ -128,29 +130,38 @@ class StepMap:
 
     def growth(self, steps: int, stop: float = np.inf) -> tuple[float, float]:
         """``(g, rate)`` of the power iteration ``d <- J d / |J d|`` from a random ``d`` over
-        ``steps`` applications (each from the linearisation point): ``g`` the product of the
-        norm ratios over the second half, ``rate = g^(1 / (steps - steps // 2))`` their mean,
-        which tends to rho (for a complex pair, on average).  ``g`` is about
-        ``rho^(steps / 2)`` times the transient of the modes that do not grow.  The test ends
-        early, ``g`` and ``rate`` then over the part of the second half done, once ``g``
-        exceeds ``stop``.  The final direction is kept in :attr:`last`."""
-        d, logs, half = self._random(), [], steps // 2
-        for i in range(steps):
-            d = self.apply(d)
-            size = float(np.linalg.norm(d))
-            if not 0 < size < np.inf:
-                return (float("inf"), float("inf")) if size else (0.0, 0.0)
-            logs.append(np.log(size))
-            d /= size
-            if i >= half and np.sum(logs[half:]) > np.log(stop):
-                break
-        self.last = d
-        tail = logs[half:]
-        return float(np.exp(np.sum(tail))), float(np.exp(np.mean(tail)))
+        ``steps`` applications (each from the linearisation point): :func:`power_growth` of
+        this map repeated; its final direction is kept in :attr:`last`."""
+        g, rate, self.last = power_growth(repeat(self, steps), steps, stop)
+        return g, rate
 
-    def _random(self) -> np.ndarray:
+    def random(self) -> np.ndarray:
+        """A random unit direction (seeded: the tests are reproducible)."""
         d = np.random.default_rng(1).standard_normal(self.n)
         return d / np.linalg.norm(d)
+
+
+def power_growth(maps, steps: int, stop: float = np.inf) -> tuple[float, float, np.ndarray]:
+    """``(g, rate, d)`` of the power iteration ``d <- J_k d / |J_k d|`` over the ``steps``
+    maps ``J_k`` of the iterable ``maps`` (:class:`StepMap`, one per macro step: the same
+    map repeated, or those along a path), from a random ``d``: ``g`` the product of the norm
+    ratios over the second half, ``rate = g^(1 / (steps - steps // 2))`` their mean, which
+    tends to rho for a repeated map (for a complex pair, on average).  ``g`` is about
+    ``rho^(steps / 2)`` times the transient of the modes that do not grow.  The iteration
+    ends early, ``g`` and ``rate`` then over the part of the second half done, once ``g``
+    exceeds ``stop``; ``d`` is the final direction."""
+    d, logs, half = None, [], steps // 2
+    for i, J in enumerate(maps):
+        d = J.apply(J.random() if d is None else d)
+        size = float(np.linalg.norm(d))
+        if not 0 < size < np.inf:
+            return (float("inf"), float("inf"), d) if size else (0.0, 0.0, d)
+        logs.append(np.log(size))
+        d /= size
+        if i >= half and np.sum(logs[half:]) > np.log(stop):
+            break
+    tail = logs[half:]
+    return float(np.exp(np.sum(tail))), float(np.exp(np.mean(tail))), d
 
 
 def spectral_radius(master, H: float, eps: float = EPS, k: int = 4) -> tuple[float, bool]:

@@ -63,7 +63,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..cosim.stability import DENSE, StepMap
+from ..cosim.stability import DENSE, StepMap, power_growth
 from ..errors import SubsystemDiverged
 from ..integrate.newmark import Newmark
 from ..io.results import written
@@ -79,11 +79,21 @@ RHO_MARGIN = 1e-3  # above the difference's accuracy and the undamped modes' |la
 GROWTH_STABLE, GROWTH_UNSTABLE = 2.0, 10.0
 ARPACK_RESTARTS = 1  # where the perturbation grew, from its direction (k = 2)
 CHECK_POSITIONS = 2  # contact positions of the check before a run (on a sleeper, mid-bay)
+MOVING_TIME = 0.05  # s of the test along the path: 7 bays at 300 km/h (a growth of 60 /s
+                    # is e^1.5 over its second half, beyond the neutral modes' oscillation)
+MOVING_CAP = 1000  # its applications at most: run where H >= its duration / MOVING_CAP
+PATH_POINTS = 16  # static states per sleeper bay along the path (linear in between)
 
 
 def growth_steps(H: float) -> int:
     """Applications in the power iteration: 1 ms of simulated time, within [200, 1000]."""
     return int(min(max(round(1e-3 / H), 200), 1000))
+
+
+def moving_steps(H: float, path: float) -> int:
+    """Applications of the test along a path of ``path`` s (0: not run, above MOVING_CAP)."""
+    n = int(round(path / H))
+    return n if 2 <= n <= MOVING_CAP else 0
 
 
 PAPER = [(split, coupling, scheme) for split in ("wheel_rail", "rail_sleeper")
@@ -103,6 +113,8 @@ class StabilityMap:
     growth: np.ndarray         # (config, H, position) growth test (NaN: dense map)
     accuracy: np.ndarray       # (config, H) predicted error (NaN: no monolithic reference,
                                # the soil, or unstable at the first position)
+    moving: np.ndarray         # (config, H) growth along the path (NaN: not run)
+    path: float                # duration of the path [s]
     t_end: float               # the run's duration [s] (the verdict's growth window)
     wall: float
 
@@ -114,7 +126,8 @@ class StabilityMap:
 
     def verdict(self) -> np.ndarray:
         """(config, H): 1 stable, -1 unstable, 0 undetermined (module docstring)."""
-        return _verdict(self.rho, self.source, self.growth, self.H, self.t_end, self.accuracy)
+        return _verdict(self.rho, self.source, self.growth, self.H, self.t_end, self.accuracy,
+                        self.moving, self.path)
 
     def largest_stable(self) -> list[float]:
         out = []
@@ -124,21 +137,32 @@ class StabilityMap:
         return out
 
 
-def _verdict(rho, source, growth, Hs, t_end: float, accuracy=None) -> np.ndarray:
+def _verdict(rho, source, growth, Hs, t_end: float, accuracy=None, moving=None,
+             path: float = 0.0) -> np.ndarray:
     """Verdicts over the last axis (the positions; the one before is ``Hs``) for a run of
     ``t_end`` s (module docstring): 1 stable, -1 unstable, 0 undetermined, 2 stable but the
-    predicted error ``accuracy`` above ``ERROR_BOUND``."""
+    predicted error ``accuracy`` above ``ERROR_BOUND``; ``moving``: the growth along a path
+    of ``path`` s (NaN: not run), one more position."""
     Hs = np.asarray(Hs, float)
     m = np.array([growth_steps(H) - growth_steps(H) // 2 for H in Hs])[:, None]
+    if moving is not None:
+        n = np.array([moving_steps(H, path) for H in Hs])[:, None]
+        m = np.concatenate([np.broadcast_to(m, rho.shape),
+                            np.broadcast_to(np.maximum(n - n // 2, 1), rho.shape[:-1] + (1,))], -1)
+        nan = np.full(np.shape(moving) + (1,), np.nan)
+        rho, growth = np.concatenate([rho, nan], -1), np.concatenate([growth, moving[..., None]],
+                                                                     -1)
+        source = np.concatenate([source, np.full(nan.shape, -1)], -1)
     half = (t_end / Hs / 2)[:, None]  # the run's growth window: its second half [macro steps]
     eig = source >= 0
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         run_growth = np.where(eig, rho ** half, growth ** (half / m))
     grows = np.where(eig, rho > 1 + RHO_MARGIN, growth > GROWTH_STABLE) & (run_growth > GROWTH)
     unstable = np.any(grows, axis=-1)
-    stable = np.all(((source == 1) & (rho <= 1 + RHO_MARGIN)) | (growth <= GROWTH_STABLE),
-                    axis=-1)
-    out = np.where(unstable, -1, np.where(stable, 1, 0))
+    ok = ((source == 1) & (rho <= 1 + RHO_MARGIN)) | (growth <= GROWTH_STABLE)
+    if moving is not None:
+        ok[..., -1] |= np.isnan(moving)
+    out = np.where(unstable, -1, np.where(np.all(ok, axis=-1), 1, 0))
     if accuracy is not None:
         out = np.where((out == 1) & (accuracy > ERROR_BOUND), 2, out)
     return out
@@ -194,12 +218,30 @@ class Statics:
     system: object
     structure: object
     x: dict
+    path: float = 0.0  # duration of the path [s]
+    path_t: np.ndarray | None = None  # times of the static states along it [s]
+    path_x: np.ndarray | None = None
 
     @classmethod
-    def solve(cls, case, times) -> "Statics":
+    def solve(cls, case, times, path: float = 0.0) -> "Statics":
+        """Also ``PATH_POINTS`` static states per bay over ``path`` s from ``times[0]``."""
         system = build_system(case)
         s = monolithic_static(system)[0]
-        return cls(system, s, {t: monolithic_static(system, t, s)[1] for t in times})
+        out = cls(system, s, {t: monolithic_static(system, t, s)[1] for t in times})
+        if path > 0:
+            out.path = path
+            dt = case.track.sleeper_spacing / PATH_POINTS / case.motion.speed
+            out.path_t = times[0] + dt * np.arange(int(np.ceil(path / dt)) + 1)
+            out.path_x = np.array([monolithic_static(system, t, s)[1] for t in out.path_t])
+        return out
+
+    def along(self, t: float) -> np.ndarray:
+        """The static state with the contacts where they are at ``t`` on the path (linear
+        between its points)."""
+        dt = self.path_t[1] - self.path_t[0]
+        j = min(int((t - self.path_t[0]) / dt), len(self.path_t) - 2)
+        w = (t - self.path_t[j]) / dt
+        return (1 - w) * self.path_x[j] + w * self.path_x[j + 1]
 
     def index(self, labels) -> np.ndarray:
         where = {lab: i for i, lab in enumerate(self.structure.labels)}
@@ -292,10 +334,26 @@ def _started(c, times, statics: Statics | None):
     return master, sides, states
 
 
+def _moving(master, sides, statics: Statics, H: float, n: int) -> float:
+    """The growth over the second half of the power iteration along the path: the map at
+    each macro step ``k`` linearised at the static state with the contacts at ``t_k``."""
+    def maps():
+        for k in range(n):
+            t = statics.path_t[0] + k * H
+            x = statics.along(t)
+            for sub in sides:
+                sub.start = x[statics.index(sub.labels())]
+            master.initialize(t)
+            master.predictor.reset(t, master.u)
+            yield StepMap(master, H)
+    return power_growth(maps(), n, GROWTH_UNSTABLE)[0]
+
+
 def _map_one(c, Hs, times, statics: Statics | None, reference=None):
-    """``(rho, source, growth, accuracy)`` of configuration ``c`` over ``Hs`` (x ``times``,
-    the contact positions) (accuracy: :func:`window_error` against the monolithic
-    ``reference``, NaN without or where the first position is already unstable)."""
+    """``(rho, source, growth, accuracy, moving)`` of configuration ``c`` over ``Hs`` (x
+    ``times``, the contact positions); with the monolithic ``reference``, the accuracy
+    (:func:`window_error`) and the growth along the path (:func:`_moving`), NaN without or
+    where the first position is already unstable."""
     master, sides, starts = _started(c, times, statics)
     shape = (len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
@@ -312,13 +370,21 @@ def _map_one(c, Hs, times, statics: Statics | None, reference=None):
             else:
                 r, ok = step.spectral_radius(k=2, restarts=ARPACK_RESTARTS, v0=step.last)
                 rho[hi, pi], src[hi, pi] = (r, int(ok)) if np.isfinite(r) else (rate, -2)
-    for sub in sides:
-        sub.terminate()
-    acc = np.full(len(Hs), np.nan)
+    acc, moving = np.full(len(Hs), np.nan), np.full(len(Hs), np.nan)
     if reference is not None:
         unstable = _verdict(rho[:, :1], src[:, :1], grow[:, :1], Hs, c.solver.t_end) == -1
+        for hi, H in enumerate(Hs):
+            n = moving_steps(H, statics.path)
+            if n and not unstable[hi]:
+                try:
+                    moving[hi] = _moving(master, sides, statics, H, n)
+                except SubsystemDiverged:
+                    moving[hi] = np.inf
+    for sub in sides:
+        sub.terminate()
+    if reference is not None:
         acc = window_error(c, Hs, reference, unstable)
-    return rho, src, grow, acc
+    return rho, src, grow, acc, moving
 
 
 def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
@@ -330,11 +396,12 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     fractions = np.arange(positions) / positions
     times = contact_times(case, fractions)
     Hs = np.asarray(Hs, float)
-    statics = None if case.foundation.type == "soil" else Statics.solve(case, times)
+    path = min(MOVING_TIME, case.solver.t_end - times[0])
+    statics = None if case.foundation.type == "soil" else Statics.solve(case, times, path)
     reference = window_reference(case, Hs) if statics else None
     shape = (len(cases), len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
-    acc = np.full(shape[:2], np.nan)
+    acc, moving = np.full(shape[:2], np.nan), np.full(shape[:2], np.nan)
     # a task maps a configuration at its positions, building its sides and their
     # factorisations once for all of them; (configuration, position) tasks on the rigid
     # foundation when processes share them (balance: X-X configurations cost twice X-T)
@@ -346,13 +413,14 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
                                        reference if g[0] == 0 else None)
                    for ci, c in enumerate(cases) for g in groups}
         for (ci, g), fut in futures.items():
-            rho[ci][:, g], src[ci][:, g], grow[ci][:, g], a = fut.result()
+            rho[ci][:, g], src[ci][:, g], grow[ci][:, g], a, mv = fut.result()
             if g[0] == 0:
-                acc[ci] = a
+                acc[ci], moving[ci] = a, mv
             if log and g[-1] == len(times) - 1:
                 log(f"{label(cases[ci])} mapped ({time.perf_counter() - t_wall:.1f} s)")
-    return StabilityMap([label(c) for c in cases], Hs, fractions, rho, src, grow, acc,
-                        case.solver.t_end, time.perf_counter() - t_wall)
+    return StabilityMap([label(c) for c in cases], Hs, fractions, rho, src, grow, acc, moving,
+                        statics.path if statics else 0.0, case.solver.t_end,
+                        time.perf_counter() - t_wall)
 
 
 class _Now:
