@@ -89,3 +89,13 @@ def test_predicted_error_is_that_of_the_window_run(tmp_path, monkeypatch):
     result = S.stability_map(c, [1e-3], positions=1)
     assert result.accuracy[0, 0] == pytest.approx(got[1], rel=1e-9)
     assert result.verdict().item() == 2
+
+
+def test_growth_along_the_path_is_one_more_position():
+    """A growth along the path (NaN: not run) adds a position to the verdict: compounded over
+    the run like the frozen positions' (500 applications over 0.05 s at H = 1e-4 s: 1.2x over
+    its second half is 1.2^4 over the run's, above GROWTH but within GROWTH_STABLE: not a
+    measured growth; 20x is)."""
+    frozen = (_one(0.999), _one(1), _one(np.nan), [1e-4], 0.2)
+    for moving, expected in ((np.nan, 1), (1.2, 1), (20.0, -1)):
+        assert _verdict(*frozen, moving=_one(moving)[0], path=0.05).item() == expected

@@ -118,7 +118,12 @@ def table(labels: list[str], Hs, map_v, rho, run_v, why, err) -> str:
     bad = [(k, j) for k in range(len(labels)) for j in range(len(Hs)) if agree[k, j] == -1]
     n_claim = int(np.sum(agree != 0))
     lines.append(f"\nCell: map verdict / run verdict, run error (max |rail deflection error| / "
-                 f"max |monolithic| at 0.2 s); bold: they disagree. {summary(map_v, run_v, err)}"
+                 f"max |monolithic| at 0.2 s); bold: they disagree. Map (railcosim.runs."
+                 "stability): U unstable (a growth of the map, frozen at a contact position or "
+                 "along the path, compounded over the run's t_end / H macro steps beyond the "
+                 "run's growth criterion), S stable with a predicted error (a co-simulated "
+                 f"window against the monolithic) <= {ERROR_BOUND:.0%}, E stable with a "
+                 f"predicted error above it. {summary(map_v, run_v, err)}"
                  f". In all, {n_claim - len(bad)} of the {n_claim} (configuration, H) the map "
                  "decides agree" + (":" if bad else "."))
     words = {1: "stable", -1: "unstable", 2: f"stable, predicted error > {ERROR_BOUND:.0%}"}
@@ -136,22 +141,23 @@ def table(labels: list[str], Hs, map_v, rho, run_v, why, err) -> str:
 
 def predicted(labels: list[str], Hs, map_v, acc, run_v, err) -> str:
     """Markdown: the map's predicted error against the run's measured one, per (configuration,
-    H) the map does not call unstable, with their ratio (measured / predicted)."""
+    H) the map does not call unstable, with their ratio (measured / predicted); then its range
+    over the stable runs per split (the second word of the label)."""
     lines = ["| configuration | H [s] | map | predicted | measured | measured / predicted |",
              "|---|---|---|---|---|---|"]
-    ratios = []
+    ratios: dict[str, list[float]] = {}
     for k, lab in enumerate(labels):
         for j, H in enumerate(Hs):
             if map_v[k, j] not in (1, 2) or not acc[k, j] > 0:
                 continue
             r = err[k, j] / acc[k, j] if np.isfinite(err[k, j]) else np.inf
-            ratios.append((acc[k, j], r))
+            if run_v[k, j] == 1:
+                ratios.setdefault(lab.split()[1], []).append(r)
             m = "div" if not np.isfinite(err[k, j]) else f"{err[k, j]:.2e}"
             lines.append(f"| {lab} | {H:.0e} | {SHORT[int(map_v[k, j])]}/"
                          f"{SHORT[int(run_v[k, j])]} | {acc[k, j]:.2e} | {m} | {r:.2g} |")
-    for lo, hi in ((1e-2, np.inf), (0.0, 1e-2)):
-        rs = [r for a, r in ratios if lo <= a < hi and np.isfinite(r)]
-        if rs:
-            lines.append(f"\nPredicted error in [{lo:g}, {hi:g}): measured / predicted "
-                         f"{min(rs):.2g} .. {max(rs):.2g} over {len(rs)} (configuration, H).")
+    lines.append("")
+    for split, rs in ratios.items():
+        lines.append(f"Stable runs, {split} split: measured / predicted {min(rs):.2g} .. "
+                     f"{max(rs):.2g} over {len(rs)} (configuration, H).")
     return "\n".join(lines) + "\n"

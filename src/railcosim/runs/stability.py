@@ -35,7 +35,14 @@ Compounding: the run flags a growth (:func:`railcosim.runs.watch.growing`) when 
 contact-force swing of its second half exceeds ``GROWTH`` times that of the quarter before,
 i.e. when a mode grows by ``GROWTH`` over about ``N / 2`` macro steps; a measured growth
 per macro step ``g^(1/m)`` (or a converged ``rho``) is therefore compounded over ``N / 2``:
-*unstable* when at some position ``g > GROWTH_STABLE`` (beyond the norm oscillation of the
+The map frozen at one contact position misses growth that the contact's motion across the
+bays brings (J W/R X-T at 5e-5 s: no growth over 2000 frozen applications, while the run's
+deviation doubles every 5 ms): where it takes at most ``MOVING_CAP`` applications, the same
+test is also run along the path (:func:`_moving`), each application the map linearised at
+the static state with the contacts where they are at that macro step (``PATH_POINTS``
+static states per bay, linear in between), over ``MOVING_TIME`` (at most the run's time
+left), from the first position; it is one more position of the verdict.
+*Unstable* when at some position ``g > GROWTH_STABLE`` (beyond the norm oscillation of the
 neutral modes: stable maps measure up to 1.7) and ``g^(N / 2m) > GROWTH``, or a converged
 eigenvalue has ``|lambda| > 1 + RHO_MARGIN`` and ``|lambda|^(N/2) > GROWTH``; *stable* when
 at every position ``g <= GROWTH_STABLE`` or the dominant eigenvalues converged within
@@ -484,6 +491,10 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
                          "-1 growth-test bound, -2 growth per macro step"}),
          "growth": (("configuration", "H", "position"), result.growth,
                     {"long_name": "growth of a perturbation over the second half of the test"}),
+         "moving_growth": (("configuration", "H"), result.moving,
+                           {"long_name": "the same along the path, the map at the contact "
+                            f"positions of successive macro steps over {result.path:g} s "
+                            "(NaN: not run)"}),
          "worst_spectral_radius": (("configuration", "H"), result.worst),
          "verdict": (("configuration", "H"), result.verdict().astype(np.int8),
                      {"flag_values": "1 stable, -1 unstable, 0 undetermined, 2 stable but "
