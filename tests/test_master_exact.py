@@ -19,13 +19,13 @@ m1, m2, k, d, k2 = 2.0, 3.0, 400.0, 1.5, 900.0
 H = 0.02
 
 
-def two_mass() -> System:
+def two_mass(damping: float = d) -> System:
     s = System()
     for name, m, key in (("m1", m1, 0.0), ("m2", m2, 1.0)):
         z = sp.csr_matrix((1, 1))
         s.add_part(Part(name, [name], sp.csr_matrix([[m]]), z, z, np.zeros(1), np.array([key])))
     s.springs.append(SpringDamper("spring", 0, Tip("m1", (0,), (1.0,)), Tip("m2", (0,), (1.0,)),
-                                  k, d))
+                                  k, damping))
     s.springs.append(SpringDamper("ground", 0, Tip("m2", (0,), (1.0,)), GROUND, k2, 0.0))
     return s
 

@@ -228,7 +228,7 @@ def fig9(out: Path, quick: bool, log: Log) -> list[str]:
     return lines + [f"wrote {out / 'fig9.png'}"]
 
 
-WATCHED = ("watch_macro_steps",)  # the run-end quantities of runs.watch (fig10's verdicts)
+WATCHED = ("watch_macro_steps", "watch_energy")  # run-end quantities of runs.watch (verdicts)
 FIG10_H = (1e-6, 2e-6, 5e-6, 1e-5, 2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3)
 FIG10_CONFIGS = [(s, c, sch, ft) for s in ("wheel_rail", "rail_sleeper") for c in ("X-X", "X-T")
                  for sch in ("jacobi", "gauss_seidel") for ft in ("held",)] + [

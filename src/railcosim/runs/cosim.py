@@ -203,7 +203,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
             rec.snapshot(on_grid(t, H, t_end), values)
 
         counters = {"above_tolerance": 0}
-        watch = Watch(master, counters, case.static_wheel_load, t_end)
+        watch = Watch(master, counters, case)
         k0, ckpt = 0, checkpoint_path(out)
         if resume is None:
             sample(0.0)
@@ -211,6 +211,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
                 snapshot(0.0)
         else:
             k0 = resume.restore(master, rec, counters)
+        watch.start()
         interval, digest = case.output.checkpoint_interval, case_digest(case)
         stage(progress, "time stepping")
         clock["checkpoint"] = time.monotonic()
@@ -230,6 +231,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
                     if interval and (signals.pending is not None
                                      or time.monotonic() - clock["checkpoint"] >= interval):
                         flush()
+                        watch.sync()
                         write_checkpoint(ckpt, master.save_state(), k, counters, digest)
                         clock["checkpoint"] = time.monotonic()
                     if signals.pending is not None:  # interrupted: resumable from the checkpoint

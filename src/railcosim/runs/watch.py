@@ -17,15 +17,30 @@ Checked every macro step on the master's coupling vector (no copies), and on the
   swing: measured ratios 0.7–1.2) and above ``SWING_FLOOR F0`` (a run shorter than a sleeper
   bay has no periodic swing: its small swing may double while the wheel moves on);
 * **unconverged iterations** — macro steps ending with the coupling residual above
-  ``cosim.iterations.tolerance`` (``cosim.iterations.max`` passes reached).
+  ``cosim.iterations.tolerance`` (``cosim.iterations.max`` passes reached);
+* **growing coupling residual** (explicit schemes, :mod:`.cut`) — the peak over the second half
+  of the run of the defect between the inputs the subsystems integrated with and the values
+  exchanged at the end of each macro step, relative to the array's static value, above
+  ``RESIDUAL_GROWTH`` times its peak over the second quarter and above ``RESIDUAL_FLOOR``
+  (stable runs repeat their sleeper-passing defect, as the swing);
+* **energy created at the cut** (:mod:`.cut`) — the energy the coupling created at the cut
+  elements over the second half of the run at a mean power above ``ENERGY_GROWTH`` times that
+  over the second quarter and beyond it by more than ``ENERGY_FRACTION`` of their static strain
+  energy (a steady creation, e.g. the ``f' Delta x^2 / 2`` of Gauss–Seidel X–T per step, is
+  dissipated by the damping of a stable run).
 
-The counts, the time of the first of each (integer ns) and the swings (integer mN: the counters
-are integers) live in the driver's ``counters`` (checkpointed, so a resumed run keeps them); the
+The counts, the time of the first of each (integer ns), the swings (integer mN), the residuals
+(integer 1e-9) and the energies (integer uJ: the counters are integers) live in the driver's
+``counters`` (checkpointed, so a resumed run keeps them); the
 result file gets them as ``watch_*`` attributes (:meth:`Watch.attrs`).
 """
 from __future__ import annotations
 
 import numpy as np
+
+from ..cosim.master import OneWay
+from . import cut as cutmod
+from .cut import Cut, laws, steady_energy
 
 BAND = 0.5  # relative half-width of the band around the static contact force [-]
 GROWTH = 1.5  # late / early peak swing of the contact force above which it grows [-]
@@ -33,15 +48,16 @@ SWING_FLOOR = 0.05  # ... when the late swing is also above this fraction of F0 
 
 
 class Watch:
-    """Per-macro-step and per-row checks of ``master`` (module docstring); ``static`` is the
-    static wheel load F0 [N], ``t_end`` the end of the run [s]."""
+    """Per-macro-step and per-row checks of ``master`` (module docstring) for ``case`` (its
+    static wheel load F0 [N], ``solver.t_end`` [s], the laws of its cut elements);
+    :meth:`start` once the master is at the first step's start (initialised or resumed)."""
 
-    def __init__(self, master, counters: dict, static: float, t_end: float):
-        self.m, self.c, self.static, self.t_end = master, counters, float(static), float(t_end)
-        by = {e.name: e.slice for e in master.layout.entries}
-        self._force = by.get("contact.force")
-        self._gap = (by["contact.a.x"], by["contact.b.x"]) if (
-            self._force is None and "contact.a.x" in by and "contact.b.x" in by) else None
+    def __init__(self, master, counters: dict, case):
+        self.m, self.c = master, counters
+        self.static, self.t_end = float(case.static_wheel_load), float(case.solver.t_end)
+        self.cut = Cut(master, laws(case), case.cosim.interpolation, isinstance(master, OneWay),
+                       self.t_end)
+        self._s = self.cut.state
         self._last: dict[str, int] = {}
         for k in ("contact_opened", "unconverged"):
             counters.setdefault(k, 0)
@@ -50,6 +66,23 @@ class Watch:
                   "swing_early", "swing_late"):
             counters.setdefault(k, 0)
         counters.setdefault("static", int(round(self.static)))  # F0 [N]
+        counters.setdefault("energy_reference", int(round(self.cut.reference * 1e6)))  # uJ
+        for k, (_, _, timed) in STATE.items():
+            counters.setdefault(k, -1 if timed else 0)
+
+    def start(self) -> None:
+        """The state of the checks from the counters and the master (its values and time now)."""
+        s = self._s
+        for k, (i, unit, timed) in STATE.items():
+            v = self.c[k]
+            s[i] = -1.0 if timed and v < 0 else v / unit
+        self.cut.start()
+
+    def sync(self) -> None:
+        """The counters from the state of the checks (before a checkpoint or the attributes)."""
+        for k, (i, unit, timed) in STATE.items():
+            v = self._s[i]
+            self.c[k] = -1 if timed and v < 0 else int(round(v * unit))
 
     def _count(self, key: str, k: int) -> None:
         if self._last.get(key) == k:  # once per macro step
@@ -61,17 +94,11 @@ class Watch:
 
     def check(self, k: int, step) -> None:
         """After macro step ``k`` (its :class:`~railcosim.cosim.master.MacroReport`)."""
-        u = self.m.u
         self.c["macro_steps"] = k
-        if self._force is not None:
-            opened = np.min(u[self._force]) <= 0
-        elif self._gap is not None:
-            opened = np.min(u[self._gap[0]] - u[self._gap[1]]) <= 0
-        else:
-            opened = False
-        if opened:
+        if self.cut.step():
             self._count("contact_opened", k)
-        if self.m.max_iterations > 1 and step.residual > self.m.tolerance:
+        m = self.m
+        if m.max_iterations > 1 and step.residual > m.tolerance:
             self._count("unconverged", k)
 
     def row(self, k: int, row: dict) -> None:
@@ -93,6 +120,7 @@ class Watch:
 
     def warning(self) -> str:
         """The warnings of the run so far ('' when none)."""
+        self.sync()
         out, c = [], self.c
         if c["contact_opened"]:
             out.append(f"the wheel/rail contact opened in {c['contact_opened']} macro steps "
@@ -113,16 +141,42 @@ class Watch:
             out.append(f"{c['unconverged']} macro steps ended above cosim.iterations.tolerance "
                        f"(first at t = {c['first_unconverged'] * 1e-9:.6g} s): raise "
                        "cosim.iterations.max")
+        if residual_grows(c):
+            out.append(f"the coupling residual of {self.cut.names[c['residual_block']]} grew "
+                       f"{c['residual_late'] / c['residual_early']:.1f}x from the second quarter "
+                       f"of the run to its second half (peak {c['residual_early'] * 1e-9:.3g} to "
+                       f"{c['residual_late'] * 1e-9:.3g} of its static value; first above "
+                       f"{cutmod.RESIDUAL_GROWTH:g}x and {cutmod.RESIDUAL_FLOOR:g} at t = "
+                       f"{c['first_residual'] * 1e-9:.6g} s): a growing instability")
+        if energy_grows(c):
+            early, late, steady = energy_created(c)
+            out.append(f"the coupling created {late:.3g} J at the cut over the second half of "
+                       f"the run, {late / steady if steady > 0 else np.inf:.3g}x what the mean "
+                       f"power of its second quarter creates (static strain "
+                       f"energy of the cut elements {c['energy_reference'] * 1e-6:.3g} J; above "
+                       f"{cutmod.ENERGY_GROWTH:g}x the steady creation and "
+                       f"{cutmod.ENERGY_FRACTION:.0%} of it first at t = "
+                       f"{c['first_energy'] * 1e-9:.6g} s): a growing instability")
         return "; ".join(out)
 
     def attrs(self) -> dict[str, int]:
         """The counters as result-file attributes (``watch_<counter>``)."""
+        self.sync()
         return {f"watch_{k}": int(self.c[k]) for k in WATCHED}
 
 
+# the counters of the compiled checks: (index in their state, integer unit, a time or index?)
+STATE = {"energy": (cutmod.E, 1e6, False), "energy_quarter": (cutmod.E_QUARTER, 1e6, False),
+         "energy_half": (cutmod.E_HALF, 1e6, False), "quarter": (cutmod.T_QUARTER, 1e9, False),
+         "half": (cutmod.T_HALF, 1e9, False), "end": (cutmod.T_PREV, 1e9, False),
+         "first_energy": (cutmod.T_ENERGY, 1e9, True),
+         "residual_early": (cutmod.R_EARLY, 1e9, False),
+         "residual_late": (cutmod.R_LATE, 1e9, False),
+         "residual_block": (cutmod.R_BLOCK, 1.0, True),
+         "first_residual": (cutmod.T_RESIDUAL, 1e9, True)}
 WATCHED = ("contact_opened", "first_contact_opened", "unconverged", "first_unconverged",
            "contact_rows", "contact_outside", "contact_peak", "macro_steps", "swing_early",
-           "swing_late", "static")
+           "swing_late", "static", "energy_reference", *STATE)
 
 
 def growing(c: dict) -> bool:
@@ -133,11 +187,41 @@ def growing(c: dict) -> bool:
             and late > SWING_FLOOR * 1e3 * c.get("static", 0))
 
 
+def residual_grows(c: dict) -> bool:
+    """The coupling residual's late peak above ``RESIDUAL_GROWTH`` times its early one and above
+    ``RESIDUAL_FLOOR`` (counters in 1e-9)."""
+    late, early = c.get("residual_late", 0), c.get("residual_early", 0)
+    return (early > 0 and late > cutmod.RESIDUAL_GROWTH * early
+            and late > cutmod.RESIDUAL_FLOOR * 1e9)
+
+
+def energy_created(c: dict) -> tuple[float, float, float]:
+    """The energy created at the cut over ``(t_end/4, t_end/2]`` and ``(t_end/2, t_end]``, and
+    what the first one's mean power creates over the second [J] (the last steps up to
+    ``t_end/4``, ``t_end/2`` and the end bound them; counters in uJ and ns)."""
+    q, h, e = (c.get(k, 0) * 1e-6 for k in ("energy_quarter", "energy_half", "energy"))
+    tq, th = c.get("quarter", 0) * 1e-9, c.get("half", 0) * 1e-9
+    return h - q, e - h, float(steady_energy(q, h, tq, th, c.get("end", 0) * 1e-9))
+
+
+def energy_grows(c: dict) -> bool:
+    """The energy created over the second half of the run above ``ENERGY_GROWTH`` times what
+    the mean power of the second quarter creates over it, and beyond that by more than
+    ``ENERGY_FRACTION`` of the reference (the test of :func:`~.cut.step_checks`)."""
+    _, late, steady = energy_created(c)
+    ref = c.get("energy_reference", 0) * 1e-6
+    return (ref > 0 and late > cutmod.ENERGY_GROWTH * steady
+            and late - steady > cutmod.ENERGY_FRACTION * ref)
+
+
 def verdict(attrs: dict) -> tuple[str, str]:
     """Instability criterion of a finished co-simulation from its result attributes:
     ``("unstable", why)`` when it diverged, its contact opened in any macro step (on a smooth
-    rail the monolithic contact never opens) or its contact-force swing grew (:func:`growing`);
-    ``("stable", "")`` otherwise; ``("unknown", why)`` without the ``watch_*`` attributes."""
+    rail the monolithic contact never opens), its contact-force swing grew (:func:`growing`), its
+    coupling residual grew (:func:`residual_grows`) or the power created at the cut grew
+    (:func:`energy_grows`; on the fig10 sweep the last two flag only runs the others call
+    unstable too); ``("stable", "")`` otherwise; ``("unknown", why)`` without the ``watch_*``
+    attributes."""
     if attrs.get("status") == "diverged":
         return "unstable", "diverged"
     c = {k[len("watch_"):]: v for k, v in attrs.items() if k.startswith("watch_")}
@@ -148,4 +232,11 @@ def verdict(attrs: dict) -> tuple[str, str]:
                             "of the macro steps")
     if growing(c):
         return "unstable", f"contact-force swing grew {c['swing_late'] / c['swing_early']:.1f}x"
+    if residual_grows(c):
+        return "unstable", (f"coupling residual grew "
+                            f"{c['residual_late'] / c['residual_early']:.1f}x")
+    if energy_grows(c):
+        _, late, steady = energy_created(c)
+        grew = f"{late / steady:.1f}x" if steady > 0 else "from none"
+        return "unstable", f"power created at the cut grew {grew}"
     return "stable", ""
