@@ -31,13 +31,24 @@ def interrupted(c, out, at):
 
 
 def assert_same_result(reference, path):
-    """Every variable of the completed result ``path`` equals ``reference``'s within 1e-12."""
+    """Every variable of the completed result ``path`` equals ``reference``'s within 1e-12, and
+    its run-end checks (``watch_*``) within their integer unit (the created energy and the
+    residuals cross a checkpoint as integers: 1 uJ, 1e-9)."""
     a, _ = series(reference)
     b, status = series(path)
     assert status == "completed" and a.keys() == b.keys()
     for k in a:
         np.testing.assert_allclose(b[k], a[k], rtol=1e-12, atol=1e-12 * np.nanmax(np.abs(a[k])),
                                    err_msg=k)
+    wa, wb = watched(reference), watched(path)
+    assert wa.keys() == wb.keys() and "watch_energy" in wa
+    for k in wa:
+        assert abs(int(wb[k]) - int(wa[k])) <= 1 + 1e-9 * abs(int(wa[k])), (k, wa[k], wb[k])
+
+
+def watched(path):
+    with open_result(path) as ds:
+        return {k: v for k, v in ds.attrs.items() if k.startswith("watch_")}
 
 
 def series(path):

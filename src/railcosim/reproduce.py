@@ -272,7 +272,8 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
         "error": (dims, err, {"units": "1", "long_name": "max |rail deflection error| / max "
                               "|monolithic| at t = 0.2 s (inf: diverged)"}),
         "run_verdict": (dims, run_v.astype(np.int8), {"flag_values": "1 stable, -1 unstable "
-                        "(diverged, contact opened or growing contact-force swing), 0 unknown"}),
+                        "(diverged, contact opened, growing contact-force swing, coupling "
+                        "residual or power created at the cut), 0 unknown"}),
         "contact_opened_fraction": (dims, np.array([r[2] for r in runs]), {"units": "1"}),
         "swing_growth": (dims, np.array([r[3] for r in runs]), {"units": "1", "long_name":
                          "peak |F - F0| over the 2nd half / over the 2nd quarter of the run"}),
@@ -310,8 +311,8 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
         a.grid(True, which="both", alpha=0.3)
         a.legend(fontsize=7)
     fig.suptitle("Rail deflection error at t = 0.2 s against the macro step\nopen marker: "
-                 "unstable run (contact opened or growing swing); x above the line at 1, in the "
-                 "curve's colour: error > 1 or diverged")
+                 "unstable run (contact opened, growing swing, residual or energy); x above the "
+                 "line at 1, in the curve's colour: error > 1 or diverged")
     _save(fig, out / "fig10.png", quick)
     text = conclusions(labels, np.array(Hs), err, run_v == -1)
     text += ("\n## The stability map against the runs\n\n"
@@ -360,9 +361,11 @@ def fig11(out: Path, quick: bool, log: Log) -> list[str]:
 
 
 ABNORMAL = 0.05  # an error above 5 % of the deflection: the "abnormal amplification" of Fig. 8
-CRITERION = ("Unstable: the run diverged, its wheel/rail contact opened in a macro step, or its "
+CRITERION = ("Unstable: the run diverged, its wheel/rail contact opened in a macro step, its "
              "contact-force swing grew (over the second half above 1.5x its peak over the second "
-             "quarter, and above 5 % of the static wheel load; `railcosim.runs.watch.verdict`)")
+             "quarter, and above 5 % of the static wheel load), its coupling residual grew (above "
+             "2x and 5 % of the static value) or the power created at the cut grew (above 2x and "
+             "10 % of the cut's static strain energy; `railcosim.runs.watch.verdict`)")
 
 
 def conclusions(labels: list[str], Hs: np.ndarray, err: np.ndarray, unstable: np.ndarray) -> str:
