@@ -1,6 +1,6 @@
 """The coupling residual and the energy created at the cut of a co-simulation, per macro step.
 
-Both are computed by one compiled call per macro step (:func:`step_checks`) from the master's
+Both are computed by one compiled call per macro step (:class:`Cut`) from the master's
 coupling vector ``u`` at ``t + H``, a copy of it at ``t`` and the master's rates; the
 :class:`~railcosim.runs.watch.Watch` turns them into run-end warnings.
 
@@ -73,6 +73,7 @@ NONE, HERTZ, LINEAR = 0, 1, 2  # the constitutive law of a cut element (:func:`l
 # the state of the checks (floats, :func:`step_checks`); ``Watch`` keeps integer images of them
 (E, E_QUARTER, E_HALF, T_QUARTER, T_HALF, T_ENERGY, R_EARLY, R_LATE, R_BLOCK, T_RESIDUAL,
  T_PREV, T_END, REFERENCE) = range(13)
+NS = REFERENCE + 1  # its length
 CFG_RATED, CFG_RESIDUAL, CFG_AFTER = range(3)  # flags in the int configuration array
 
 
@@ -106,10 +107,10 @@ class Cut:
         path = paths(master, interpolation)
         held = [e for e in lay.entries if path[e.name] == HOLD and not e.name.endswith(".v")]
         self.names = [e.name for e in held]
-        self.it = lay.index(held).astype(np.int64)
-        self.bounds = np.cumsum([0] + [e.slice.stop - e.slice.start for e in held]).astype(np.int64)
-        self.scale = np.array([float(np.max(np.abs(u[e.slice]))) for e in held])
-        self.cfg = np.array([master.predictor.order > 0 or master.max_iterations > 1,
+        it = lay.index(held).astype(np.int64)
+        bounds = np.cumsum([0] + [e.slice.stop - e.slice.start for e in held]).astype(np.int64)
+        scale = np.array([float(np.max(np.abs(u[e.slice]))) for e in held])
+        cfg = np.array([master.predictor.order > 0 or master.max_iterations > 1,
                              master.max_iterations == 1 and not one_way,
                              master.scheme == "jacobi" and master.feedthrough == "exchange"],
                             np.int64)
@@ -132,14 +133,22 @@ class Cut:
             xt, xx = [], []
         self.reference = (sum(_static_energy(r[4], r[6], u[r[0]]) for r in xt)
                           + sum(float(_potential(r[4], r[5], u[r[0]] - u[r[1]])) for r in xx))
-        self.xt_ix = np.array([r[:5] for r in xt], np.int64).reshape(-1, 5).T.copy()
-        self.xt_val = np.array([r[5:] for r in xt], float).reshape(-1, 2).T.copy()
-        self.xx_ix = np.array([r[:5] for r in xx], np.int64).reshape(-1, 5).T.copy()
-        self.xx_val = np.array([r[5:] for r in xx], float).reshape(-1, 1).T.copy()
-        self.op = np.array(op, np.int64).reshape(-1, 2).T.copy()
-        self.prev, self.state = u.copy(), np.zeros(REFERENCE + 1)
-        self.state[[T_ENERGY, R_BLOCK, T_RESIDUAL]] = -1.0
-        self.state[T_END], self.state[REFERENCE] = t_end, self.reference
+        xt_ix = np.array([r[:5] for r in xt], np.int64).reshape(-1, 5).T
+        xt_val = np.array([r[5:] for r in xt], float).reshape(-1, 2).T
+        xx_ix = np.array([r[:5] for r in xx], np.int64).reshape(-1, 5).T
+        xx_val = np.array([r[5:] for r in xx], float).reshape(-1, 1).T
+        op = np.array(op, np.int64).reshape(-1, 2).T
+        # two flat arrays (a compiled call's cost grows with its arguments): the integers
+        # cfg | it | bounds | xt_ix | xx_ix | op after their sizes, the floats state | prev |
+        # scale | xt_val | xx_val (:func:`step_checks`)
+        parts = [cfg, it, bounds, xt_ix.ravel(), xx_ix.ravel(), op.ravel()]
+        sizes = [p.size for p in parts] + [xt_ix.shape[1], xx_ix.shape[1], op.shape[1]]
+        self.ix = np.concatenate([np.array(sizes), *parts]).astype(np.int64)
+        state = np.zeros(NS)
+        state[[T_ENERGY, R_BLOCK, T_RESIDUAL]] = -1.0
+        state[T_END], state[REFERENCE] = t_end, self.reference
+        self.fs = np.concatenate([state, u, scale, xt_val.ravel(), xx_val.ravel()])
+        self.state, self.prev = self.fs[:NS], self.fs[NS:NS + u.size]
         self.start()
 
     def start(self) -> None:
@@ -150,9 +159,7 @@ class Cut:
     def step(self) -> bool:
         """After a macro step of the master: the checks (:func:`step_checks`); a contact open?"""
         m = self.m
-        return step_checks(self.state, m.u, self.prev, m.rate, m.t, self.cfg, self.op, self.it,
-                           self.bounds, self.scale, self.xt_ix, self.xt_val, self.xx_ix,
-                           self.xx_val)
+        return step_checks(self.fs, self.ix, m.u, m.rate, m.t)
 
 
 def _static_energy(kind: int, c: float, force: float) -> float:
@@ -285,7 +292,26 @@ def _opened(u, op):
 
 
 @numba.njit(cache=True)
-def step_checks(s, u, prev, rate, t, cfg, op, it, bounds, scale, xt_ix, xt_val, xx_ix, xx_val):
+def step_checks(fs, ix, u, rate, t):
+    """The checks of the macro step ending at ``t`` on the flat arrays of :class:`Cut`."""
+    sizes, p = ix[:9], 9
+    cfg, p = ix[p:p + sizes[0]], p + sizes[0]
+    it, p = ix[p:p + sizes[1]], p + sizes[1]
+    bounds, p = ix[p:p + sizes[2]], p + sizes[2]
+    nxt, nxx, nop = sizes[6], sizes[7], sizes[8]
+    xt_ix, p = ix[p:p + 5 * nxt].reshape((5, nxt)), p + 5 * nxt
+    xx_ix, p = ix[p:p + 5 * nxx].reshape((5, nxx)), p + 5 * nxx
+    op = ix[p:p + 2 * nop].reshape((2, nop))
+    q, nb = NS + u.size, sizes[2] - 1
+    scale, q = fs[q:q + nb], q + nb
+    xt_val, q = fs[q:q + 2 * nxt].reshape((2, nxt)), q + 2 * nxt
+    xx_val = fs[q:q + nxx].reshape((1, nxx))
+    return _checks(fs[:NS], u, fs[NS:NS + u.size], rate, t, cfg, op, it, bounds, scale, xt_ix,
+                   xt_val, xx_ix, xx_val)
+
+
+@numba.njit(cache=True)
+def _checks(s, u, prev, rate, t, cfg, op, it, bounds, scale, xt_ix, xt_val, xx_ix, xx_val):
     """The macro step ``s[T_PREV] -> t`` into the state ``s`` (indices ``E``, ...); ``prev``
     (the values at the start of the step) becomes ``u``; returns whether a contact is open.
     The residual's windows are the swing check's: early ``(t_end/4, t_end/2]``, late
