@@ -226,30 +226,33 @@ def _xt_energy(u, prev, rate, H, rated, ix, val, after):
 
 
 @numba.njit(cache=True)
+def _far_work(q, c, path, sg, own0, own1, far0, far1, farm):
+    """``int f dx_far`` of a copy of the element whose own tip moves ``own0 -> own1`` and whose
+    far end follows ``path`` (``farm``: the end of a ramp), compression ``sg (own - far)``:
+    a ramp by the trapezoid of ``f``, a jump exactly (``Delta V``)."""
+    if path == HOLD:  # ramp far0 -> farm, then the jump to far1 at own1
+        return (0.5 * (_force(q, c, sg * (own0 - far0)) + _force(q, c, sg * (own1 - farm)))
+                * (farm - far0) + sg * (_potential(q, c, sg * (own1 - farm))
+                                        - _potential(q, c, sg * (own1 - far1))))
+    if path == JUMP:  # to far1 at own0
+        return sg * (_potential(q, c, sg * (own0 - far0)) - _potential(q, c, sg * (own0 - far1)))
+    return 0.5 * (_force(q, c, sg * (own0 - far0)) + _force(q, c, sg * (own1 - far1))) * (
+        far1 - far0)
+
+
+@numba.njit(cache=True)
 def _xx_energy(u, prev, rate, H, rated, ix, val):
     """Energy created over the macro step at the X–X cut elements: ``ix`` rows index of tip a,
     of tip b, their paths, law; ``val`` row law constant."""
     out = 0.0
     for i in range(ix.shape[1]):
-        ia, ib, ma, mb, q, ci = ix[0, i], ix[1, i], ix[2, i], ix[3, i], ix[4, i], val[0, i]
+        ia, ib, ma, mb, q, c = ix[0, i], ix[1, i], ix[2, i], ix[3, i], ix[4, i], val[0, i]
         a0, a1, b0, b1 = prev[ia], u[ia], prev[ib], u[ib]
-        if mb == HOLD:  # the upper side's work on the far end b of its copy
-            bm = b0 + (H * rate[ib] if rated else 0.0)
-            work_u = (0.5 * (_force(q, ci, a0 - b0) + _force(q, ci, a1 - bm)) * (bm - b0)
-                      + _potential(q, ci, a1 - bm) - _potential(q, ci, a1 - b1))
-        elif mb == JUMP:
-            work_u = _potential(q, ci, a0 - b0) - _potential(q, ci, a0 - b1)
-        else:
-            work_u = 0.5 * (_force(q, ci, a0 - b0) + _force(q, ci, a1 - b1)) * (b1 - b0)
-        if ma == HOLD:  # the lower side's work on the far end a of its copy
-            am = a0 + (H * rate[ia] if rated else 0.0)
-            work_l = (0.5 * (_force(q, ci, a0 - b0) + _force(q, ci, am - b1)) * (am - a0)
-                      + _potential(q, ci, a1 - b1) - _potential(q, ci, am - b1))
-        elif ma == JUMP:
-            work_l = _potential(q, ci, a1 - b0) - _potential(q, ci, a0 - b0)
-        else:
-            work_l = 0.5 * (_force(q, ci, a0 - b0) + _force(q, ci, a1 - b1)) * (a1 - a0)
-        out += work_l - work_u - (_potential(q, ci, a1 - b1) - _potential(q, ci, a0 - b0))
+        am = a0 + (H * rate[ia] if rated else 0.0)  # the ends of HOLD paths' ramps
+        bm = b0 + (H * rate[ib] if rated else 0.0)
+        upper = _far_work(q, c, mb, 1.0, a0, a1, b0, b1, bm)  # leaves the upper copy
+        lower = _far_work(q, c, ma, -1.0, b0, b1, a0, a1, am)  # enters the lower copy
+        out += lower - upper - (_potential(q, c, a1 - b1) - _potential(q, c, a0 - b0))
     return out
 
 
