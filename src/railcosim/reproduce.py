@@ -364,7 +364,7 @@ ABNORMAL = 0.05  # an error above 5 % of the deflection: the "abnormal amplifica
 CRITERION = ("Unstable: the run diverged, its wheel/rail contact opened in a macro step, its "
              "contact-force swing grew (over the second half above 1.5x its peak over the second "
              "quarter, and above 5 % of the static wheel load), its coupling residual grew (above "
-             "2x and 5 % of the static value) or the power created at the cut grew (above 2x and "
+             "2x and 5 % of the static value) or the power created at the cut grew (above 4x and "
              "10 % of the cut's static strain energy; `railcosim.runs.watch.verdict`)")
 
 

@@ -63,9 +63,10 @@ import numpy as np
 
 RESIDUAL_GROWTH = 2.0  # late / early peak coupling residual above which it grows [-]
 RESIDUAL_FLOOR = 0.05  # ... when the late peak is also above this (relative to S_b) [-]
-ENERGY_GROWTH = 2.0  # created at a mean power over the second half above this factor times
-#                      that over the second quarter [-] (a steady creation, balanced by the
-#                      damping, is a stable run's: measured 0.8-1.1) ...
+ENERGY_GROWTH = 4.0  # created at a mean power over the second half above this factor times
+#                      that over the second quarter [-]: power goes as amplitude^2, so the
+#                      residual's 2x (measured: stable runs 0.8-1.9, the soft soil's response
+#                      building up; unstable ones 10-60) ...
 ENERGY_FRACTION = 0.1  # ... and beyond the second quarter's power by this fraction of the
 #                        static strain energy of the cut elements [-]
 HOLD, JUMP, RAMP = 0, 1, 2  # the path of an input over the macro step (:func:`paths`)
