@@ -86,7 +86,6 @@ def laws(case) -> dict[str, tuple[int, float]]:
             "railpad": (LINEAR, t.railpad_stiffness), "ballast": (LINEAR, t.ballast_stiffness)}
 
 
-
 def paths(master, interpolation: int) -> dict[str, int]:
     """The path of each coupling input (entry name) over a macro step (module docstring)."""
     held = master.scheme == "jacobi"  # Jacobi holds every input; Gauss-Seidel those from later
@@ -111,11 +110,11 @@ class Cut:
         it = lay.index(held).astype(np.int64)
         bounds = np.cumsum([0] + [e.slice.stop - e.slice.start for e in held]).astype(np.int64)
         scale = np.array([float(np.max(np.abs(u[e.slice]))) for e in held])
-        cfg = np.array([master.predictor.order > 0 or master.max_iterations > 1,
-                             master.max_iterations == 1 and not one_way,
-                             master.scheme == "jacobi" and master.feedthrough == "exchange"],
-                            np.int64)
-        xt, xx, op, self.reference = [], [], [], 0.0
+        cfg = np.array([master.predictor.order > 0 or master.max_iterations > 1,  # CFG_RATED
+                        master.max_iterations == 1 and not one_way,  # CFG_RESIDUAL
+                        master.scheme == "jacobi" and master.feedthrough == "exchange"],
+                       np.int64)  # CFG_AFTER: Jacobi's force at t + H after the kinematics
+        xt, xx, op = [], [], []
         for g in dict.fromkeys(name.split(".")[0] for name in by):
             kind, c = laws.get(g, (NONE, 0.0))
             f, a, b = by.get(f"{g}.force"), by.get(f"{g}.a.x"), by.get(f"{g}.b.x")
