@@ -167,8 +167,9 @@ class Watch:
 
 # the counters of the compiled checks: (index in their state, integer unit, a time or index?)
 STATE = {"energy": (cutmod.E, 1e6, False), "energy_quarter": (cutmod.E_QUARTER, 1e6, False),
-         "energy_half": (cutmod.E_HALF, 1e6, False), "quarter": (cutmod.T_QUARTER, 1e9, False),
-         "half": (cutmod.T_HALF, 1e9, False), "end": (cutmod.T_PREV, 1e9, False),
+         "energy_half": (cutmod.E_HALF, 1e6, False),
+         "energy_t_quarter": (cutmod.T_QUARTER, 1e9, False),
+         "energy_t_half": (cutmod.T_HALF, 1e9, False), "t_last": (cutmod.T_PREV, 1e9, False),
          "first_energy": (cutmod.T_ENERGY, 1e9, True),
          "residual_early": (cutmod.R_EARLY, 1e9, False),
          "residual_late": (cutmod.R_LATE, 1e9, False),
@@ -200,8 +201,8 @@ def energy_created(c: dict) -> tuple[float, float, float]:
     what the first one's mean power creates over the second [J] (the last steps up to
     ``t_end/4``, ``t_end/2`` and the end bound them; counters in uJ and ns)."""
     q, h, e = (c.get(k, 0) * 1e-6 for k in ("energy_quarter", "energy_half", "energy"))
-    tq, th = c.get("quarter", 0) * 1e-9, c.get("half", 0) * 1e-9
-    return h - q, e - h, float(steady_energy(q, h, tq, th, c.get("end", 0) * 1e-9))
+    tq, th = c.get("energy_t_quarter", 0) * 1e-9, c.get("energy_t_half", 0) * 1e-9
+    return h - q, e - h, float(steady_energy(q, h, tq, th, c.get("t_last", 0) * 1e-9))
 
 
 def energy_grows(c: dict) -> bool:
