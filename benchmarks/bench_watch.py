@@ -4,7 +4,8 @@ of the master, W/R X–T and X–X Jacobi at H = 1e-6 s (the issue's reference c
 
     python benchmarks/bench_watch.py [repeats]
 
-Prints best-of-``repeats`` microseconds per call of: ``Watch.check``; the previous release's
+Prints best-of-``repeats`` microseconds per call (CPU time of this process: on a shared machine
+the wall time also counts the waits for a core) of: ``Watch.check``; the previous release's
 numpy contact test alone (``np.min(u[force]) <= 0``, what the compiled call replaces); and
 ``Master.step``; with the machine and its load (``uptime``).
 """
@@ -28,13 +29,13 @@ H, N = 1e-6, 20000
 
 
 def best(f, repeats: int, n: int = N) -> float:
-    """Best mean time [us] of ``n`` calls of ``f``, ``repeats`` times."""
+    """Best mean CPU time [us] of ``n`` calls of ``f``, ``repeats`` times."""
     out = []
     for _ in range(repeats):
-        t0 = time.perf_counter()
+        t0 = time.process_time()
         for _ in range(n):
             f()
-        out.append((time.perf_counter() - t0) / n * 1e6)
+        out.append((time.process_time() - t0) / n * 1e6)
     return min(out)
 
 
