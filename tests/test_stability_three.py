@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 
 from helpers import case
+from railcosim.cosim.stability import EPS
 from railcosim.runs import stability as S
 
 SOIL = ("foundation.type='soil'", "foundation.target_frequency=5",
@@ -22,7 +23,7 @@ HS = [2e-4, 3e-4, 5e-4]  # s: the map's and the runs' macro steps on SHORT
 SCHEMES = ["jacobi", "gauss_seidel"]
 
 
-def _step(c, H, eps=S.EPS, t=0.0):
+def _step(c, H, eps=EPS, t=0.0):
     master, _, starts = S._started(c, [t], None)
     master.restore_state(starts[0])
     return S.StepMap(master, H, eps)
@@ -134,7 +135,8 @@ def test_run_warns_from_the_command_line(tmp_path):
 
     from railcosim.cli import app
     args = ["run", "-o", str(tmp_path / "r.nc"), "--no-plot"]
-    for o in (*SHORT, "cosim.macro_step=5e-4", "output.dt=5e-4", "solver.t_end=0.002"):
+    # the run's 30 macro steps compound the growth (a run of a few steps is not warned)
+    for o in (*SHORT, "cosim.macro_step=5e-4", "output.dt=5e-4"):
         args += ["--set", o]
     res = CliRunner().invoke(app, args)
     assert res.exit_code == 0, res.output
