@@ -167,8 +167,8 @@ def _computed(folder) -> bool:
             with open_result(path) as ds:
                 if ds.attrs.get("completed_until", 0) > 0:
                     return True
-        except (OSError, ValueError, KeyError):
-            pass  # being created
+        except (OSError, ValueError, KeyError, RuntimeError):
+            pass  # being created or flushed (netCDF: HDF error while the writer appends)
     return False
 
 
