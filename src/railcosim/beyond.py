@@ -69,8 +69,8 @@ class Setup:
 def setup(quick: bool) -> Setup:
     lo = 1e-5 if quick else 1e-6
     Hs = tuple(h for h in (1e-6, 2e-6, 5e-6, 1e-5, 2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3) if h >= lo)
-    return Setup(quick, Hs, tuple(h for h in (1e-5, 2e-5, 5e-5, 1e-4, 2e-4) if h >= lo),
-                 (1e-1, 3e-2, 1e-2, 3e-3, 1e-3),
+    return Setup(quick, Hs, tuple(h for h in (5e-6, 1e-5, 2e-5, 5e-5, 1e-4, 2e-4) if h >= lo),
+                 (1e-2, 3e-3, 1e-3, 3e-4, 1e-4),
                  map_H=tuple(np.geomspace(lo, 1e-3, 7 if quick else 30)))
 
 
@@ -161,6 +161,13 @@ def _gs(s: Setup, H: float, more=()) -> tuple:
             + ("cosim.extrapolation=1", "output.dt=1e-3") + tuple(more))
 
 
+def _slope(x, y) -> float:
+    """Least-squares slope of ``log y`` against ``log x`` over the finite positive ``y``."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    ok = np.isfinite(y) & (y > 0)
+    return float(np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)[0]) if ok.sum() > 1 else np.nan
+
+
 def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     lo = 1e-5 if s.quick else 1e-6
     jobs = [Job("monolithic", s.base())] + [
@@ -184,7 +191,7 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
 
     e_f, n_f, v_f, _ = measure([f"c_fixed_H{H:.0e}" for H in s.H_c])
     e_a, n_a, v_a, rej = measure([f"c_adaptive_rtol{r:.0e}" for r in s.rtol])
-    fig, ax = _figure(1, 1, size=(7, 4.5))
+    fig, ax = _figure(1, 2, size=(12, 4.5))
     a = ax[0, 0]
     a.loglog(n_f, e_f, "o-", label="fixed H")
     for h, n, e in zip(s.H_c, n_f, e_f, strict=True):
@@ -194,9 +201,16 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     for r, n, e in zip(s.rtol, n_a, e_a, strict=True):
         a.annotate(f"rtol {r:g}", (n, e), fontsize=7, textcoords="offset points", xytext=(4, -10))
     a.set(xlabel=f"macro steps over {s.t_end:g} s", ylabel="max error / max deflection",
-          title="GS W/R X-T 'held', extrapolation 1: adaptive vs fixed macro step")
-    a.grid(True, which="both", alpha=0.3)
-    a.legend()
+          title="adaptive vs fixed macro step")
+    rate = _slope(s.rtol, e_a)
+    b = ax[0, 1]
+    b.loglog(s.rtol, e_a, "s--", color="C1", label=f"error (slope {rate:.2f})")
+    b.loglog(s.rtol, n_a * 1e-8, "o:", color="C2", label="accepted macro steps x 1e-8")
+    b.set(xlabel="rtol", title="adaptive: error and steps against the tolerance")
+    for x in (a, b):
+        x.grid(True, which="both", alpha=0.3)
+        x.legend(fontsize=8)
+    fig.suptitle("GS W/R X-T 'held', extrapolation 1")
     _save(fig, out / "beyond_c.png", s.quick)
     lines = [f"beyond (c) fixed H = {h:.0e} s: {n:.0f} macro steps, error {e:.2e}"
              + (" (unstable)" if v == -1 else "")
@@ -211,6 +225,7 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
                      f"error {e:.2e}"
                      f"{' (unstable)' if v == -1 else ''}; fixed H of equal error: "
                      f"{same:.0f} macro steps (interpolated)")
+    lines.append(f"beyond (c) adaptive error against rtol: slope {rate:.2f} (log-log fit)")
     return {"c_fixed_error": (("c_H",), e_f), "c_fixed_steps": (("c_H",), n_f),
             "c_adaptive_error": (("c_rtol",), e_a), "c_adaptive_steps": (("c_rtol",), n_a),
             "c_adaptive_rejected": (("c_rtol",), rej)}, lines

@@ -383,6 +383,12 @@ class Master:
         self.predictor.restore(state)
         self.t = float(state["t"][0])
 
+    @property
+    def extrapolated(self) -> list:
+        """The layout entries the scheme takes as a guess (predicted, iterated): all for
+        Jacobi, those from later subsystems for Gauss–Seidel."""
+        return self._scheme.iterated
+
     def coupling_values(self) -> dict[str, np.ndarray]:
         """The inputs each subsystem holds for the next macro step (``name -> array``)."""
         return {k: v.copy() for inp in self.u_views for k, v in inp.items()}

@@ -97,27 +97,26 @@ def adaptive_steps(case, master, k0: int, counters: dict):
     tick grid and on the output and snapshot
     times; ``counters`` keep the next step (``H_ticks``) and the rejections."""
     c = case.cosim
-    ctl = MacroStepControl(c.H_min, c.H_max, c.rtol, c.atol, c.extrapolation,
-                           master.layout.blocks(master.layout.entries))
+    ctl = MacroStepControl(c.H_min, c.H_max, c.rtol, c.atol, master, c.interpolation)
     end, every = ctl.ticks(case.solver.t_end), max(ctl.ticks(case.output.dt), 1)
     snaps = sorted({ctl.ticks(ts) for ts in case.output.snapshot_times})
-    ticks, k, index = ctl.ticks(master.t), k0, np.arange(master.layout.size)
+    ticks, k = ctl.ticks(master.t), k0
     n = counters.setdefault("H_ticks", ctl.clamp(ctl.ticks(c.macro_step)))
     counters.setdefault("rejected", 0)
-    retried = False
+    retried, v = False, ctl.consistent()
     while ticks < end:
         h = min(n, end - ticks, every - ticks % every, *[s - ticks for s in snaps if s > ticks])
         saved = master.save_state()
-        predicted = (master.predictor.predict((ticks + h) * ctl.tick, index)
-                     if c.extrapolation else master.u.copy())
+        reference = ctl.reference(ticks + h, v)
         step = master.step(h * ctl.tick)
-        err = ctl.error(master.u, predicted)
-        if err > 1 and h > 1:
+        v_end = ctl.consistent()
+        err = ctl.error(master.u, reference, v_end)
+        if err.max() > 1 and h > 1:
             master.restore_state(saved)
             counters["rejected"] += 1
             n, retried = min(ctl.propose(h, err), h - 1), True
             continue
-        ticks, k = ticks + h, k + 1
+        ticks, k, v = ticks + h, k + 1, v_end
         n = ctl.propose(h, err) if h == n else max(n, ctl.propose(h, err))
         if retried:  # no growth right after a rejection
             n, retried = min(n, h), False
