@@ -6,7 +6,8 @@
 * (b) ``beyond_b.png`` — error against H for extrapolation orders 0, 1, 2 and IQN-ILS
   iterations, Jacobi X–T ``held``, W/R and R/S splits;
 * (c) ``beyond_c.png`` — adaptive macro step (Gauss–Seidel W/R X–T ``held``, extrapolation 1,
-  ``rtol`` swept) against fixed H: macro steps needed for an error;
+  ``rtol`` swept, :mod:`railcosim.cosim.adaptive`) against fixed H: macro steps needed for an
+  error; and the adaptive runs' error and steps against ``rtol``;
 * (d) ``beyond_d.png`` — the soft-soil Fig. 12 case on a small mesh (:data:`SOIL_SMALL`:
   21 sleepers, soil radius 12 m, about 12k DOFs, 0.1 s, Newmark everywhere at dt = 1e-4 s,
   H = 1e-3 s): Jacobi and Gauss–Seidel, explicit and with IQN-ILS, against the two-step
@@ -161,13 +162,6 @@ def _gs(s: Setup, H: float, more=()) -> tuple:
             + ("cosim.extrapolation=1", "output.dt=1e-3") + tuple(more))
 
 
-def _slope(x, y) -> float:
-    """Least-squares slope of ``log y`` against ``log x`` over the finite positive ``y``."""
-    x, y = np.asarray(x, float), np.asarray(y, float)
-    ok = np.isfinite(y) & (y > 0)
-    return float(np.polyfit(np.log(x[ok]), np.log(y[ok]), 1)[0]) if ok.sum() > 1 else np.nan
-
-
 def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     lo = 1e-5 if s.quick else 1e-6
     jobs = [Job("monolithic", s.base())] + [
@@ -202,14 +196,15 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
         a.annotate(f"rtol {r:g}", (n, e), fontsize=7, textcoords="offset points", xytext=(4, -10))
     a.set(xlabel=f"macro steps over {s.t_end:g} s", ylabel="max error / max deflection",
           title="adaptive vs fixed macro step")
-    rate = _slope(s.rtol, e_a)
     b = ax[0, 1]
-    b.loglog(s.rtol, e_a, "s--", color="C1", label=f"error (slope {rate:.2f})")
-    b.loglog(s.rtol, n_a * 1e-8, "o:", color="C2", label="accepted macro steps x 1e-8")
-    b.set(xlabel="rtol", title="adaptive: error and steps against the tolerance")
+    b.loglog(s.rtol, e_a, "s--", color="C1")
+    b.set(xlabel="rtol", ylabel="max error / max deflection (squares)",
+          title="adaptive: error and macro steps against the tolerance")
+    b.twinx().loglog(s.rtol, n_a, "o:", color="C2")[0].axes.set_ylabel(
+        "accepted macro steps (circles)")
     for x in (a, b):
         x.grid(True, which="both", alpha=0.3)
-        x.legend(fontsize=8)
+    a.legend(fontsize=8)
     fig.suptitle("GS W/R X-T 'held', extrapolation 1")
     _save(fig, out / "beyond_c.png", s.quick)
     lines = [f"beyond (c) fixed H = {h:.0e} s: {n:.0f} macro steps, error {e:.2e}"
@@ -225,7 +220,6 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
                      f"error {e:.2e}"
                      f"{' (unstable)' if v == -1 else ''}; fixed H of equal error: "
                      f"{same:.0f} macro steps (interpolated)")
-    lines.append(f"beyond (c) adaptive error against rtol: slope {rate:.2f} (log-log fit)")
     return {"c_fixed_error": (("c_H",), e_f), "c_fixed_steps": (("c_H",), n_f),
             "c_adaptive_error": (("c_rtol",), e_a), "c_adaptive_steps": (("c_rtol",), n_a),
             "c_adaptive_rejected": (("c_rtol",), rej)}, lines
