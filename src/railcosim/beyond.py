@@ -6,7 +6,8 @@
 * (b) ``beyond_b.png`` — error against H for extrapolation orders 0, 1, 2 and IQN-ILS
   iterations, Jacobi X–T ``held``, W/R and R/S splits;
 * (c) ``beyond_c.png`` — adaptive macro step (Gauss–Seidel W/R X–T ``held``, extrapolation 1,
-  ``rtol`` swept) against fixed H: macro steps needed for an error;
+  ``rtol`` swept, :mod:`railcosim.cosim.adaptive`) against fixed H: macro steps needed for an
+  error; and the adaptive runs' error and steps against ``rtol``;
 * (d) ``beyond_d.png`` — the soft-soil Fig. 12 case on a small mesh (:data:`SOIL_SMALL`:
   21 sleepers, soil radius 12 m, about 12k DOFs, 0.1 s, Newmark everywhere at dt = 1e-4 s,
   H = 1e-3 s): Jacobi and Gauss–Seidel, explicit and with IQN-ILS, against the two-step
@@ -69,8 +70,8 @@ class Setup:
 def setup(quick: bool) -> Setup:
     lo = 1e-5 if quick else 1e-6
     Hs = tuple(h for h in (1e-6, 2e-6, 5e-6, 1e-5, 2e-5, 5e-5, 1e-4, 2e-4, 5e-4, 1e-3) if h >= lo)
-    return Setup(quick, Hs, tuple(h for h in (1e-5, 2e-5, 5e-5, 1e-4, 2e-4) if h >= lo),
-                 (1e-1, 3e-2, 1e-2, 3e-3, 1e-3),
+    return Setup(quick, Hs, tuple(h for h in (5e-6, 1e-5, 2e-5, 5e-5, 1e-4, 2e-4) if h >= lo),
+                 (1e-2, 3e-3, 1e-3, 3e-4, 1e-4),
                  map_H=tuple(np.geomspace(lo, 1e-3, 7 if quick else 30)))
 
 
@@ -184,7 +185,7 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
 
     e_f, n_f, v_f, _ = measure([f"c_fixed_H{H:.0e}" for H in s.H_c])
     e_a, n_a, v_a, rej = measure([f"c_adaptive_rtol{r:.0e}" for r in s.rtol])
-    fig, ax = _figure(1, 1, size=(7, 4.5))
+    fig, ax = _figure(1, 2, size=(12, 4.5))
     a = ax[0, 0]
     a.loglog(n_f, e_f, "o-", label="fixed H")
     for h, n, e in zip(s.H_c, n_f, e_f, strict=True):
@@ -194,9 +195,17 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     for r, n, e in zip(s.rtol, n_a, e_a, strict=True):
         a.annotate(f"rtol {r:g}", (n, e), fontsize=7, textcoords="offset points", xytext=(4, -10))
     a.set(xlabel=f"macro steps over {s.t_end:g} s", ylabel="max error / max deflection",
-          title="GS W/R X-T 'held', extrapolation 1: adaptive vs fixed macro step")
-    a.grid(True, which="both", alpha=0.3)
-    a.legend()
+          title="adaptive vs fixed macro step")
+    b = ax[0, 1]
+    b.loglog(s.rtol, e_a, "s--", color="C1")
+    b.set(xlabel="rtol", ylabel="max error / max deflection (squares)",
+          title="adaptive: error and macro steps against the tolerance")
+    b.twinx().loglog(s.rtol, n_a, "o:", color="C2")[0].axes.set_ylabel(
+        "accepted macro steps (circles)")
+    for x in (a, b):
+        x.grid(True, which="both", alpha=0.3)
+    a.legend(fontsize=8)
+    fig.suptitle("GS W/R X-T 'held', extrapolation 1")
     _save(fig, out / "beyond_c.png", s.quick)
     lines = [f"beyond (c) fixed H = {h:.0e} s: {n:.0f} macro steps, error {e:.2e}"
              + (" (unstable)" if v == -1 else "")
