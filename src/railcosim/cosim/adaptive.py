@@ -51,7 +51,8 @@ class MacroStepControl:
         self.orders = [1 if e in held else p + 1 for e in lay.entries] + [p + 1] * len(lay.entries)
         self._held = lay.index(held)
         self._predicted = lay.index([e for e in lay.entries if e not in held]) if p else None
-        self._feeding = [i for i, sub in enumerate(master.subs) if sub.feedthrough]
+        self._feeding = [master.layout.targets(i) for i, sub in enumerate(master.subs)
+                         if sub.feedthrough]
         self.master = master
 
     def ticks(self, t: float) -> int:
@@ -66,8 +67,8 @@ class MacroStepControl:
         subsystems now hold (after an exchange: those of its time)."""
         m = self.master
         v = m.u.copy()
-        for i in self._feeding:
-            m.layout.gather(v, i, m.t, m.config)
+        for targets in self._feeding:
+            m.layout.gather(v, targets, m.t, m.config)
         return v
 
     def reference(self, ticks_end: int, v0: np.ndarray) -> np.ndarray:
