@@ -85,17 +85,25 @@ FILTER = 1e-2  # QR2 filter: a reused column whose new direction is below this f
 
 
 def qr_filter(V: np.ndarray, eps: float, kept: int = 0) -> np.ndarray:
-    """Indices of the columns of ``V`` (newest first) that a QR filter after Haelterman et al.
+    """Indices of the columns of ``V`` (newest first) that the QR2 filter of Haelterman et al.
     (2016) keeps: beyond the first ``kept`` (always kept), column ``i`` is dropped when its part
-    orthogonal to the columns before it, ``|R_ii|`` of one QR of ``V``, is below ``eps`` times
-    its norm (nearly dependent columns of past macro steps make the least squares
-    ill-conditioned and the reused quasi-Newton step blow up)."""
-    R = np.linalg.qr(V, mode="r")
-    k = min(V.shape)  # beyond the k-th a column is dependent
-    ok = np.zeros(V.shape[1], bool)
-    ok[:k] = np.abs(np.diag(R)[:k]) > eps * np.linalg.norm(V[:, :k], axis=0)
-    ok[:kept] = True
-    return np.flatnonzero(ok)
+    orthogonal to the columns kept before it (Gram–Schmidt) is below ``eps`` times its norm
+    (nearly dependent columns of past macro steps make the least squares ill-conditioned and
+    the reused quasi-Newton step blow up)."""
+    m, cols = V.shape
+    Q = np.empty((m, min(m, cols)))
+    r, keep = 0, []
+    for i in range(cols):
+        v, B = V[:, i], Q[:, :r]
+        w = v - B @ (B.T @ v)
+        w -= B @ (B.T @ w)  # twice is enough (Giraud et al. 2005)
+        n = np.linalg.norm(w)
+        if i < kept or n > eps * np.linalg.norm(v):
+            keep.append(i)
+            if r < m and n > 0:
+                Q[:, r] = w / n
+                r += 1
+    return np.array(keep, dtype=int)
 
 
 class IQNILS(Acceleration):
