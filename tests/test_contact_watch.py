@@ -26,3 +26,18 @@ def test_unstable_jacobi_warns_stable_gauss_seidel_does_not(tmp_path, scheme, wa
         assert f"in {outside.mean():.1%} of the {len(f)} recorded" in warning, warning
         assert f"peak {f.max() / 1e3:.0f} kN" in warning, warning
     assert ("UNSTABLE" in case.title) == warns  # the shipped case says what it shows
+
+
+def test_cli_prints_the_warning_once(tmp_path):
+    """`railcosim run` prints the run-end warning on its own line, not again in its summary."""
+    from typer.testing import CliRunner
+
+    from railcosim.cli import app
+    args = ["run", "paper/wheel_rigid_cosim_WR_XT_J", "-o", str(tmp_path / "r.nc"), "--no-plot",
+            "--set", "cosim.check_stability=false"]
+    for s in SHORT:
+        args += ["--set", s]
+    res = CliRunner().invoke(app, args)
+    assert res.exit_code == 0, res.output
+    text = res.output.replace("\n", "")
+    assert text.count("the contact force left") == 1 and "warning: the wheel/rail" in text, text

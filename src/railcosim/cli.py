@@ -179,6 +179,8 @@ def run(
     from .io.results import result_summary
     f, attrs = result_summary(result)  # f None: a foreign FMU
     msg, warning = attrs.get("status_message", ""), attrs.get("warning")
+    if warning and msg.endswith(warning):  # the file's message ends with it: printed below
+        msg = msg[:-len(warning)].rstrip("; ")
     moved = "" if result == out else f" (not {out}: it appeared during the run)"
     force = ("" if f is None else
              f"contact force {f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; ")
