@@ -28,7 +28,7 @@ from ..integrate.newmark import (
 )
 from ..integrate.newmark_kernel import CF_P0, CF_P1, contact_geometry
 from ..model.assembly import assemble
-from ..model.system import System
+from ..model.system import System, hertz_force
 from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
 
 ENERGY_CHECK_EVERY = 64  # macro steps between kinetic-energy checks
@@ -126,7 +126,7 @@ def _contact_outputs(x, wheels, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cu
             out[j] = N[0] * x[d[0]] + N[1] * x[d[1]] + N[2] * x[d[2]] + N[3] * x[d[3]]
     if force:
         for j in range(out.size):
-            out[j] = hertz[j] * max(sign * (out[j] - other[j]), 0.0) ** 1.5
+            out[j] = hertz_force(hertz[j], sign * (out[j] - other[j]))
     return -1
 
 
@@ -536,7 +536,7 @@ class StructuralSubsystem(Subsystem):
             delta = ((x0[cc.wheel] if cc.wheel >= 0 else integ.c_p0[i])
                      - (N @ x0[dofs] if cc.rail else integ.c_p0[i]))
             integ.c_delta[i] = delta
-            integ.c_force[i] = cc.contact.hertz_constant * max(delta, 0.0) ** 1.5
+            integ.c_force[i] = hertz_force(cc.contact.hertz_constant, delta)
 
     def labels(self) -> list[str]:
         """DOF labels in the subsystem's own order (for mapping states between systems)."""

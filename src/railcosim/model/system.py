@@ -18,6 +18,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+import numba
 import numpy as np
 import scipy.sparse as sp
 
@@ -61,6 +62,12 @@ class SpringDamper:
     b: Tip
     stiffness: float
     damping: float
+
+
+@numba.njit(cache=True)
+def hertz_force(K: float, delta: float) -> float:
+    """Hertz contact force ``K max(delta, 0)^(3/2)`` [N] at compression ``delta`` [m]."""
+    return K * max(delta, 0.0) ** 1.5
 
 
 @dataclass(frozen=True)

@@ -61,6 +61,8 @@ from __future__ import annotations
 import numba
 import numpy as np
 
+from ..model.system import hertz_force
+
 RESIDUAL_GROWTH = 2.0  # late / early peak coupling residual above which it grows [-]
 RESIDUAL_FLOOR = 0.05  # ... when the late peak is also above this (relative to S_b) [-]
 ENERGY_GROWTH = 4.0  # created at a mean power over the second half above this factor times
@@ -175,7 +177,7 @@ def _force(kind, c, delta):
     """Element force f(delta) [N] of the law ``kind`` with constant ``c`` at compression
     ``delta`` [m]: Hertz ``c max(delta, 0)^1.5``, linear ``c delta``."""
     if kind == HERTZ:
-        return c * max(delta, 0.0) ** 1.5
+        return hertz_force(c, delta)
     return c * delta if kind == LINEAR else 0.0
 
 
