@@ -70,7 +70,9 @@ def test_map_agrees_with_runs(monkeypatch, tmp_path):
 
 @pytest.mark.parametrize("args, words", [
     (["--H", "1e-3:1e-6:3"], "--H"), (["--H", "0,1e-4"], "--H"),
-    (["--extrapolation", "3"], "--extrapolation"), (["--positions", "0"], "--positions")])
+    (["--extrapolation", "3"], "--extrapolation"), (["--positions", "0"], "--positions"),
+    (["--feedthrough", "held,rates"], "--feedthrough"), (["--iterations", "0"], "--iterations"),
+    (["--iterations", "2.5"], "--iterations")])
 def test_stability_cli_refuses_bad_input(args, words, tmp_path):
     from typer.testing import CliRunner
 
@@ -78,3 +80,18 @@ def test_stability_cli_refuses_bad_input(args, words, tmp_path):
     res = CliRunner().invoke(app, ["stability", *args, "-o", str(tmp_path / "s.nc")])
     assert res.exit_code == 2 and words in res.output and "Traceback" not in res.output
     assert not (tmp_path / "s.nc").exists()
+
+
+def test_configurations_sweep_feedthrough_and_iterations():
+    """--feedthrough / --iterations: every combination with the paper's eight, labelled apart."""
+    from helpers import case
+    from railcosim.runs.stability import configurations, label
+    c = case()
+    cases = configurations(c, [0, 1], ["held", "exchange"], [1, 20])
+    assert len(cases) == 8 * 2 * 2 * 2
+    keys = {(x.cosim.split, x.cosim.coupling, x.cosim.scheme, x.cosim.feedthrough,
+             x.cosim.iterations.max, x.cosim.extrapolation) for x in cases}
+    assert len(keys) == len(cases)
+    names = [label(x, feedthrough=True) for x in cases]
+    assert len(set(names)) == len(cases) and "W/R X-T J p1 held it<=20" in names
+    assert {x.cosim.iterations.acceleration for x in cases} == {c.cosim.iterations.acceleration}

@@ -325,6 +325,19 @@ def compare(reference: Path = typer.Argument(..., exists=True, help="reference r
             console.print(f"plot {png}")
 
 
+def _sweep(option: str, text: str, kind, allowed, what: str) -> list | None:
+    """A comma list of ``kind`` values, each ``allowed`` (None: empty ``text``)."""
+    if not text:
+        return None
+    try:
+        values = [kind(v.strip()) for v in text.split(",")]
+    except ValueError:
+        values = []
+    if not values or not all(allowed(v) for v in values):
+        raise ValueError(f"{option}: {text!r}; a comma list of {what}")
+    return values
+
+
 @app.command()
 def stability(
     case: Optional[str] = typer.Argument(None, help="case file (default: the built-in paper case)"),
@@ -333,6 +346,10 @@ def stability(
     set_: list[str] = typer.Option([], "--set", help="override a case field: KEY=VALUE"),
     positions: int = typer.Option(4, min=1, max=64, help="contact positions over a sleeper bay"),
     extrapolation: str = typer.Option("", help="orders to map, e.g. 0,1,2 (default: the case's)"),
+    feedthrough: str = typer.Option("", help="feed-throughs to map: held,exchange (default: "
+                                    "the case's)"),
+    iterations: str = typer.Option("", help="passes per macro step to map, e.g. 1,20 (1: "
+                                   "explicit; default: the case's cosim.iterations.max)"),
     jobs: int = typer.Option(1, min=1, max=64, help="processes sharing the configurations"),
     overwrite: bool = OVERWRITE,
 ):
@@ -345,13 +362,17 @@ def stability(
     _output(out.with_suffix(".png"), ".png", overwrite)
     try:
         Hs = parse_sweep(H)
-        orders = [int(p) for p in extrapolation.split(",")] if extrapolation else None
-        if orders and not set(orders) <= {0, 1, 2}:
-            raise ValueError(f"--extrapolation: {extrapolation!r}; orders among 0, 1, 2")
+        orders = _sweep("--extrapolation", extrapolation, int, lambda p: p in (0, 1, 2),
+                        "orders among 0, 1, 2")
+        feeds = _sweep("--feedthrough", feedthrough, str, lambda f: f in ("held", "exchange"),
+                       "held, exchange")
+        passes = _sweep("--iterations", iterations, int, lambda n: 1 <= n <= 1000,
+                        "integers in [1, 1000]")
     except ValueError as exc:
         err_console.print(f"[red]error[/red] {escape(str(exc))}")
         raise typer.Exit(2) from None
-    result = stability_map(c, Hs, positions, orders, log=console.print, jobs=jobs)
+    result = stability_map(c, Hs, positions, orders, log=console.print, jobs=jobs,
+                           feedthroughs=feeds, iterations=passes)
     for line in summary(result):
         console.print(line)
     nc, png = _plot(write_map, result, out)

@@ -68,6 +68,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass
+from itertools import product
 from pathlib import Path
 
 import numpy as np
@@ -200,29 +201,36 @@ def parse_sweep(text: str) -> np.ndarray:
     return values
 
 
-def configurations(case, extrapolations=None) -> list:
+def configurations(case, extrapolations=None, feedthroughs=None, iterations=None) -> list:
     """The cases of the paper's eight configurations, or over the soil the sleeper/soil
     split's two schemes, or of a case split in three its two schemes with its contact coupling
-    (x the extrapolation orders asked for)."""
+    (x the extrapolation orders, feed-throughs and iteration limits asked for; the case's own
+    otherwise)."""
     if case.cosim.split == THREE:
         splits = [(THREE, case.cosim.coupling, scheme) for scheme in SCHEMES]
     else:
         splits = SOIL if case.foundation.type == "soil" else PAPER
     out = []
-    for split, coupling, scheme in splits:
-        for p in extrapolations or [case.cosim.extrapolation]:
-            cosim = case.cosim.model_copy(update=dict(split=split, coupling=coupling,
-                                                      scheme=scheme, extrapolation=p))
-            out.append(case.model_copy(update=dict(cosim=cosim)))
+    c = case.cosim
+    for (split, coupling, scheme), ft, n, p in product(
+            splits, feedthroughs or [c.feedthrough], iterations or [c.iterations.max],
+            extrapolations or [c.extrapolation]):
+        its = c.iterations.model_copy(update=dict(max=n))
+        cosim = c.model_copy(update=dict(split=split, coupling=coupling, scheme=scheme,
+                                         feedthrough=ft, iterations=its, extrapolation=p))
+        out.append(case.model_copy(update=dict(cosim=cosim)))
     return out
 
 
-def label(case) -> str:
+def label(case, feedthrough: bool = False) -> str:
+    """E.g. ``W/R X-T J p0``, ``R/S X-X GS p1 it<=20``; ``feedthrough``: with it (``held``)."""
     c = case.cosim
     short = {"wheel_rail": "W/R", "rail_sleeper": "R/S", "sleeper_soil": "S/S",
              THREE: "W/R+S/S"}[c.split]
     it = f" it<={c.iterations.max}" if c.iterations.max > 1 else ""
-    return f"{short} {c.coupling} {'J' if c.scheme == 'jacobi' else 'GS'} p{c.extrapolation}{it}"
+    ft = f" {c.feedthrough}" if feedthrough else ""
+    return (f"{short} {c.coupling} {'J' if c.scheme == 'jacobi' else 'GS'} p{c.extrapolation}"
+            f"{ft}{it}")
 
 
 def contact_times(case, fractions) -> list[float]:
@@ -410,11 +418,12 @@ def _map_one(c, Hs, times, statics: Statics | None, reference=None):
 
 
 def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
-                  jobs: int = 1) -> StabilityMap:
-    """The map over ``Hs`` for the configurations of ``case`` (module docstring), the
-    (configuration, position) pairs shared among ``jobs`` processes."""
+                  jobs: int = 1, feedthroughs=None, iterations=None) -> StabilityMap:
+    """The map over ``Hs`` for the configurations of ``case`` (:func:`configurations`; module
+    docstring), the (configuration, position) pairs shared among ``jobs`` processes."""
     t_wall = time.perf_counter()
-    cases = configurations(case, extrapolations)
+    cases = configurations(case, extrapolations, feedthroughs, iterations)
+    names = [label(c, feedthrough=len(set(feedthroughs or ())) > 1) for c in cases]
     fractions = np.arange(positions) / positions
     times = contact_times(case, fractions)
     Hs = np.asarray(Hs, float)
@@ -439,8 +448,8 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
             if g[0] == 0:
                 acc[ci], moving[ci] = a, mv
             if log and g[-1] == len(times) - 1:
-                log(f"{label(cases[ci])} mapped ({time.perf_counter() - t_wall:.1f} s)")
-    return StabilityMap([label(c) for c in cases], Hs, fractions, rho, src, grow, acc, moving,
+                log(f"{names[ci]} mapped ({time.perf_counter() - t_wall:.1f} s)")
+    return StabilityMap(names, Hs, fractions, rho, src, grow, acc, moving,
                         statics.path if statics else 0.0, case.solver.t_end,
                         time.perf_counter() - t_wall)
 
