@@ -363,3 +363,11 @@ def test_defaults_and_shipped_cases_stay_valid():
     for p in sorted(shipped_case("").rglob("*.toml")):
         load_case(p)
     assert np.isfinite(load_case(None).static_wheel_load)
+
+
+def test_a_value_where_a_table_belongs_names_the_table():
+    """``--set cosim.iterations=3``: one line naming the table, not pydantic's class name."""
+    with pytest.raises(CaseError) as exc:
+        load_case(None, ["cosim.iterations=3"])
+    (line,) = exc.value.errors
+    assert line.startswith("cosim.iterations: a table") and "Iterations" not in line

@@ -95,3 +95,23 @@ def test_configurations_sweep_feedthrough_and_iterations():
     names = [label(x, feedthrough=True) for x in cases]
     assert len(set(names)) == len(cases) and "W/R X-T J p1 held it<=20" in names
     assert {x.cosim.iterations.acceleration for x in cases} == {c.cosim.iterations.acceleration}
+
+
+def test_stability_cli_names_H_on_a_word(tmp_path):
+    """``--H 1e-5,abc`` and ``--H a:b:c``: one line naming --H, exit 2."""
+    from typer.testing import CliRunner
+
+    from railcosim.cli import app
+    for bad in ("1e-5,abc", "a:b:c"):
+        res = CliRunner().invoke(app, ["stability", "--H", bad, "-o", str(tmp_path / "s.nc")])
+        assert res.exit_code == 2 and "--H" in res.output and "Traceback" not in res.output
+
+
+def test_summary_says_none_without_a_stable_H():
+    from railcosim.runs.stability import LEGEND, StabilityMap, summary
+    shape = (1, 2, 1)
+    m = StabilityMap(["W/R X-T J p0"], np.array([1e-4, 2e-4]), np.zeros(1),
+                     np.full(shape, 1.5), np.ones(shape, int), np.full(shape, 50.0),
+                     np.full((1, 2), np.nan), np.full((1, 2), np.nan), 0.0, 0.25, 0.0)
+    lines = summary(m)
+    assert lines[0] == LEGEND and "none" in lines[2] and "nan" not in lines[2]

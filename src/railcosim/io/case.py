@@ -583,8 +583,12 @@ def _format(err: dict) -> list[str]:
         lines = err["msg"].removeprefix("Value error, ").split("\n")
         return [printable(f"{loc}: {line}" if loc and not line.startswith(f"{loc}.") else line)
                 for line in lines]
-    msg = ("unknown key" + _did_you_mean(tuple(err["loc"])) if err["type"] == "extra_forbidden"
-           else printable(err["msg"]))
+    if err["type"] == "extra_forbidden":
+        msg = "unknown key" + _did_you_mean(tuple(err["loc"]))
+    elif err["type"] == "model_type":  # a value where a table belongs: not pydantic's class name
+        msg = f"a table of keys ([{loc}] in the file, --set {loc}.KEY=VALUE), not a value"
+    else:
+        msg = printable(err["msg"])
     if err["type"] in NUMBER_ERRORS:
         allowed = _allowed(err["loc"])
         msg += f" (allowed: {allowed})" if allowed else ""

@@ -37,6 +37,6 @@ class ProgressReport:
         self._last = now
         wall, t0 = now - self._first[0], t - self._first[1]
         rate = t0 / wall if wall > 0 else 0.0
-        eta = f"ETA {(self.t_end - t) / rate:.0f} s" if rate > 0 else "ETA unknown"
+        eta = f"ETA {max(self.t_end - t, 0.0) / rate:.0f} s" if rate > 0 else "ETA unknown"
         self.say(f"[{now - self._start:6.1f} s] t = {t:.4g} s of {self.t_end:g} s "
                  f"({t / self.t_end:.0%}), {rate:.3g} s simulated per s, {eta}")

@@ -190,12 +190,19 @@ def _verdict(rho, source, growth, Hs, t_end: float, accuracy=None, moving=None,
 def parse_sweep(text: str) -> np.ndarray:
     """``LO:HI:N`` (log-spaced, N values) or a comma list of macro steps [s]."""
     if ":" in text:
-        lo, hi, n = text.split(":")
-        lo, hi, n = float(lo), float(hi), int(n)
+        try:
+            lo, hi, n = text.split(":")
+            lo, hi, n = float(lo), float(hi), int(n)
+        except ValueError:
+            lo = hi = n = 0
         if not (0 < lo <= hi and n >= 1):
             raise ValueError(f"--H: {text!r}; expected LO:HI:N with 0 < LO <= HI, N >= 1")
         return np.geomspace(lo, hi, n)
-    values = np.array([float(v) for v in text.split(",")])
+    try:
+        values = np.array([float(v) for v in text.split(",")])
+    except ValueError:
+        raise ValueError(f"--H: {text!r}; expected LO:HI:N or a comma list of macro steps "
+                         "[s]") from None
     if not np.all(values > 0):
         raise ValueError(f"--H: {text!r}; macro steps must be > 0")
     return values
@@ -521,7 +528,11 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
                            {"long_name": "the same along the path, the map at the contact "
                             f"positions of successive macro steps over {result.path:g} s "
                             "(NaN: not run)"}),
-         "worst_spectral_radius": (("configuration", "H"), result.worst),
+         "worst_spectral_radius": (("configuration", "H"), result.worst,
+                                   {"long_name": "the largest spectral_radius over the "
+                                    "positions; where rho_source = -1 a bound from the growth "
+                                    "test (g^(2/n), up to ~1.007 on stable maps): the verdict, "
+                                    "the growth compounded over the run, decides"}),
          "verdict": (("configuration", "H"), result.verdict().astype(np.int8),
                      {"flag_values": "1 stable, -1 unstable, 0 undetermined, 2 stable but "
                       f"predicted error above {ERROR_BOUND:g}"}),
@@ -533,8 +544,8 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
         coords={"configuration": result.labels, "H": ("H", result.H, {"units": "s"}),
                 "position": ("position", result.positions,
                              {"long_name": "contact position in the bay / sleeper spacing"})},
-        attrs={"rho_margin": RHO_MARGIN, "error_bound": ERROR_BOUND, "window_s": WINDOW,
-               "run_t_end_s": result.t_end, "wall_time_s": result.wall})
+        attrs={"configurations": LEGEND, "rho_margin": RHO_MARGIN, "error_bound": ERROR_BOUND,
+               "window_s": WINDOW, "run_t_end_s": result.t_end, "wall_time_s": result.wall})
     with written(out, overwrite=True) as tmp:  # the CLI checked the name (--overwrite)
         ds.to_netcdf(tmp)
     fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
@@ -542,7 +553,8 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
         a1.loglog(result.H, result.worst[i], label=lab)
         a2.loglog(result.H, result.accuracy[i], label=lab)
     a1.axhline(1 + RHO_MARGIN, color="k", lw=0.8, ls="--")
-    a1.set(xlabel="H [s]", ylabel="worst spectral radius over the bay", title="stability")
+    a1.set(xlabel="H [s]", ylabel="worst spectral radius over the bay",
+           title="stability (growth-test bounds near 1: see the verdicts)")
     a2.axhline(ERROR_BOUND, color="k", lw=0.8, ls="--")
     a2.set(xlabel="H [s]", ylabel=f"predicted error ({WINDOW:g} s window)", title="accuracy")
     a1.legend(fontsize=7)
@@ -554,15 +566,21 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
     return out, png
 
 
+LEGEND = ("configuration: split (W/R wheel/rail, R/S rail/sleeper, S/S sleeper/soil), coupling "
+          "type, scheme (J Jacobi, GS Gauss-Seidel), pN: extrapolation order N, it<=N: passes "
+          "per macro step; largest stable H: with every smaller H of the sweep stable")
+
+
 def summary(result: StabilityMap) -> list[str]:
     """One line per configuration: largest stable H, worst rho, and the most accurate stable
     configuration per H."""
-    lines = [f"{'configuration':24s} {'largest stable H':>17s} {'unstable':>9s} "
+    lines = [LEGEND, f"{'configuration':24s} {'largest stable H':>17s} {'unstable':>9s} "
              f"{'undetermined':>13s} {'error > ' + format(ERROR_BOUND, '.0%'):>12s}"]
     verdict = result.verdict()
     for lab, hs, v in zip(result.labels, result.largest_stable(), verdict, strict=False):
-        lines.append(f"{lab:24s} {hs:17.3g} {int(np.sum(v == -1)):9d} {int(np.sum(v == 0)):13d}"
-                     f" {int(np.sum(v == 2)):12d}")
+        largest = "none" if np.isnan(hs) else f"{hs:.3g} s"
+        lines.append(f"{lab:24s} {largest:>17s} {int(np.sum(v == -1)):9d} "
+                     f"{int(np.sum(v == 0)):13d} {int(np.sum(v == 2)):12d}")
     for hi, H in enumerate(result.H):
         ok = verdict[:, hi] == 1
         acc = np.where(ok & ~np.isnan(result.accuracy[:, hi]), result.accuracy[:, hi], np.inf)
