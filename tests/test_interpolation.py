@@ -134,7 +134,8 @@ def test_interpolation_two_needs_second_order_inputs():
 @pytest.mark.parametrize("sets, words", [
     (("cosim.interpolation=3",), "cosim.interpolation: Input should be 0, 1 or 2"),
     (("cosim.interpolation=2", "cosim.scheme='gauss_seidel'", "cosim.processes=true"),
-     "cosim.interpolation: 2 passes second derivatives")])
+     "cosim.interpolation: 2 passes second derivatives"),
+    (("cosim.interpolation=1", "cosim.scheme='jacobi'"), "cosim.interpolation: Gauss-Seidel only")])
 def test_case_validation(sets, words):
     from railcosim.errors import CaseError
     with pytest.raises(CaseError, match=words):

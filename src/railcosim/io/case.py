@@ -266,6 +266,14 @@ class Cosim(Params):
                                           for k in ("upper", "lower")))
 
     @model_validator(mode="after")
+    def _interpolated_by_gauss_seidel(self) -> "Cosim":
+        if self.interpolation and self.scheme == "jacobi":
+            raise ValueError("cosim.interpolation: Gauss-Seidel only (its later subsystems' "
+                             "inputs); 0 under cosim.scheme = 'jacobi', where "
+                             "cosim.extrapolation predicts every input")
+        return self
+
+    @model_validator(mode="after")
     def _second_order_inputs(self) -> "Cosim":
         if self.interpolation == 2 and self.scheme == "gauss_seidel" and not self.in_process:
             raise ValueError("cosim.interpolation: 2 passes second derivatives, which only "
