@@ -25,7 +25,7 @@ def test_shipped_cases(name, unstable):
 def test_skipped_when_not_applicable():
     base = "paper/wheel_rigid_cosim_WR_XT_J"
     for extra in (["cosim.check_stability=false"], ["solver.method='monolithic'"],
-                  ["cosim.adaptive=true"]):
+                  ["cosim.adaptive=true"], ["cosim.iterations.max=20"]):
         assert run_warning(load_case(base, extra)) is None
 
 
@@ -50,6 +50,8 @@ def test_run_warns_before_stepping(tmp_path, extra, t_end, warned):
     assert res.exit_code == 0, res.output
     lines = [ln for ln in res.output.splitlines() if "stability map" in ln]
     assert len(lines) == int(warned)
+    checking = [ln for ln in res.output.splitlines() if "stability check at H" in ln]
+    assert len(checking) == (not extra)  # the check announced as a stage when it runs
     if warned:
         assert lines[0].startswith("warning:")
         assert res.output.index("stability map") < res.output.index("wrote")

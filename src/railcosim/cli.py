@@ -152,7 +152,7 @@ def run(
             _bar_updater(bar, c.solver.t_end) if bar else None)
         try:
             if state is None:
-                _stability_warning(c)
+                _stability_warning(c, progress)
             result = simulate(c, out, progress, overwrite, state)
         except SubsystemDiverged as exc:
             err_console.print(f"[red]diverged[/red] {escape(str(exc))}; {escape(_where(exc))}")
@@ -192,10 +192,15 @@ def run(
         say(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
 
 
-def _stability_warning(c: Case) -> None:
+def _stability_warning(c: Case, progress) -> None:
     """One line before stepping when the stability map calls the run's configuration
-    unstable (:func:`railcosim.runs.stability.run_warning`)."""
-    from .runs.stability import run_warning
+    unstable (:func:`railcosim.runs.stability.run_warning`), its stage announced."""
+    from .runs.stability import run_checked, run_warning
+    if not run_checked(c):
+        return
+    if progress:
+        progress.stage(f"stability check at H = {c.cosim.macro_step:g} s "
+                       "(cosim.check_stability = false skips it)")
     note = run_warning(c)
     if note:
         err_console.print("warning: " + escape(note), highlight=False)

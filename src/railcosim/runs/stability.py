@@ -471,17 +471,24 @@ class _Now:
         return self.fn(*self.args)
 
 
+def run_checked(case) -> bool:
+    """Whether :func:`run_warning` checks ``case``: ``cosim.check_stability``, a fixed macro
+    step, explicit coupling (an iterated map needs its passes converged to 1e-13: minutes),
+    railcosim's own sides on the rigid foundation or the split in three."""
+    c = case.cosim
+    return (c.check_stability and case.solver.method == "cosim" and not c.adaptive
+            and c.iterations.max == 1 and not (c.upper.fmu or c.lower.fmu)
+            and (case.foundation.type == "rigid" or c.split == THREE))
+
+
 def run_warning(case) -> str | None:
     """The warning before a run whose configuration the map calls unstable at its macro step
     (``CHECK_POSITIONS`` contact positions, the growth test only: about a second), None when
-    it does not or the check does not apply (``cosim.check_stability = false``, neither a
-    rigid-foundation co-simulation with railcosim's own sides nor the split in three, an
-    adaptive macro step)."""
+    it does not or the check does not apply (:func:`run_checked`)."""
+    if not run_checked(case):
+        return None
     c = case.cosim
     three = c.split == THREE
-    if (not c.check_stability or case.solver.method != "cosim" or c.adaptive
-            or (case.foundation.type != "rigid" and not three) or c.upper.fmu or c.lower.fmu):
-        return None
     H = c.macro_step
     times = contact_times(case, np.arange(CHECK_POSITIONS) / CHECK_POSITIONS)
     statics = None if three else Statics.solve(case, times)
