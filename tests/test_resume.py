@@ -48,7 +48,7 @@ def assert_same_result(reference, path):
 
 def watched(path):
     with open_result(path) as ds:
-        return {k: v for k, v in ds.attrs.items() if k.startswith("watch_")}
+        return {k: v for k, v in ds.attrs.items() if k.startswith("watch_") and k != "watch_units"}
 
 
 def series(path):

@@ -159,10 +159,11 @@ class Watch:
                        f"{c['first_energy'] * 1e-9:.6g} s): a growing instability")
         return "; ".join(out)
 
-    def attrs(self) -> dict[str, int]:
-        """The counters as result-file attributes (``watch_<counter>``)."""
+    def attrs(self) -> dict[str, int | str]:
+        """The counters as result-file attributes (``watch_<counter>``) and their units
+        (``watch_units``)."""
         self.sync()
-        return {f"watch_{k}": int(self.c[k]) for k in WATCHED}
+        return {**{f"watch_{k}": int(self.c[k]) for k in WATCHED}, "watch_units": UNITS}
 
 
 # the counters of the compiled checks: (index in their state, integer unit, a time or index?)
@@ -175,6 +176,10 @@ STATE = {"energy": (cutmod.E, 1e6, False), "energy_quarter": (cutmod.E_QUARTER, 
          "residual_late": (cutmod.R_LATE, 1e9, False),
          "residual_block": (cutmod.R_BLOCK, 1.0, True),
          "first_residual": (cutmod.T_RESIDUAL, 1e9, True)}
+UNITS = ("integers: counts of macro steps or rows; times (first_*, t_last, *_t_*) in ns "
+         "(-1: never); swing_early, swing_late in mN; contact_peak, static in N; energies "
+         "(energy*) in uJ; residual_early, residual_late in 1e-9 (relative); residual_block: "
+         "an index (-1: none)")
 WATCHED = ("contact_opened", "first_contact_opened", "unconverged", "first_unconverged",
            "contact_rows", "contact_outside", "contact_peak", "macro_steps", "swing_early",
            "swing_late", "static", "energy_reference", *STATE)
