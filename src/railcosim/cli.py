@@ -348,7 +348,7 @@ def stability(
     case: Optional[str] = typer.Argument(None, help="case file (default: the built-in paper case)"),
     H: str = typer.Option("1e-6:1e-3:30", "--H", help="macro steps: LO:HI:N (log) or a list"),
     out: Path = typer.Option(Path("stability.nc"), "-o", "--out", help="netCDF (+ .png)"),
-    set_: list[str] = typer.Option([], "--set", help="override a case field: KEY=VALUE"),
+    set_: list[str] = SET,
     positions: int = typer.Option(4, min=1, max=64, help="contact positions over a sleeper bay"),
     extrapolation: str = typer.Option("", help="orders to map, e.g. 0,1,2 (default: the case's)"),
     feedthrough: str = typer.Option("", help="feed-throughs to map: held,exchange (default: "
@@ -451,7 +451,7 @@ def serve(case: str = typer.Argument(..., help="case file (the master's case)"),
           side: str = typer.Option(..., "--side", help="upper | lower"),
           bind: str = typer.Option("tcp://127.0.0.1:5555", "--bind",
                                    help="tcp://IP:PORT or ipc://PATH"),
-          set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE"),
+          set_: list[str] = SET,
           out: Optional[Path] = typer.Option(None, "-o", "--out", help="where the side's own "
                                              "output (soil VTU snapshots) goes"),
           allow_remote: bool = typer.Option(False, "--allow-remote",
@@ -496,7 +496,7 @@ def keygen(folder: Path = typer.Argument(..., help="folder for the key files"),
 def fmu(case: str = typer.Argument(..., help="case file"),
         side: str = typer.Option(..., "--side", help="upper | lower side of the case's split"),
         out: Path = typer.Option(..., "-o", "--out", help="FMU file to write"),
-        set_: list[str] = typer.Option([], "--set", help="override: KEY=VALUE"),
+        set_: list[str] = SET,
         overwrite: bool = typer.Option(False, "--overwrite", help="replace an existing OUT"),
         fmi: int = typer.Option(2, "--fmi", help="FMI version: 2 (pythonfmu) or 3 (pythonfmu3)")):
     """Write an FMI co-simulation FMU of one side of a case's split (pythonfmu; it runs in a
