@@ -349,7 +349,9 @@ def stability(
     H: str = typer.Option("1e-6:1e-3:30", "--H", help="macro steps: LO:HI:N (log) or a list"),
     out: Path = typer.Option(Path("stability.nc"), "-o", "--out", help="netCDF (+ .png)"),
     set_: list[str] = SET,
-    positions: int = typer.Option(4, min=1, max=64, help="contact positions over a sleeper bay"),
+    positions: int = typer.Option(4, min=1, max=64, help="contact positions over a sleeper bay "
+                                  "(fewer than 4 can miss an instability: with 1 the split in "
+                                  "three is called stable at 2e-4 s, where it is not)"),
     extrapolation: str = typer.Option("", help="orders to map, e.g. 0,1,2 (default: the case's)"),
     feedthrough: str = typer.Option("", help="feed-throughs to map: held,exchange (default: "
                                     "the case's)"),
