@@ -10,6 +10,13 @@ def case(*overrides: str):
     return load_case(None, list(overrides))
 
 
+def shared_soil(c):
+    """The meshed and assembled soil of case ``c``, as the runs get it: built once per test
+    session (the tests' own on-disk cache, conftest.py) and shared with the runs on it."""
+    from railcosim.runs.sides import _soil_model
+    return _soil_model(c.foundation.soil_params(), tuple(c.track.centred_sleeper_x))
+
+
 def track_with_force(*overrides: str):
     """Rail + sleepers of a case, loaded by the (cut) contact force as a prescribed input."""
     c = case(*overrides)

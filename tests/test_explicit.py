@@ -16,8 +16,11 @@ def model():
 
 
 def omega_max(model):
-    m = model.m_lumped
-    return np.sqrt(scipy.linalg.eigh(model.K.toarray(), np.diag(m), eigvals_only=True)[-1])
+    """sqrt(lambda_max(M^-1 K)), dense: the largest eigenvalue of M^-1/2 K M^-1/2 (the lumped M
+    is diagonal), only that one computed."""
+    s = 1.0 / np.sqrt(model.m_lumped)
+    A, n = s[:, None] * model.K.toarray() * s[None, :], model.n_dofs
+    return np.sqrt(scipy.linalg.eigh(A, eigvals_only=True, subset_by_index=[n - 1, n - 1])[0])
 
 
 def test_stable_step_matches_eigenvalue(model):

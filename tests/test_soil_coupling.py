@@ -8,12 +8,11 @@ dt = 0.2 ms, so that the difference comes from the coupling alone.
 import numpy as np
 import pytest
 
-from helpers import case
+from helpers import case, shared_soil
 from railcosim.cosim.master import Master, OneWay
 from railcosim.cosim.rename import Renamed
 from railcosim.cosim.soil import SoilSubsystem
 from railcosim.model.build import build_system
-from railcosim.model.soil import soil_model
 from railcosim.reference.monolithic_soil import run_track_soil
 from railcosim.runs.sides import SOIL_NAMES, track_subsystem
 from railcosim.runs.sides import start_guess as _start
@@ -30,9 +29,22 @@ BASE = ("track.n_sleepers=21", "motion.reference_time=0", "motion.reference_posi
 def setup():
     c = case(*BASE)
     x = c.track.centred_sleeper_x
-    model = soil_model(c.foundation.soil_params(), x)
+    model = shared_soil(c)
     probes = [("under", float(x[10]), 0.0)]
     return c, x, model, probes, run_track_soil(c, model, probes, DT, T)
+
+
+@pytest.fixture(scope="module")
+def runs(setup):
+    """``runs(H, scheme, one_way=False)``: :func:`cosim` over T, each run once for the tests
+    that share it (the Gauss-Seidel run at H = dt: three of them)."""
+    done = {}
+
+    def get(H, scheme, one_way=False):
+        if (H, scheme, one_way) not in done:
+            done[H, scheme, one_way] = cosim(setup, H, scheme, one_way)
+        return done[H, scheme, one_way]
+    return get
 
 
 def cosim(setup, H, scheme, one_way=False, t_end=T):
@@ -56,24 +68,24 @@ def soil_error(setup, w, H):
     return np.max(np.abs(w - ref)) / np.max(np.abs(ref))
 
 
-def test_static_start_matches_monolithic(setup):
-    w = cosim(setup, DT, "gauss_seidel")
+def test_static_start_matches_monolithic(setup, runs):
+    w = runs(DT, "gauss_seidel")
     ref = setup[4]["soil_displacement"][0, 0]
     assert w[0] == pytest.approx(ref, rel=1e-6)
 
 
 @pytest.mark.parametrize("scheme", ["gauss_seidel", "jacobi"])
-def test_cosim_converges_to_monolithic_track_soil(setup, scheme):
-    errs = [soil_error(setup, cosim(setup, H, scheme), H) for H in (DT, 2 * DT, 4 * DT)]
+def test_cosim_converges_to_monolithic_track_soil(setup, runs, scheme):
+    errs = [soil_error(setup, runs(H, scheme), H) for H in (DT, 2 * DT, 4 * DT)]
     assert errs[0] < errs[1] < errs[2], errs
     assert errs[0] < 0.02
 
 
-def test_two_step_differs_from_coupled_solution(setup):
+def test_two_step_differs_from_coupled_solution(setup, runs):
     """The two-step model neglects the soil's feedback: on this soft-ish medium soil its error is
     larger than the Gauss–Seidel co-simulation's at the same H."""
-    e_ts = soil_error(setup, cosim(setup, DT, "gauss_seidel", one_way=True), DT)
-    e_gs = soil_error(setup, cosim(setup, DT, "gauss_seidel"), DT)
+    e_ts = soil_error(setup, runs(DT, "gauss_seidel", one_way=True), DT)
+    e_gs = soil_error(setup, runs(DT, "gauss_seidel"), DT)
     assert e_ts > 2 * e_gs
 
 

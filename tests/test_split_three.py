@@ -14,8 +14,7 @@ import re
 import numpy as np
 import pytest
 
-from helpers import case
-from railcosim.model.soil import soil_model
+from helpers import case, shared_soil
 from railcosim.reference.monolithic_soil import run_track_soil
 from railcosim.runs.cosim import make_master
 from railcosim.runs.sides import (
@@ -39,7 +38,7 @@ def reference():
     """The monolithic run: soil displacement under sleeper 10 and the contact force."""
     c = case(*BASE, f"solver.t_end={T}")
     x = c.track.centred_sleeper_x
-    model = soil_model(c.foundation.soil_params(), x)
+    model = shared_soil(c)
     ref = run_track_soil(c, model, [("under", float(x[10]), 0.0)], DT, T)
     return c, model, ref["soil_displacement"][:, 0], ref["contact_force"][:, 0]
 
@@ -86,9 +85,13 @@ def test_iterated_split_in_three_is_monolithic(reference, scheme, coupling, acce
 
 @pytest.fixture(scope="module")
 def explicit(reference):
+    """Explicit runs of the split in three: {(scheme, H): (soil displacement, error)}."""
     c, model, w_ref, _ = reference
-    out = {(scheme, H): error(three(c, H, f"cosim.scheme='{scheme}'")[0], w_ref, H)
-           for scheme in ("gauss_seidel", "jacobi") for H in (DT, 2 * DT, 4 * DT)}
+    out = {}
+    for scheme in ("gauss_seidel", "jacobi"):
+        for H in (DT, 2 * DT, 4 * DT):
+            w = three(c, H, f"cosim.scheme='{scheme}'")[0]
+            out[scheme, H] = w, error(w, w_ref, H)
     return out
 
 
@@ -99,11 +102,11 @@ def test_explicit_split_in_three(explicit):
     instability: measured 20 %, 48 %, 85 %; with 'held' 101 %, 76 %, 23 %, what 'exchange'
     gave while the master evaluated the vehicle's contact force before passing it the track's
     rail kinematics), far less accurate than Gauss–Seidel at H = dt (8x)."""
-    e = [explicit["gauss_seidel", H] for H in (DT, 2 * DT, 4 * DT)]
+    e = [explicit["gauss_seidel", H][1] for H in (DT, 2 * DT, 4 * DT)]
     assert e[0] < e[1] < e[2], e
     assert e[0] < 0.05, e
-    assert all(explicit["jacobi", H] > 0.1 for H in (DT, 2 * DT, 4 * DT))
-    assert explicit["jacobi", DT] > 5 * explicit["gauss_seidel", DT]
+    assert all(explicit["jacobi", H][1] > 0.1 for H in (DT, 2 * DT, 4 * DT))
+    assert explicit["jacobi", DT][1] > 5 * explicit["gauss_seidel", DT][1]
 
 
 def test_against_two_way_soil_cosimulation(reference, explicit):
@@ -113,8 +116,8 @@ def test_against_two_way_soil_cosimulation(reference, explicit):
     c, model, w_ref, _ = reference
     x = c.track.centred_sleeper_x
     w2 = cosim((c, x, model, [("under", float(x[10]), 0.0)], None), DT, "gauss_seidel", t_end=T)
-    w3 = three(c, DT, "cosim.scheme='gauss_seidel'")[0]
-    e2, e3 = error(w2, w_ref, DT), explicit["gauss_seidel", DT]
+    w3, e3 = explicit["gauss_seidel", DT]  # the explicit test's run
+    e2 = error(w2, w_ref, DT)
     assert e2 < e3
     assert np.max(np.abs(w3 - w2)) / np.ptp(w_ref) < 2 * e3
 
@@ -129,7 +132,8 @@ def test_run_from_the_command_line(tmp_path):
     from railcosim.io.results import open_result
 
     out = tmp_path / "three.nc"
-    sets = ("solver.t_end=0.002", "output.snapshot_times=[]", "solver.dt=2e-5")
+    sets = ("solver.t_end=0.002", "output.snapshot_times=[]", "solver.dt=2e-5",
+            "cosim.check_stability=false")  # its 2 x 200 macro steps: test_stability_three
     res = CliRunner().invoke(app, ["run", "beyond/wheel_medium_three_GS", "-o", str(out),
                                    "--no-plot", *[a for s in sets for a in ("--set", s)]])
     assert res.exit_code == 0, res.output

@@ -239,6 +239,15 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
+def _cli(*args):
+    """``railcosim ARGS`` in this process: (exit code, stderr)."""
+    from typer.testing import CliRunner
+
+    from railcosim.cli import app
+    res = CliRunner().invoke(app, list(args))
+    return res.exit_code, res.stderr
+
+
 @pytest.mark.slow  # railcosim CLI processes
 def test_bad_addresses_one_clear_line(tmp_path):
     port = _free_port()
@@ -246,12 +255,14 @@ def test_bad_addresses_one_clear_line(tmp_path):
              "--set", f'cosim.lower.address="tcp://127.0.0.1:{port}"')
     assert r.returncode == 5 and "Traceback" not in r.stderr
     assert f"side 'lower' at tcp://127.0.0.1:{port}" in r.stderr and "refused" in r.stderr
-    r = _run("check", CASE, "--set", 'cosim.upper.address="tcp://nowhere"')
-    assert r.returncode == 2 and "cosim.upper.address" in r.stderr and "Traceback" not in r.stderr
-    r = _run("serve", CASE, "--side", "lower", "--bind", "tcp://0.0.0.0:5999")
-    assert r.returncode == 2 and "--allow-remote" in r.stderr
-    r = _run("serve", CASE, "--side", "lower", "--bind", "tcp://0.0.0.0:5999", "--allow-remote")
-    assert r.returncode == 2 and "authentication" in r.stderr
+    # refused before any connection: in this process
+    code, err = _cli("check", CASE, "--set", 'cosim.upper.address="tcp://nowhere"')
+    assert code == 2 and "cosim.upper.address" in err and "Traceback" not in err
+    code, err = _cli("serve", CASE, "--side", "lower", "--bind", "tcp://0.0.0.0:5999")
+    assert code == 2 and "--allow-remote" in err
+    code, err = _cli("serve", CASE, "--side", "lower", "--bind", "tcp://0.0.0.0:5999",
+                     "--allow-remote")
+    assert code == 2 and "authentication" in err
 
 
 @pytest.mark.slow  # railcosim CLI processes
@@ -261,12 +272,13 @@ def test_port_in_use_and_server_of_another_case(tmp_path):
     server, _ = start([sys.executable, "-m", "railcosim.cli", "serve", CASE, "--side", "lower",
                        "--bind", address, "--set", "track.railpad_stiffness=1.5e8"])
     try:
-        r = _run("serve", CASE, "--side", "lower", "--bind", address)
-        assert r.returncode == 2 and "in use" in r.stderr and "Traceback" not in r.stderr
-        r = _run("run", CASE, "--no-plot", "-o", str(tmp_path / "r.nc"),
-                 "--set", f'cosim.lower.address="{address}"')
-        assert r.returncode == 2 and "Traceback" not in r.stderr  # a configuration error
-        assert "another case" in r.stderr and "track.railpad_stiffness (server 150000000.0, " \
-            "client 180000000.0)" in r.stderr
+        # the second server and the client of the wrong case in this process
+        code, err = _cli("serve", CASE, "--side", "lower", "--bind", address)
+        assert code == 2 and "in use" in err and "Traceback" not in err
+        code, err = _cli("run", CASE, "--no-plot", "-o", str(tmp_path / "r.nc"),
+                         "--set", f'cosim.lower.address="{address}"')
+        assert code == 2 and "Traceback" not in err  # a configuration error
+        assert "another case" in err and "track.railpad_stiffness (server 150000000.0, " \
+            "client 180000000.0)" in err
     finally:
         stop(server)
