@@ -59,10 +59,12 @@ def test_agreement_rules():
 
 @pytest.mark.slow
 def test_beyond_writes_its_files(tmp_path):
-    """Every part on a tiny configuration (0.02 s, H = 1e-4 s, one adaptive tolerance, 5 ms of
-    soil, a one-H one-position map of order 0): its PNGs and the netCDF of its numbers."""
-    s = Setup(True, (1e-4,), (1e-4, 2e-4), (1e-2,), soil_t_end=0.005, map_H=(1e-4,),
-              map_positions=1, map_orders=(0,), t_end=0.02)
+    """Every part on a tiny configuration (0.01 s, H = 1e-4 s, one adaptive tolerance, 5 ms of
+    soil at dt = 0.5 ms, two steps per macro step, a one-H one-position map of order 0): its
+    PNGs and the netCDF of its numbers.  (At 0.01 s explicit Jacobi's error is 0.096, IQN-ILS's
+    1.2e-6; at 0.02 s 0.12 and 1e-6.)"""
+    s = Setup(True, (1e-4,), (1e-4, 2e-4), (1e-2,), soil_t_end=0.005, soil_dt=5e-4,
+              map_H=(1e-4,), map_positions=1, map_orders=(0,), t_end=0.01)
     lines = beyond(tmp_path, True, lambda m: None, s)
     for name in ("beyond_a.png", "beyond_b.png", "beyond_c.png", "beyond_d.png",
                  "beyond_map.png", "beyond_map.nc", "beyond.nc"):
