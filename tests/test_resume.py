@@ -65,7 +65,10 @@ def series(path):
 def test_resume_equals_uninterrupted_run(tmp_path, sets, monkeypatch):
     import railcosim.runs.cosim as driver
     c = case(*COSIM, *sets)
-    full = simulate(c, tmp_path / "full.nc")
+    # the uninterrupted run in this process: worker processes give the same numbers, bitwise
+    # (test_transport_runs); only the interrupted and the resumed run start workers
+    full = simulate(case(*COSIM, *(s for s in sets if "processes" not in s)),
+                    tmp_path / "full.nc")
     assert not checkpoint_path(full).exists()  # a complete run leaves no checkpoint
     monkeypatch.setattr(driver, "PROGRESS_EVERY", 0.0)  # report every macro step
     out = tmp_path / "cut.nc"

@@ -14,7 +14,7 @@ import pytest
 from railcosim.transport.client import PeerDead, RemoteSubsystem
 from railcosim.transport.shm import AVAILABLE as SHM_AVAILABLE
 from transport_fake import FIELDS
-from transport_util import env, fake_server, start, stop, wait_exit
+from transport_util import cli, env, fake_server, start, stop, wait_exit
 
 CASE = "paper/wheel_rigid_cosim_WR_XT_GS"
 
@@ -239,15 +239,6 @@ def _free_port() -> int:
         return s.getsockname()[1]
 
 
-def _cli(*args):
-    """``railcosim ARGS`` in this process: (exit code, stderr)."""
-    from typer.testing import CliRunner
-
-    from railcosim.cli import app
-    res = CliRunner().invoke(app, list(args))
-    return res.exit_code, res.stderr
-
-
 @pytest.mark.slow  # railcosim CLI processes
 def test_bad_addresses_one_clear_line(tmp_path):
     port = _free_port()
@@ -256,11 +247,11 @@ def test_bad_addresses_one_clear_line(tmp_path):
     assert r.returncode == 5 and "Traceback" not in r.stderr
     assert f"side 'lower' at tcp://127.0.0.1:{port}" in r.stderr and "refused" in r.stderr
     # refused before any connection: in this process
-    code, err = _cli("check", CASE, "--set", 'cosim.upper.address="tcp://nowhere"')
+    code, err = cli("check", CASE, "--set", 'cosim.upper.address="tcp://nowhere"')
     assert code == 2 and "cosim.upper.address" in err and "Traceback" not in err
-    code, err = _cli("serve", CASE, "--side", "lower", "--bind", "tcp://0.0.0.0:5999")
+    code, err = cli("serve", CASE, "--side", "lower", "--bind", "tcp://0.0.0.0:5999")
     assert code == 2 and "--allow-remote" in err
-    code, err = _cli("serve", CASE, "--side", "lower", "--bind", "tcp://0.0.0.0:5999",
+    code, err = cli("serve", CASE, "--side", "lower", "--bind", "tcp://0.0.0.0:5999",
                      "--allow-remote")
     assert code == 2 and "authentication" in err
 
@@ -273,9 +264,9 @@ def test_port_in_use_and_server_of_another_case(tmp_path):
                        "--bind", address, "--set", "track.railpad_stiffness=1.5e8"])
     try:
         # the second server and the client of the wrong case in this process
-        code, err = _cli("serve", CASE, "--side", "lower", "--bind", address)
+        code, err = cli("serve", CASE, "--side", "lower", "--bind", address)
         assert code == 2 and "in use" in err and "Traceback" not in err
-        code, err = _cli("run", CASE, "--no-plot", "-o", str(tmp_path / "r.nc"),
+        code, err = cli("run", CASE, "--no-plot", "-o", str(tmp_path / "r.nc"),
                          "--set", f'cosim.lower.address="{address}"')
         assert code == 2 and "Traceback" not in err  # a configuration error
         assert "another case" in err and "track.railpad_stiffness (server 150000000.0, " \

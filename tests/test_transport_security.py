@@ -12,16 +12,15 @@ import pytest
 from railcosim.transport.client import RemoteError, RemoteSubsystem, TransportError
 from railcosim.transport.security import ClientAuth, is_loopback, keygen
 from transport_fake import FIELDS
-from transport_util import HERE, env, fake_server, start, stop
+from transport_util import HERE, cli, env, fake_server, start, stop
 
 
 def test_keygen_cli_and_no_overwrite(tmp_path):
-    cmd = [sys.executable, "-m", "railcosim.cli", "keygen", str(tmp_path), "--name", "master"]
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env())
-    assert r.returncode == 0 and (tmp_path / "master.key_secret").is_file()
+    cmd = ["keygen", str(tmp_path), "--name", "master"]
+    assert cli(*cmd)[0] == 0 and (tmp_path / "master.key_secret").is_file()
     assert oct((tmp_path / "master.key_secret").stat().st_mode & 0o777) == "0o600"
-    r = subprocess.run(cmd, capture_output=True, text=True, env=env())
-    assert r.returncode == 2 and "not overwritten" in r.stderr and "Traceback" not in r.stderr
+    code, err = cli(*cmd)
+    assert code == 2 and "not overwritten" in err and "Traceback" not in err
 
 
 def test_loopback_addresses():
@@ -127,12 +126,11 @@ def test_server_in_its_own_namespace_with_curve(tmp_path, namespaces):
         stop(server)
 
 
-def test_bad_key_files_are_one_clear_error(tmp_path):
-    r = subprocess.run([sys.executable, "-m", "railcosim.cli", "check",
-                        "paper/wheel_rigid_cosim_WR_XT_GS", "--set", "cosim.server_key=s.key",
-                        "--set", "cosim.client_key=c.key_secret"], capture_output=True,
-                       text=True, env=env(), cwd=tmp_path)
-    assert r.returncode == 2 and "cosim.server_key: no file s.key" in r.stderr
+def test_bad_key_files_are_one_clear_error(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    code, err = cli("check", "paper/wheel_rigid_cosim_WR_XT_GS", "--set", "cosim.server_key=s.key",
+                    "--set", "cosim.client_key=c.key_secret")
+    assert code == 2 and "cosim.server_key: no file s.key" in err
     with pytest.raises(TransportError, match="no CURVE key file"):
         RemoteSubsystem("ipc:///nonexistent", "lower", FIELDS, timeout=1,
                         auth=ClientAuth(tmp_path / "missing.key_secret", tmp_path / "s.key"))

@@ -33,6 +33,15 @@ def start(cmd: list[str], timeout: float = 60.0) -> tuple[subprocess.Popen, str]
     raise RuntimeError("server did not start")
 
 
+def cli(*args: str) -> tuple[int, str]:
+    """``railcosim ARGS`` in this process (no interpreter start): (exit code, stderr)."""
+    from typer.testing import CliRunner
+
+    from railcosim.cli import app
+    res = CliRunner().invoke(app, list(args))
+    return res.exit_code, res.stderr
+
+
 def fake_server(address: str, *args: str) -> tuple[subprocess.Popen, str]:
     return start([sys.executable, str(HERE / "transport_fake.py"), address, *args])
 
