@@ -58,6 +58,7 @@ def test_agreement_rules():
 
 
 @pytest.mark.slow
+@pytest.mark.usefixtures("mkl_one_thread")  # its soil part (conftest.py)
 def test_beyond_writes_its_files(tmp_path):
     """Every part on a tiny configuration (0.01 s, H = 1e-4 s, one adaptive tolerance, 5 ms of
     soil at dt = 0.5 ms, two steps per macro step, a one-H one-position map of order 0): its

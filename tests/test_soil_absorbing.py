@@ -13,6 +13,8 @@ import pytest
 from railcosim.cosim.soil import SoilSubsystem
 from railcosim.model.soil import SOIL_PRESETS, soil_model
 
+pytestmark = pytest.mark.usefixtures("mkl_one_thread")  # conftest.py
+
 PARAMS = SOIL_PRESETS["medium"].with_(radius=8.0, target_frequency=50.0, rayleigh_beta=0.0,
                                       footing_width=0.5, footing_length=1.0, size_growth=0.3)
 H = 5e-4

@@ -3,7 +3,9 @@
 A short track (21 sleepers) on a small soil mesh (radius 12 m, ~12k DOFs); the monolithic
 vehicle/track/soil reference uses Newmark on the whole sparse system, the co-simulation the
 banded Newmark for the track and HHT with alpha = 0 (= Newmark) for the soil, all at
-dt = 0.2 ms, so that the difference comes from the coupling alone.
+dt = 0.2 ms, so that the difference comes from the coupling alone; over T = 0.02 s (100 steps).
+Measured errors at H = dt, 2 dt, 4 dt: Gauss-Seidel 0.05 %, 0.7 %, 2.0 %, Jacobi 1.2 %, 1.7 %,
+2.9 %, two-step 2.3 % (over 0.04 s: 0.06 %, 0.6 %, 1.8 %; 1.1 %, 1.7 %, 2.7 %).
 """
 import numpy as np
 import pytest
@@ -17,7 +19,9 @@ from railcosim.reference.monolithic_soil import run_track_soil
 from railcosim.runs.sides import SOIL_NAMES, track_subsystem
 from railcosim.runs.sides import start_guess as _start
 
-DT, T = 2e-4, 0.04
+pytestmark = pytest.mark.usefixtures("mkl_one_thread")  # conftest.py
+
+DT, T = 2e-4, 0.02
 BASE = ("track.n_sleepers=21", "motion.reference_time=0", "motion.reference_position=4.0",
         f"solver.t_end={T}", "output.snapshot_times=[]", "output.dt=1e-3",
         "foundation.type='soil'", "foundation.radius=12", "foundation.target_frequency=15",

@@ -18,6 +18,8 @@ import pytest
 
 from railcosim.verification.analytic import boussinesq_surface
 
+pytestmark = pytest.mark.usefixtures("mkl_one_thread")  # conftest.py
+
 _spec = importlib.util.spec_from_file_location(
     "lamb_study", Path(__file__).parents[1] / "benchmarks" / "lamb_study.py")
 lamb = sys.modules["lamb_study"] = importlib.util.module_from_spec(_spec)

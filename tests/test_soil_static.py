@@ -15,6 +15,8 @@ from railcosim.integrate.hht import factorize
 from railcosim.model.soil import SOIL_PRESETS, Footprint, build_model, hemisphere_mesh
 from railcosim.model.soil.boundary import basis_dofs
 
+pytestmark = pytest.mark.usefixtures("mkl_one_thread")  # conftest.py
+
 PARAMS = SOIL_PRESETS["medium"].with_(radius=20.0, rayleigh_beta=0.0)
 NU, E = PARAMS.poisson_ratio, PARAMS.young_modulus
 

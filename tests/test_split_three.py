@@ -23,7 +23,8 @@ from railcosim.runs.sides import (
 )
 from test_soil_coupling import BASE, DT, cosim
 
-pytestmark = pytest.mark.slow  # the soil: about 0.1 s per step on the shared machine
+# the soil: about 0.1 s per step on the shared machine; MKL on one thread (conftest.py)
+pytestmark = [pytest.mark.slow, pytest.mark.usefixtures("mkl_one_thread")]
 
 T = 0.0064  # s: 32 steps of dt
 THREE = ("cosim.split='wheel_rail+sleeper_soil'",)

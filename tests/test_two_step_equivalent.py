@@ -14,6 +14,8 @@ from railcosim.runs.sides import (
     track_subsystem,
 )
 
+pytestmark = pytest.mark.usefixtures("mkl_one_thread")  # conftest.py
+
 SOFT = ("solver.method='two_step'", "foundation.type='soil'", "foundation.soil='soft'",
         "foundation.target_frequency=8.0", "foundation.radius=13.0",
         "track.n_sleepers=41", "solver.t_end=0.01", "motion.reference_time=0.0",
