@@ -99,3 +99,42 @@ def test_growth_along_the_path_is_one_more_position():
     frozen = (_one(0.999), _one(1), _one(np.nan), [1e-4], 0.2)
     for moving, expected in ((np.nan, 1), (1.2, 1), (20.0, -1)):
         assert _verdict(*frozen, moving=_one(moving)[0], path=0.05).item() == expected
+
+
+GROWING = ("track.n_sleepers=31", "motion.reference_time=0.1", "solver.t_end=0.2",
+           "solver.dt=1e-5", "output.dt=5e-4", "output.snapshot_times=[]",
+           "cosim.split='rail_sleeper'", "cosim.coupling='X-T'", "cosim.scheme='gauss_seidel'",
+           "cosim.feedthrough='held'", "cosim.macro_step=5e-4")
+
+
+@pytest.mark.slow
+def test_long_test_finds_the_growth_a_transient_hides(monkeypatch, tmp_path):
+    """GS R/S X-T 'held' at H = 5e-4 s (31 sleepers, a 0.2 s run): the map linearised at the
+    static state has track modes near 76 Hz growing (dense eigenvalues above 1 + RHO_MARGIN),
+    but a decaying transient of the random start hides them from the 200 applications of the
+    growth test (g <= GROWTH_STABLE: alone, the verdict is 2).  The predicted error is above
+    the bound, so the long test (2 x 400 applications) runs, finds the growth, and the verdict
+    is unstable, as the run is (railcosim.runs.watch.verdict)."""
+    from helpers import case
+    from railcosim.mapcheck import run_verdicts
+    from railcosim.runs import simulate
+    from railcosim.runs import stability as S
+    monkeypatch.setattr(S, "PAPER", [("rail_sleeper", "X-T", "gauss_seidel")])
+    c = case(*GROWING)
+    result = S.stability_map(c, [5e-4], positions=1)
+    assert result.growth.item() <= S.GROWTH_STABLE and result.moving.item() <= S.GROWTH_STABLE
+    assert result.accuracy.item() > ERROR_BOUND and result.long.item() > S.GROWTH_STABLE
+    assert result.verdict().item() == -1
+    without = _verdict(result.rho, result.source, result.growth, result.H, result.t_end,
+                       result.accuracy, result.moving, result.path)
+    assert without.item() == 2
+    times = S.contact_times(c, [0.0])
+    master, sides, starts = S._started(c, times, S.Statics.solve(c, times))
+    master.restore_state(starts[0])
+    lam = np.linalg.eigvals(StepMap(master, 5e-4).matrix())
+    assert np.abs(lam).max() > 1 + RHO_MARGIN
+    for sub in sides:
+        sub.terminate()
+    simulate(case(*GROWING, "solver.method='cosim'", "cosim.check_stability=false"),
+             tmp_path / "run.nc")
+    assert run_verdicts([str(tmp_path / "run.nc")])[0].item() == -1

@@ -3,9 +3,10 @@ criterion of :func:`railcosim.runs.watch.verdict` (divergence, contact opened, g
 contact-force swing), the map's verdict of the same (configuration, H), and the table of both.
 
 Agreement: where the map calls a (configuration, H) unstable the run must be unstable; where it
-calls it stable the run must be stable *and* its error at most ``ERROR_BOUND``; where it calls
-it stable with a predicted error above ``ERROR_BOUND`` the run must not be both (unstable or
-its error above the bound); an undetermined map verdict claims nothing.  The map's predicted
+calls it stable the run must be stable *and* its error at most ``ERROR_BOUND``; where it finds
+no instability but a predicted error above ``ERROR_BOUND`` (E: not counted as stable, its
+boundedness not claimed) the run must not be both (unstable or its error above the bound);
+an undetermined map verdict claims nothing.  The map's predicted
 error (:func:`railcosim.runs.stability.window_error`) is set against the run's measured one.
 """
 from __future__ import annotations
@@ -19,7 +20,7 @@ from .io.results import written
 from .runs.stability import ERROR_BOUND
 
 VERDICT = {"stable": 1, "unstable": -1, "unknown": 0}
-SHORT = {1: "S", -1: "U", 0: "?", 2: "E"}  # E: the map's stable, error above ERROR_BOUND
+SHORT = {1: "S", -1: "U", 0: "?", 2: "E"}  # E: not found unstable, error above ERROR_BOUND
 
 
 def run_verdicts(paths: list[str]) -> tuple[np.ndarray, list[str], np.ndarray, np.ndarray]:
@@ -59,7 +60,8 @@ def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2, orders=None,
     key = {"case": case.model_dump(mode="json"), "H": [float(h) for h in Hs],
            "orders": list(orders or []), "positions": positions,
            "rules": [S.RHO_MARGIN, S.GROWTH_STABLE, S.GROWTH_UNSTABLE, S.GROWTH, ERROR_BOUND,
-                     S.WINDOW, S.MOVING_TIME, S.MOVING_CAP, S.PATH_POINTS]}
+                     S.WINDOW, S.MOVING_TIME, S.MOVING_CAP, S.PATH_POINTS, S.LONG_RUNS,
+                     S.LONG_CAP]}
     side = out / f"{name}.json"
     if side.exists():
         earlier = json.loads(side.read_text())
@@ -88,22 +90,22 @@ def agreement(map_v: np.ndarray, run_v: np.ndarray, err: np.ndarray) -> np.ndarr
 
 def summary(map_v: np.ndarray, run_v: np.ndarray, err: np.ndarray) -> str:
     """The four claims of the map, counted: unstable -> unstable run, stable -> stable run,
-    stable -> error within ``ERROR_BOUND``, error above the bound -> the run unstable or its
-    error above the bound."""
+    stable -> error within ``ERROR_BOUND``, error above the bound (E, not stable) -> the run
+    unstable or its error above the bound."""
     u, st, e = map_v == -1, map_v == 1, map_v == 2
     ok_err = np.isfinite(err) & (err <= ERROR_BOUND)
     bad_run = (run_v == -1) | ~ok_err
     return (f"Map unstable, run unstable: {int(np.sum(u & (run_v == -1)))} of {int(u.sum())}; "
             f"map stable, run stable: {int(np.sum(st & (run_v == 1)))} of {int(st.sum())}; "
             f"map stable, run error <= {ERROR_BOUND:.0%}: {int(np.sum(st & ok_err))} of "
-            f"{int(st.sum())}; map stable with predicted error > {ERROR_BOUND:.0%}, run "
+            f"{int(st.sum())}; map E (predicted error > {ERROR_BOUND:.0%}), run "
             f"unstable or error > {ERROR_BOUND:.0%}: {int(np.sum(e & bad_run))} of "
             f"{int(e.sum())}; undetermined: {int(np.sum(map_v == 0))}")
 
 
 def table(labels: list[str], Hs, map_v, rho, run_v, why, err) -> str:
     """Markdown: a row per configuration, a column per H; cell ``map/run error`` (S stable,
-    U unstable, E stable with a predicted error above ``ERROR_BOUND``, ? undetermined or
+    U unstable, E not found unstable, a predicted error above ``ERROR_BOUND``, ? undetermined or
     unknown), a disagreement in bold; then each disagreement."""
     agree = agreement(map_v, run_v, err)
     head = "| configuration | " + " | ".join(f"{h:.0e}" for h in Hs) + " |"
@@ -122,11 +124,13 @@ def table(labels: list[str], Hs, map_v, rho, run_v, why, err) -> str:
                  "stability): U unstable (a growth of the map, frozen at a contact position or "
                  "along the path, compounded over the run's t_end / H macro steps beyond the "
                  "run's growth criterion), S stable with a predicted error (a co-simulated "
-                 f"window against the monolithic) <= {ERROR_BOUND:.0%}, E stable with a "
-                 f"predicted error above it. {summary(map_v, run_v, err)}"
+                 f"window against the monolithic) <= {ERROR_BOUND:.0%}, E not found unstable "
+                 "(frozen, along the path, and over twice the run's macro steps) with a "
+                 "predicted error above it: not counted as stable, its boundedness not claimed. "
+                 f"{summary(map_v, run_v, err)}"
                  f". In all, {n_claim - len(bad)} of the {n_claim} (configuration, H) the map "
                  "decides agree" + (":" if bad else "."))
-    words = {1: "stable", -1: "unstable", 2: f"stable, predicted error > {ERROR_BOUND:.0%}"}
+    words = {1: "stable", -1: "unstable", 2: f"E, predicted error > {ERROR_BOUND:.0%}"}
     for k, j in bad:
         if map_v[k, j] == 1:
             what = why[k][j] or f"error {err[k, j]:.1e} > {ERROR_BOUND:.0%}"

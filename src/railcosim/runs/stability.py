@@ -44,14 +44,24 @@ test is also run along the path (:func:`_moving`), each application the map line
 the static state with the contacts where they are at that macro step (``PATH_POINTS``
 static states per bay, linear in between), over ``MOVING_TIME`` (at most the run's time
 left), from the first position; it is one more position of the verdict.
+A decaying transient of the random start can hide a growing mode from a short test (GS R/S
+X-T at 5e-4 s: the map has |lambda| = 1.011 at 78 Hz, dense eigenvalues, but the norm of a
+start decaying at 0.995 per application dominates for about 350 applications, and the test of
+200 measures g = 0.6): where the predicted error is above ``ERROR_BOUND`` and the frozen and
+path tests found no growth at the first position, the *long test* repeats the growth test
+there over ``LONG_RUNS`` times the run's ``N`` macro steps (:func:`long_steps`: where that
+is longer than the growth test and at most ``LONG_CAP`` applications; the cost of about two
+runs of the case, for these pairs only); it is one more position of the verdict.
 *Unstable* when at some position ``g > GROWTH_STABLE`` (beyond the norm oscillation of the
 neutral modes: stable maps measure up to 1.7) and ``g^(N / 2m) > GROWTH``, or a converged
 eigenvalue has ``|lambda| > 1 + RHO_MARGIN`` and ``|lambda|^(N/2) > GROWTH``; *stable* when
 at every position ``g <= GROWTH_STABLE`` or the dominant eigenvalues converged within
-``1 + RHO_MARGIN``; *undetermined* otherwise; *stable, error above the bound* (2) when stable
-and the predicted error exceeds ``ERROR_BOUND``.
-Resolution: "stable" bounds the growth per macro step by ``GROWTH_STABLE^(1/m)`` (1.0014 at
-n = 1000, 1.007 at n = 200); compounded over a run of ``N / 2 > m`` macro steps that bound
+``1 + RHO_MARGIN``; *undetermined* otherwise; *error above the bound* (2) when it would be
+stable but the predicted error exceeds ``ERROR_BOUND``: not counted as stable, its
+boundedness not claimed (a growth can stay hidden beyond the long test, or past ``LONG_CAP``).
+Resolution: "stable" bounds the growth per macro step of the test's perturbation by
+``GROWTH_STABLE^(1/m)`` (1.0014 at n = 1000, 1.007 at n = 200; not that of a mode its
+transient still hides, above); compounded over a run of ``N / 2 > m`` macro steps that bound
 exceeds ``GROWTH``, so the frozen map alone does not prove a long run bounded: the predicted
 error, from the nonlinear co-simulation with the contact moving, is the second check (the
 frozen map misses instabilities the moving contact brings: ``docs/conclusions_fig10.md``).
@@ -100,11 +110,20 @@ MOVING_TIME = 0.05  # s of the test along the path: 7 bays at 300 km/h (a growth
                     # is e^1.5 over its second half, beyond the neutral modes' oscillation)
 MOVING_CAP = 1000  # its applications at most: run where H >= its duration / MOVING_CAP
 PATH_POINTS = 16  # static states per sleeper bay along the path (linear in between)
+LONG_RUNS = 2  # the long test of an "E" candidate: this many times the run's macro steps,
+LONG_CAP = 2000  # at most this many applications (else not run)
 
 
 def growth_steps(H: float) -> int:
     """Applications in the power iteration: 1 ms of simulated time, within [200, 1000]."""
     return int(min(max(round(1e-3 / H), 200), 1000))
+
+
+def long_steps(H: float, t_end: float) -> int:
+    """Applications of the long test: ``LONG_RUNS`` times the run's ``t_end / H`` macro steps
+    (0: not run, beyond ``LONG_CAP`` or not longer than :func:`growth_steps`)."""
+    n = LONG_RUNS * int(round(t_end / H))
+    return n if growth_steps(H) < n <= LONG_CAP else 0
 
 
 def moving_steps(H: float, path: float) -> int:
@@ -135,6 +154,7 @@ class StabilityMap:
     path: float                # duration of the path [s]
     t_end: float               # the run's duration [s] (the verdict's growth window)
     wall: float
+    long: np.ndarray | None = None  # (config, H) growth of the long test (NaN: not run)
 
     @property
     def worst(self) -> np.ndarray:
@@ -143,9 +163,10 @@ class StabilityMap:
         return np.where(np.isinf(r), np.nan, r)
 
     def verdict(self) -> np.ndarray:
-        """(config, H): 1 stable, -1 unstable, 0 undetermined (module docstring)."""
+        """(config, H): 1 stable, -1 unstable, 0 undetermined, 2 error above the bound
+        (module docstring)."""
         return _verdict(self.rho, self.source, self.growth, self.H, self.t_end, self.accuracy,
-                        self.moving, self.path)
+                        self.moving, self.path, self.long)
 
     def largest_stable(self) -> list[float]:
         out = []
@@ -156,30 +177,34 @@ class StabilityMap:
 
 
 def _verdict(rho, source, growth, Hs, t_end: float, accuracy=None, moving=None,
-             path: float = 0.0) -> np.ndarray:
+             path: float = 0.0, long=None) -> np.ndarray:
     """Verdicts over the last axis (the positions; the one before is ``Hs``) for a run of
-    ``t_end`` s (module docstring): 1 stable, -1 unstable, 0 undetermined, 2 stable but the
-    predicted error ``accuracy`` above ``ERROR_BOUND``; ``moving``: the growth along a path
-    of ``path`` s (NaN: not run), one more position."""
+    ``t_end`` s (module docstring): 1 stable, -1 unstable, 0 undetermined, 2 not found
+    unstable but the predicted error ``accuracy`` above ``ERROR_BOUND``; ``moving``: the
+    growth along a path of ``path`` s, ``long``: that of the long test (NaN: not run), each
+    one more position."""
     Hs = np.asarray(Hs, float)
-    m = np.array([growth_steps(H) - growth_steps(H) // 2 for H in Hs])[:, None]
-    if moving is not None:
-        n = np.array([moving_steps(H, path) for H in Hs])[:, None]
-        m = np.concatenate([np.broadcast_to(m, rho.shape),
-                            np.broadcast_to(np.maximum(n - n // 2, 1), rho.shape[:-1] + (1,))], -1)
-        nan = np.full(np.shape(moving) + (1,), np.nan)
-        rho, growth = np.concatenate([rho, nan], -1), np.concatenate([growth, moving[..., None]],
-                                                                     -1)
+    m = np.broadcast_to(np.array([growth_steps(H) - growth_steps(H) // 2 for H in Hs])[:, None],
+                        rho.shape)
+    known = np.ones(rho.shape, bool)
+    for extra, steps in ((moving, lambda H: moving_steps(H, path)),
+                         (long, lambda H: long_steps(H, t_end))):
+        if extra is None:
+            continue
+        n = np.array([steps(H) for H in Hs])[:, None]
+        m = np.concatenate([m, np.broadcast_to(np.maximum(n - n // 2, 1), extra.shape + (1,))],
+                           -1)
+        nan = np.full(np.shape(extra) + (1,), np.nan)
+        rho, growth = np.concatenate([rho, nan], -1), np.concatenate([growth, extra[..., None]], -1)
         source = np.concatenate([source, np.full(nan.shape, -1)], -1)
+        known = np.concatenate([known, ~np.isnan(extra[..., None])], -1)
     half = (t_end / Hs / 2)[:, None]  # the run's growth window: its second half [macro steps]
     eig = source >= 0
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         run_growth = np.where(eig, rho ** half, growth ** (half / m))
     grows = np.where(eig, rho > 1 + RHO_MARGIN, growth > GROWTH_STABLE) & (run_growth > GROWTH)
     unstable = np.any(grows, axis=-1)
-    ok = ((source == 1) & (rho <= 1 + RHO_MARGIN)) | (growth <= GROWTH_STABLE)
-    if moving is not None:
-        ok[..., -1] |= np.isnan(moving)
+    ok = ((source == 1) & (rho <= 1 + RHO_MARGIN)) | (growth <= GROWTH_STABLE) | ~known
     out = np.where(unstable, -1, np.where(np.all(ok, axis=-1), 1, 0))
     if accuracy is not None:
         out = np.where((out == 1) & (accuracy > ERROR_BOUND), 2, out)
@@ -372,10 +397,11 @@ def _moving(master, sides, statics: Statics, H: float, n: int) -> float:
 
 
 def _map_one(c, Hs, times, statics: Statics | None, reference=None):
-    """``(rho, source, growth, accuracy, moving)`` of configuration ``c`` over ``Hs`` (x
+    """``(rho, source, growth, accuracy, moving, long)`` of configuration ``c`` over ``Hs`` (x
     ``times``, the contact positions); with the monolithic ``reference``, the accuracy
-    (:func:`window_error`) and the growth along the path (:func:`_moving`), NaN without or
-    where the first position is already unstable."""
+    (:func:`window_error`), the growth along the path (:func:`_moving`), NaN without or
+    where the first position is already unstable, and where the accuracy is above
+    ``ERROR_BOUND`` the long test at the first position (:func:`long_steps`; NaN not run)."""
     master, sides, starts = _started(c, times, statics)
     shape = (len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
@@ -392,9 +418,10 @@ def _map_one(c, Hs, times, statics: Statics | None, reference=None):
             else:
                 r, ok = step.spectral_radius(k=2, restarts=ARPACK_RESTARTS, v0=step.last)
                 rho[hi, pi], src[hi, pi] = (r, int(ok)) if np.isfinite(r) else (rate, -2)
-    acc, moving = np.full(len(Hs), np.nan), np.full(len(Hs), np.nan)
+    acc, moving, long = (np.full(len(Hs), np.nan) for _ in range(3))
     if reference is not None:
-        unstable = _verdict(rho[:, :1], src[:, :1], grow[:, :1], Hs, c.solver.t_end) == -1
+        t_end = c.solver.t_end
+        unstable = _verdict(rho[:, :1], src[:, :1], grow[:, :1], Hs, t_end) == -1
         for hi, H in enumerate(Hs):
             n = moving_steps(H, statics.path)
             if n and not unstable[hi]:
@@ -402,11 +429,21 @@ def _map_one(c, Hs, times, statics: Statics | None, reference=None):
                     moving[hi] = _moving(master, sides, statics, H, n)
                 except SubsystemDiverged:
                     moving[hi] = np.inf
+        acc = window_error(c, Hs, reference, unstable)
+        unstable |= _verdict(rho[:, :1], src[:, :1], grow[:, :1], Hs, t_end, None, moving,
+                             statics.path) == -1
+        for hi, H in enumerate(Hs):  # an "E" candidate: the long test at the first position
+            n = long_steps(H, t_end)
+            if n and acc[hi] > ERROR_BOUND and not unstable[hi]:
+                master.restore_state(starts[0])
+                master.predictor.reset(times[0], master.u)
+                try:
+                    long[hi] = StepMap(master, H).growth(n, GROWTH_UNSTABLE)[0]
+                except SubsystemDiverged:
+                    long[hi] = np.inf
     for sub in sides:
         sub.terminate()
-    if reference is not None:
-        acc = window_error(c, Hs, reference, unstable)
-    return rho, src, grow, acc, moving
+    return rho, src, grow, acc, moving, long
 
 
 def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
@@ -423,7 +460,7 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     reference = window_reference(case, Hs) if statics else None
     shape = (len(cases), len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
-    acc, moving = np.full(shape[:2], np.nan), np.full(shape[:2], np.nan)
+    acc, moving, long = (np.full(shape[:2], np.nan) for _ in range(3))
     # a task maps a configuration at its positions, building its sides and their
     # factorisations once for all of them; (configuration, position) tasks on the rigid
     # foundation when processes share them (balance: X-X configurations cost twice X-T)
@@ -435,14 +472,14 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
                                        reference if g[0] == 0 else None)
                    for ci, c in enumerate(cases) for g in groups}
         for (ci, g), fut in futures.items():
-            rho[ci][:, g], src[ci][:, g], grow[ci][:, g], a, mv = fut.result()
+            rho[ci][:, g], src[ci][:, g], grow[ci][:, g], a, mv, lg = fut.result()
             if g[0] == 0:
-                acc[ci], moving[ci] = a, mv
+                acc[ci], moving[ci], long[ci] = a, mv, lg
             if log and g[-1] == len(times) - 1:
                 log(f"{label(cases[ci])} mapped ({time.perf_counter() - t_wall:.1f} s)")
     return StabilityMap([label(c) for c in cases], Hs, fractions, rho, src, grow, acc, moving,
                         statics.path if statics else 0.0, case.solver.t_end,
-                        time.perf_counter() - t_wall)
+                        time.perf_counter() - t_wall, long)
 
 
 class _Now:
@@ -512,10 +549,14 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
                            {"long_name": "the same along the path, the map at the contact "
                             f"positions of successive macro steps over {result.path:g} s "
                             "(NaN: not run)"}),
+         "long_growth": (("configuration", "H"), result.long,
+                         {"long_name": f"the same at the first position over {LONG_RUNS} x the "
+                          "run's macro steps where the predicted error is above the bound "
+                          "(NaN: not run)"}),
          "worst_spectral_radius": (("configuration", "H"), result.worst),
          "verdict": (("configuration", "H"), result.verdict().astype(np.int8),
-                     {"flag_values": "1 stable, -1 unstable, 0 undetermined, 2 stable but "
-                      f"predicted error above {ERROR_BOUND:g}"}),
+                     {"flag_values": "1 stable, -1 unstable, 0 undetermined, 2 not found "
+                      f"unstable but predicted error above {ERROR_BOUND:g} (not stable)"}),
          "accuracy": (("configuration", "H"), result.accuracy,
                       {"long_name": "predicted error: max |rail deflection error| / max "
                        f"|monolithic| at the end of a {WINDOW:g} s window (NaN: not computed)"}),
