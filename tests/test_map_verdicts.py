@@ -47,8 +47,9 @@ def test_growth_compounds_over_the_run():
 
 
 def test_third_verdict_and_its_claim():
-    """Stable with a predicted error above ERROR_BOUND is verdict 2; it agrees with a run that
-    is unstable or above the bound, and disagrees with a stable run within it."""
+    """No growth found but a predicted error above ERROR_BOUND is verdict 2 (not stable); it
+    agrees with a run that is unstable or above the bound, and disagrees with a stable run
+    within it."""
     stable = (_one(0.999), _one(1), _one(np.nan), [1e-4], 0.2)
     assert _verdict(*stable, accuracy=_one(0.5 * ERROR_BOUND)).item() == 1
     assert _verdict(*stable, accuracy=_one(2 * ERROR_BOUND)).item() == 2
@@ -69,7 +70,7 @@ def test_predicted_error_is_that_of_the_window_run(tmp_path, monkeypatch):
     """window_error = the error reproduce fig10 measures between a co-simulated and a
     monolithic run (result files) of the window (t_end = reference_time = WINDOW); on this
     case at H = 1e-3 s it is above ERROR_BOUND, at H = 1e-5 s well below, and the map's
-    verdict at 1e-3 s is 2 (stable, predicted error above the bound)."""
+    verdict at 1e-3 s is 2 (no growth found, predicted error above the bound)."""
     from helpers import case
     from railcosim.reproduce import _error
     from railcosim.runs import simulate

@@ -279,8 +279,8 @@ def fig10(out: Path, quick: bool, log: Log) -> list[str]:
         "swing_growth": (dims, np.array([r[3] for r in runs]), {"units": "1", "long_name":
                          "peak |F - F0| over the 2nd half / over the 2nd quarter of the run"}),
         "map_verdict": (dims, map_v.astype(np.int8),
-                        {"flag_values": "1 stable, -1 unstable, 0 undetermined, 2 stable but "
-                         "predicted error above the bound"}),
+                        {"flag_values": "1 stable, -1 unstable, 0 undetermined, 2 no growth found "
+                         "but predicted error above the bound (not stable)"}),
         "map_predicted_error": (dims, acc, {"units": "1", "long_name": "the map's predicted "
                                 "error (railcosim.runs.stability.window_error; -1: unknown)"}),
         "map_spectral_radius": (dims, rho, {"long_name": "worst over the bay (-1: unknown)"})},
