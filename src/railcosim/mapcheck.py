@@ -121,9 +121,10 @@ def table(labels: list[str], Hs, map_v, rho, run_v, why, err) -> str:
     n_claim = int(np.sum(agree != 0))
     lines.append(f"\nCell: map verdict / run verdict, run error (max |rail deflection error| / "
                  f"max |monolithic| at 0.2 s); bold: they disagree. Map (railcosim.runs."
-                 "stability): U unstable (a growth of the map, frozen at a contact position or "
-                 "along the path, compounded over the run's t_end / H macro steps beyond the "
-                 "run's growth criterion), S stable with a predicted error (a co-simulated "
+                 "stability): U unstable (a growth of the map, frozen at a contact position, "
+                 "along the path or in the long test, compounded over the run's t_end / H "
+                 "macro steps beyond the run's growth criterion), S stable with a predicted "
+                 "error (a co-simulated "
                  f"window against the monolithic) <= {ERROR_BOUND:.0%}, E not found unstable "
                  "(frozen, along the path, and over twice the run's macro steps) with a "
                  "predicted error above it: not counted as stable, its boundedness not claimed. "
