@@ -44,6 +44,7 @@ class SineMaster:
                 NS(name="b", inputs={"y": 1}, outputs={"x": 1}, feedthrough=())]
         self.layout, self.subs, self.config = Layout(subs), subs, ""
         self.extrapolated, self.predictor = self.layout.entries, Extrapolation(0)
+        self.interpolation = 0
         self.u, self.t, self.w, self.steps = self.layout.buffer(), 0.0, w, []
 
     def save_state(self):

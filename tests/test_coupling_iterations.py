@@ -65,6 +65,34 @@ def reference():
     return monolithic_rail()
 
 
+def iterated_rail(H, *sets):
+    """Rail deflection at T of a W/R X-T run iterated to 1e-12, and its master."""
+    c = case(f"solver.dt={DT}", "solver.method='cosim'", f"cosim.macro_step={H}",
+             "cosim.split='wheel_rail'", "cosim.coupling='X-T'", "cosim.iterations.max=50",
+             "cosim.iterations.tolerance=1e-12", *sets)
+    sides = build_sides(c)
+    master = make_master(c, integration_order(c, *sides))
+    master.initialize(0.0)
+    for _ in range(int(round(T / H))):
+        master.step(H)
+    snaps = [sub.snapshot() for sub in sides]
+    return next(s["rail_deflection"] for s in snaps if "rail_deflection" in s), master
+
+
+def test_iterated_gauss_seidel_reaches_iterated_jacobi(reference):
+    """Converged, Gauss-Seidel and Jacobi reach one fixed point: GS's later subsystem takes the
+    earlier one's outputs linear over the step when iterating (held at t + H it converged to
+    another, first-order one: 7x the contact-force error).  At H = 1e-4 s the two agree to
+    1e-8 of the deflection, 100x closer than either is to the monolithic run."""
+    H = 1e-4
+    w_j, _ = iterated_rail(H, "cosim.scheme='jacobi'")
+    w_gs, m = iterated_rail(H, "cosim.scheme='gauss_seidel'")
+    scale = np.max(np.abs(reference))
+    gap, err = np.max(np.abs(w_gs - w_j)) / scale, np.max(np.abs(w_j - reference)) / scale
+    assert gap < 1e-8 and gap < err / 100, (gap, err)  # measured 1.4e-11, 1.2e-6
+    assert m.interpolation == 1
+
+
 def rail_error(ref, H, *sets):
     """Relative error of the rail deflection at T (``make_master``: predictors, iterations)
     and the mean coupling passes per macro step."""

@@ -168,7 +168,11 @@ class Master:
     interpolation : 0 | 1 | 2
         Gauss–Seidel: the later subsystems receive the earlier ones' outputs held at ``t + H``
         (0), varying linearly over ``[t, t + H]`` (1) or quadratically, through the previous
-        exchange too (2: the receiving subsystems' ``input_order`` must be 2).
+        exchange too (2: the receiving subsystems' ``input_order`` must be 2).  Iterated
+        (``max_iterations > 1``) at least 1: the passes then converge to the fixed point
+        iterated Jacobi reaches (inputs linear over the step on every side), not to that of
+        inputs held at ``t + H`` (first order in H: 7x the contact-force error on the Fig. 8
+        case).  :attr:`interpolation` is the order used.
     max_iterations, tolerance, acceleration :
         Passes per macro step (1: the explicit scheme), relative tolerance of the residual,
         the :class:`~railcosim.cosim.acceleration.Acceleration` (default IQN-ILS).
@@ -188,8 +192,11 @@ class Master:
             raise ValueError(f"max_iterations: {max_iterations!r}; allowed >= 1")
         if len(subsystems) < 2:
             raise ValueError("the master couples at least two subsystems")
+        if max_iterations > 1 and scheme == "gauss_seidel":
+            interpolation = max(interpolation, 1)
         self.subs = subsystems
         self.scheme, self.feedthrough, self.config = scheme, feedthrough, config
+        self.interpolation = interpolation
         self.layout = lay = Layout(subsystems)
         n = range(len(subsystems))
         self._targets = [lay.targets(i) for i in n]

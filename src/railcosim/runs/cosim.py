@@ -97,7 +97,7 @@ def adaptive_steps(case, master, k0: int, counters: dict):
     tick grid and on the output and snapshot
     times; ``counters`` keep the next step (``H_ticks``) and the rejections."""
     c = case.cosim
-    ctl = MacroStepControl(c.H_min, c.H_max, c.rtol, c.atol, master, c.interpolation)
+    ctl = MacroStepControl(c.H_min, c.H_max, c.rtol, c.atol, master, master.interpolation)
     end, every = ctl.ticks(case.solver.t_end), max(ctl.ticks(case.output.dt), 1)
     snaps = sorted({ctl.ticks(ts) for ts in case.output.snapshot_times})
     ticks, k = ctl.ticks(master.t), k0

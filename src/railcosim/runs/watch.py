@@ -55,7 +55,7 @@ class Watch:
     def __init__(self, master, counters: dict, case):
         self.m, self.c = master, counters
         self.static, self.t_end = float(case.static_wheel_load), float(case.solver.t_end)
-        self.cut = Cut(master, laws(case), case.cosim.interpolation, isinstance(master, OneWay),
+        self.cut = Cut(master, laws(case), master.interpolation, isinstance(master, OneWay),
                        self.t_end)
         self._s = self.cut.state
         self._last: dict[str, int] = {}
