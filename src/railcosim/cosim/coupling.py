@@ -3,9 +3,10 @@
 :class:`Layout` flattens the named input arrays of every subsystem once: entry ``e`` is the
 input ``name`` of subsystem ``dst``, equal to the output of the same name of subsystem ``src``
 (exactly one other subsystem must output it).  Buffers of the layout's length (the values, the
-values at the start of the macro step, the rates) are preallocated; each subsystem sees its
-part of a buffer as a dict of views (``name -> array``), the form
-:meth:`~railcosim.cosim.subsystem.Subsystem.set_inputs` takes.
+values at the start of the macro step, the rates) are preallocated; a subsystem's inputs are
+one slice of a buffer (:meth:`Layout.spans`, the form
+:meth:`~railcosim.cosim.subsystem.Subsystem.set_inputs_flat` takes), or a dict of views
+(``name -> array``, the form of :meth:`~railcosim.cosim.subsystem.Subsystem.set_inputs`).
 
 :class:`Extrapolation` predicts the coupling values at ``t + H`` from the last ``order + 1``
 exchanged values (Lagrange polynomial through them).  A subsystem receives
@@ -84,44 +85,58 @@ class Layout:
 
     def targets(self, src: int, entries=None) -> "Targets":
         """Where :meth:`gather` writes the outputs of ``src`` (its ``entries``, default all)."""
-        return Targets(src, self.by_src[src] if entries is None else entries,
-                       self.subs[src].outputs)
+        return Targets(src, self.by_src[src] if entries is None else entries, self.subs[src])
 
     def gather(self, buf: np.ndarray, targets: "Targets", t: float, config: str) -> None:
-        """Write the outputs of subsystem ``targets.src`` into ``buf`` at ``targets``, each
-        checked finite (else :class:`CoSimulationDiverged` naming it and ``t``)."""
-        sub = self.subs[targets.src]
-        out = sub.get_outputs()
-        for name, where in targets.pairs:
-            buf[where] = out[name]
-        if not _finite_at(buf, targets.index) or (targets.unwritten and not all(  # the others
-                math.isfinite(np.add.reduce(out[k], None)) for k in targets.unwritten)):
-            k = next(k for k, v in out.items() if not math.isfinite(np.add.reduce(v, None)))
+        """Write the outputs of subsystem ``targets.src`` into ``buf`` at ``targets``, all its
+        outputs checked finite (else :class:`CoSimulationDiverged` naming one and ``t``)."""
+        out = targets.read()
+        if not _scatter(buf, targets.dst, out, targets.at):
+            sub = self.subs[targets.src]
+            k = next(k for k, sl in targets.spans.items() if not np.all(np.isfinite(out[sl])))
             raise CoSimulationDiverged(SubsystemDiverged(sub.name, t, f"coupling variable {k}"),
                                        config)
 
+    def spans(self) -> list[slice]:
+        """Per subsystem, the slice of the flat vector holding its inputs (in the order of its
+        ``inputs``: entries are laid out subsystem by subsystem)."""
+        out = []
+        for j in range(len(self.subs)):
+            mine = [e.slice for e in self.entries if e.dst == j]
+            out.append(slice(mine[0].start, mine[-1].stop) if mine else slice(0, 0))
+        return out
+
 
 class Targets:
-    """Outputs of subsystem ``src`` written into the coupling vector at the slices of
-    ``entries`` (:attr:`pairs`: ``(name, slice)``; :attr:`index`: their positions), and the
-    outputs it does not write there (:attr:`unwritten`, still checked finite)."""
+    """Outputs of subsystem ``src`` (its flat outputs, :meth:`~railcosim.cosim.subsystem.
+    Subsystem.get_outputs_flat`, read by :attr:`read`) written into the coupling vector at the
+    slices of ``entries``: output position :attr:`at` ``[i]`` to vector position
+    :attr:`dst` ``[i]``; :attr:`spans`: each output's slice of the flat outputs."""
 
-    def __init__(self, src: int, entries, outputs):
-        self.src = src
-        self.pairs = [(e.name, e.slice) for e in entries]
-        self.index = np.concatenate([np.arange(w.start, w.stop, dtype=np.int64)
-                                     for _, w in self.pairs] or [np.zeros(0, np.int64)])
-        self.unwritten = [k for k in outputs if k not in {n for n, _ in self.pairs}]
+    def __init__(self, src: int, entries, sub):
+        self.src, self.read = src, sub.get_outputs_flat
+        self.spans, pos = {}, 0
+        for k, n in sub.outputs.items():
+            self.spans[k] = slice(pos, pos + n)
+            pos += n
+        self.dst = np.concatenate([np.arange(e.slice.start, e.slice.stop, dtype=np.int64)
+                                   for e in entries] or [np.zeros(0, np.int64)])
+        self.at = np.concatenate([np.arange(self.spans[e.name].start, self.spans[e.name].stop,
+                                            dtype=np.int64) for e in entries]
+                                 or [np.zeros(0, np.int64)])
 
     def __bool__(self) -> bool:
-        return bool(self.pairs)
+        return bool(self.dst.size)
 
 
 @numba.njit(cache=True)
-def _finite_at(buf, index):
-    """``buf[index]`` all finite (compiled: one call per gather, no temporary)."""
-    for i in index:
-        if not math.isfinite(buf[i]):
+def _scatter(buf, dst, out, at):
+    """``buf[dst] = out[at]``; whether every entry of ``out`` is finite (compiled: one call
+    per gather, no temporary)."""
+    for i in range(dst.size):
+        buf[dst[i]] = out[at[i]]
+    for v in out:
+        if not math.isfinite(v):
             return False
     return True
 

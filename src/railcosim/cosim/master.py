@@ -74,8 +74,8 @@ class Jacobi(Scheme):
     def pass_(self, t, H, rates):
         m, subs = self.m, self.m.subs
         if rates:
-            for sub, u0, r in zip(subs, m.u0_views, m.rate_views, strict=False):
-                sub.set_inputs(u0, r)
+            for sub, u0, r in zip(subs, m.u0_flat, m.rate_flat, strict=False):
+                sub.set_inputs_flat(u0, r)
         remote = self._remote
         if remote:
             for i in remote:  # all steps under way (concurrent when remote) before any wait
@@ -89,8 +89,8 @@ class Jacobi(Scheme):
         if m.feedthrough == "held":
             for i in range(len(subs)):
                 m.gather(i, t + H)
-            for sub, u in zip(subs, m.u_views, strict=False):
-                sub.set_inputs(u)
+            for sub, u in zip(subs, m.u_flat, strict=False):
+                sub.set_inputs_flat(u)
         else:
             m.exchange(t + H)
         return reports
@@ -108,7 +108,7 @@ class GaussSeidel(Scheme):
         self.iterated = [e for e in lay.entries if e.src > e.dst]
         self._fwd = master.forward
         self._back = [b for b in master.backward if b]
-        self._receivers = [(master.subs[j].set_inputs, master.u_views[j])
+        self._receivers = [(master.subs[j].set_inputs_flat, master.u_flat[j])
                            for j in sorted({e.dst for e in self.iterated})]
         self._fresh = [lay.index([e for e in lay.entries if e.dst == j and e.src < j])
                        for j in range(len(master.subs))]
@@ -122,15 +122,15 @@ class GaussSeidel(Scheme):
                 f, p = self._fresh[j], m.predictor
                 m.rate[f], m.second[f] = parabola(p.times[1], p.values[1][f], t, m.u0[f], H,
                                                   m.u[f])
-                sub.set_inputs(m.u0_views[j], m.rate_views[j], m.second_views[j])
+                sub.set_inputs_flat(m.u0_flat[j], m.rate_flat[j], m.second_flat[j])
             elif self.interpolation and j:  # from u(t) to the fresh value at t + H
                 f = self._fresh[j]
                 m.rate[f] = (m.u[f] - m.u0[f]) / H
-                sub.set_inputs(m.u0_views[j], m.rate_views[j])
+                sub.set_inputs_flat(m.u0_flat[j], m.rate_flat[j])
             elif rates:
-                sub.set_inputs(m.u_views[j], m.rate_views[j])
+                sub.set_inputs_flat(m.u_flat[j], m.rate_flat[j])
             elif j:
-                sub.set_inputs(m.u_views[j])
+                sub.set_inputs_flat(m.u_flat[j])
             reports.append(sub.do_step(t, H))
             if self._fwd[j]:
                 gather(u, self._fwd[j], end, config)
@@ -197,8 +197,10 @@ class Master:
         self.forward = [lay.targets(j, [e for e in lay.by_src[j] if e.dst > j]) for j in n]
         self.backward = [lay.targets(j, [e for e in lay.by_src[j] if e.dst < j]) for j in n]
         self.u, self.u0, self.rate, self.second = (lay.buffer() for _ in range(4))
-        self.u_views, self.u0_views = lay.views(self.u), lay.views(self.u0)
-        self.rate_views, self.second_views = lay.views(self.rate), lay.views(self.second)
+        self.u_views = lay.views(self.u)  # name -> view, per subsystem
+        spans = lay.spans()  # each subsystem's inputs as one slice (the per-step calls)
+        self.u_flat, self.u0_flat, self.rate_flat, self.second_flat = (
+            [b[sl] for sl in spans] for b in (self.u, self.u0, self.rate, self.second))
         self.predictor = Extrapolation(extrapolation, depth=1 if interpolation == 2 else 0)
         self.max_iterations, self.tolerance = int(max_iterations), float(tolerance)
         self.acceleration = acceleration or IQNILS()
@@ -214,7 +216,7 @@ class Master:
         # those with it (the forces of held elements), per output: a subsystem may have both
         # (the split in three's track: the contact's rail kinematics, the ballast's forces);
         # each group with its receivers
-        self._exchange = [(lay.targets(i, es), [(subs[j].set_inputs, self.u_views[j])
+        self._exchange = [(lay.targets(i, es), [(subs[j].set_inputs_flat, self.u_flat[j])
                                                 for j in sorted({e.dst for e in es})])
                           for through in (False, True) for i, sub in enumerate(subs)
                           if (es := [e for e in lay.by_src[i]

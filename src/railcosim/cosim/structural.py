@@ -326,12 +326,13 @@ class Cut:
         self.outputs = ({f"{group}.{self.own}.{q}": n_el for q in kin} if partner_role == "X"
                         else {f"{group}.force": n_el})
 
-    def bind(self, integ, s, now: dict, rate: dict) -> None:
+    def bind(self, integ, s, now: dict, rate: dict, out: dict) -> None:
         """Bind the integrator ``integ`` of the structure ``s`` and the subsystem's buffers
         ``now`` / ``rate`` (``name -> view``: the inputs at the integrator's time and their
-        rates, filled before each :meth:`apply` and :meth:`get_outputs`) once: the per-step
-        calls then reach compiled code with no look-up."""
-        g, zeros = self.group, np.zeros(self.n_el)
+        rates, filled before each :meth:`apply` and :meth:`write_outputs`) and ``out`` (the
+        views its outputs are written into) once: the per-step calls then reach compiled code
+        with no look-up."""
+        g, zeros, names = self.group, np.zeros(self.n_el), list(self.outputs)
         tip = f"{g}.{self.partner}"
         x_in = now.get(f"{tip}.x")
         v_in = now.get(f"{tip}.v", zeros)
@@ -341,24 +342,32 @@ class Cut:
             wheels = self._wheels if self.own == "a" else np.zeros(0, np.int64)
             args = [integ.x, wheels, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0,
                     s.rail_L, 0.0, self._cut, x_in if x_in is not None else zeros, sign,
-                    self._hertz, self.partner_role == "T", np.empty(self.n_el)]
+                    self._hertz, self.partner_role == "T", out[names[0]]]
             self._contact = (compiled(_contact_outputs, args), args)
-        else:
-            if self.role == "X":
-                k, d = self.k, self.d
-                terms = (x_in, v_in, rate[f"{tip}.x"], rate.get(f"{tip}.v", zeros))
-            else:  # the partner's element forces, compression positive: -sign f on own tips
-                k, d = np.full(self.n_el, -sign), zeros
-                terms = (now[f"{g}.force"], zeros, rate[f"{g}.force"], zeros)
-            self._load_args = [*self.V.v, k, d, *terms, s.load, False, integ.f0, integ.f1]
-            self._loads = compiled(_spring_loads, self._load_args)
+            self.write_outputs = self._write_contact
+            return
+        if self.role == "X":
+            k, d = self.k, self.d
+            terms = (x_in, v_in, rate[f"{tip}.x"], rate.get(f"{tip}.v", zeros))
+        else:  # the partner's element forces, compression positive: -sign f on own tips
+            k, d = np.full(self.n_el, -sign), zeros
+            terms = (now[f"{g}.force"], zeros, rate[f"{g}.force"], zeros)
+        self._load_args = [*self.V.v, k, d, *terms, s.load, False, integ.f0, integ.f1]
+        self._loads = compiled(_spring_loads, self._load_args)
+        if self.partner_role == "T":  # the spring-dampers' forces from the inputs now
             args = (*self.V.vt, integ.x, integ.v, x_in if x_in is not None else zeros, v_in,
-                    self.k, self.d, sign, self.damped, np.empty(self.n_el))
-            self._force = (compiled(_spring_forces, args), list(args))
-            self._read = compiled(_csr_matvec, (*self.V.vt, integ.x, np.empty(self.n_el)))
-        self._out_x = f"{g}.{self.own}.x"
-        self._out_v = f"{g}.{self.own}.v" if self.damped else None
-        self._out_f = f"{g}.force"
+                    self.k, self.d, sign, self.damped, out[f"{g}.force"])
+            kernel = compiled(_spring_forces, args)
+            self.write_outputs = lambda: kernel(*args)
+        else:  # the own tips' displacements (m) and velocities (m/s): V^T x, V^T v
+            reads = [(*self.V.vt, y, out[k]) for y, k in zip((integ.x, integ.v), names,
+                                                            strict=False)]
+            read = compiled(_csr_matvec, reads[0])
+
+            def write_outputs():
+                for r in reads:
+                    read(*r)
+            self.write_outputs = write_outputs
 
     @property
     def held_input(self) -> str:
@@ -373,34 +382,15 @@ class Cut:
         args[-3] = first
         self._loads(*args)
 
-    def _contact_now(self) -> np.ndarray:
+    def _write_contact(self) -> None:
         """The contact cut's outputs now: the own tips' displacements (m) or, towards a T
         side, the Hertz forces (N)."""
-        integ = self._integ
         kernel, args = self._contact
-        args[7] = integ.t
-        out = args[-1] = np.empty(self.n_el)
+        t = args[7] = self._integ.t
         off = kernel(*args)
         if off >= 0:
             raise ValueError(f"contact {self.cut_contacts[off]} is off the rail at t = "
-                             f"{integ.t:.7g} s")
-        return out
-
-    def get_outputs(self, out: dict) -> None:
-        """This cut's outputs into ``out`` (fresh arrays)."""
-        if self.group == "contact":
-            out[self._out_f if self.partner_role == "T" else self._out_x] = self._contact_now()
-        elif self.partner_role == "T":  # the spring-dampers' forces from the inputs now
-            kernel, args = self._force
-            out[self._out_f] = args[-1] = np.empty(self.n_el)
-            kernel(*args)
-        else:  # the own tips' displacements (m) and velocities (m/s): V^T x, V^T v
-            read, vt, integ = self._read, self.V.vt, self._integ
-            out[self._out_x] = x = np.empty(self.n_el)
-            read(*vt, integ.x, x)
-            if self._out_v:
-                out[self._out_v] = v = np.empty(self.n_el)
-                read(*vt, integ.v, v)
+                             f"{t:.7g} s")
 
 
 class StructuralSubsystem(Subsystem):
@@ -443,16 +433,19 @@ class StructuralSubsystem(Subsystem):
         self._springs = [c for c in self.cuts if c.group != "contact"]
         self._feeds = any(c.partner_role == "T" for c in self.cuts)
         # the inputs as set (values, rates, second derivatives) and at the integrator's time
-        # (values, rates): flat buffers, each seen by name through views bound once
-        sizes = list(self.inputs.values())
-        pos = dict(zip(self.inputs, np.cumsum([0, *sizes]).tolist(), strict=False))
-        self._set, self._at = np.zeros((3, sum(sizes))), np.zeros((2, sum(sizes)))
-        self._u, self._r, self._c = (self._views(b, pos) for b in self._set)
-        now, rate = (self._views(b, pos) for b in self._at)
+        # (values, rates), the outputs: flat buffers, each seen by name through views bound once
+        self._set, self._at = np.zeros((3, sum(self.inputs.values()))), np.zeros((2, sum(
+            self.inputs.values())))
+        self._out = np.zeros(sum(self.outputs.values()))
+        self._out_spans = self._spans(self.outputs)
+        now, rate = (self._views(b, self.inputs) for b in self._at)
+        out = self._views(self._out, self.outputs)
         for cut in self.cuts:
-            cut.bind(self.integ, s, now, rate)
+            cut.bind(self.integ, s, now, rate, out)
+        self._writers = [c.write_outputs for c in self.cuts]
+        in_spans = self._spans(self.inputs)
         contacts = [c for c in self.cuts if c.group == "contact"]
-        src = [pos[c.held_input] + j for c in contacts for j in range(c.n_el)]
+        src = [in_spans[c.held_input].start + j for c in contacts for j in range(c.n_el)]
         dst = [i for c in contacts for i in c.cut_contacts]
         pairs = np.array([src, dst], np.int64).reshape(2, len(src))
         self._at_args = [self._set, 0.0, 0.0, False, self._at, pairs, self.integ.cf, False]
@@ -460,29 +453,40 @@ class StructuralSubsystem(Subsystem):
         self._quadratic = False
         self._zero = [True, True]  # rates, second derivatives known zero (fills skipped)
         self._t_set = self._t_applied = 0.0
+        self._t_now = np.nan  # the time of the inputs in ``_at[0]``
         self._calls = 0
         self.start = None if start is None else np.array(start, float)
         # X-T: the contact force of the X side (the T side receives it), both sides in X-X
         self._recording = StructureRecording(system, s, bool(np.all(self.integ.c_mode == 0)),
                                              **(record or {}))
 
-    def _views(self, buf: np.ndarray, pos: dict[str, int]) -> dict[str, np.ndarray]:
-        """``name -> view`` of a flat buffer of the inputs (input ``k`` from ``pos[k]``)."""
-        return {k: buf[pos[k]:pos[k] + n] for k, n in self.inputs.items()}
+    @staticmethod
+    def _spans(sizes: dict[str, int]) -> dict[str, slice]:
+        """``name -> slice`` of arrays of ``sizes`` concatenated in their order."""
+        pos = np.cumsum([0, *sizes.values()]).tolist()
+        return {k: slice(a, b) for k, a, b in zip(sizes, pos, pos[1:], strict=False)}
+
+    def _views(self, buf: np.ndarray, sizes: dict[str, int]) -> dict[str, np.ndarray]:
+        """``name -> view`` of a flat buffer of arrays of ``sizes`` (in their order)."""
+        return {k: buf[sl] for k, sl in self._spans(sizes).items()}
 
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None, second=None) -> None:
-        for k, u in self._u.items():  # in place: no per-step allocation
-            u[:] = values[k]
-        for i, store, given in ((0, self._r, rates), (1, self._c, second)):
-            if given is not None:
-                for k, u in store.items():
-                    u[:] = given[k]
-                self._zero[i] = False
-            elif not self._zero[i]:
-                self._set[1 + i].fill(0.0)
-                self._zero[i] = True
-        self._quadratic = second is not None and bool(np.any(self._set[2]))
+        flat = [None if d is None else np.concatenate([np.ravel(d[k]) for k in self.inputs])
+                for d in (values, rates, second)]
+        self.set_inputs_flat(*flat)
+
+    def set_inputs_flat(self, values, rates=None, second=None) -> None:
+        given = self._set
+        given[0] = values  # in place: no per-step allocation
+        for i, extra in ((1, rates), (2, second)):
+            if extra is not None:
+                given[i] = extra
+                self._zero[i - 1] = False
+            elif not self._zero[i - 1]:
+                given[i].fill(0.0)
+                self._zero[i - 1] = True
+        self._quadratic = second is not None and bool(np.any(given[2]))
         self._t_set = self.integ.t
         self._apply_inputs()
 
@@ -490,7 +494,8 @@ class StructuralSubsystem(Subsystem):
         """The bound buffers of the inputs and rates at the integrator's time (a quadratic
         input's rate: the chord's slope over the next ``h`` s); with ``apply`` also the
         prescribed contact ends."""
-        tau = self.integ.t - self._t_set
+        t = self._t_now = self.integ.t
+        tau = t - self._t_set
         a = self._at_args
         a[1], a[2], a[3], a[-1] = tau, tau + h / 2, self._quadratic, apply
         self._inputs_at(*a)
@@ -499,20 +504,23 @@ class StructuralSubsystem(Subsystem):
         """Loads / prescribed contact ends of the integrator from the inputs at its time
         (the kernel ramps them from the start of each ``advance``; over the next ``h`` s, the
         chord of a quadratic input)."""
-        integ = self.integ
-        self._t_applied = integ.t
+        self._t_applied = self.integ.t
         self._inputs_now(h, True)
         for i, cut in enumerate(self._springs):  # the spring groups add to the loads
             cut.apply(i == 0)
 
     # -- outputs -----------------------------------------------------------------------------
     def get_outputs(self) -> dict[str, np.ndarray]:
-        if self._feeds:  # the forces it outputs depend on the inputs now
+        flat = self.get_outputs_flat()
+        return {k: flat[sl].copy() for k, sl in self._out_spans.items()}
+
+    def get_outputs_flat(self) -> np.ndarray:
+        """The outputs in the subsystem's own buffer (valid until the next call)."""
+        if self._feeds and self._t_now != self.integ.t:  # forces from the inputs now
             self._inputs_now()
-        out = {}
-        for cut in self.cuts:
-            cut.get_outputs(out)
-        return out
+        for write in self._writers:
+            write()
+        return self._out
 
     # -- integration -------------------------------------------------------------------------
     def initialize(self, t0: float, inputs) -> None:

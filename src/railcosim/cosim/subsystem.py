@@ -137,6 +137,35 @@ class Subsystem(ABC):
     def get_outputs(self) -> dict[str, np.ndarray]:
         """Outputs at the current time (copies)."""
 
+    def set_inputs_flat(self, values: np.ndarray, rates: np.ndarray | None = None,
+                        second: np.ndarray | None = None) -> None:
+        """:meth:`set_inputs` with each argument one flat array, the inputs concatenated in
+        the order of :attr:`inputs` (how the master holds them; read before the call
+        returns).  By default split by name and passed to :meth:`set_inputs`."""
+        split = self._split(self.inputs)
+        if second is None:
+            self.set_inputs(split(values), None if rates is None else split(rates))
+        else:
+            self.set_inputs(split(values), split(rates), split(second))
+
+    def get_outputs_flat(self) -> np.ndarray:
+        """:meth:`get_outputs` concatenated in the order of :attr:`outputs` (the subsystem may
+        return its own buffer, valid until its next call).  By default from
+        :meth:`get_outputs`."""
+        out = self.get_outputs()
+        sizes = {k: int(np.size(out[k])) for k in self.outputs}
+        if sizes != self.outputs:
+            raise ValueError(f"{self.name}: outputs of sizes {sizes}, declared {self.outputs}")
+        return np.concatenate([np.ravel(out[k]) for k in self.outputs] or [np.zeros(0)]
+                              ).astype(float, copy=False)
+
+    @staticmethod
+    def _split(sizes: dict[str, int]):
+        """``flat -> {name: view}`` for arrays concatenated in the order of ``sizes``."""
+        pos = np.cumsum([0, *sizes.values()]).tolist()
+        spans = [(k, slice(a, b)) for k, a, b in zip(sizes, pos, pos[1:], strict=False)]
+        return lambda flat: {k: flat[sl] for k, sl in spans}
+
     @abstractmethod
     def save_state(self) -> np.ndarray:
         """The full state as one float array (for iterations and restarts)."""
