@@ -27,6 +27,7 @@ from ..integrate.newmark import (
     static_equilibrium,
 )
 from ..integrate.newmark_kernel import CF_P0, CF_P1, contact_geometry
+from ..integrate.packed import Packed
 from ..model.assembly import assemble
 from ..model.system import System, hertz_force
 from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
@@ -35,8 +36,10 @@ ENERGY_CHECK_EVERY = 64  # macro steps between kinetic-energy checks
 
 
 @numba.njit(cache=True)
-def _csr_matvec(indptr, indices, data, x, out):
-    """out = A x for A in CSR arrays (compiled: no per-call overhead of a scipy product)."""
+def _csr_matvec(p):
+    """out = A x for A in CSR arrays (compiled: no per-call overhead of a scipy product);
+    ``p``: :class:`~railcosim.integrate.packed.Packed` ``(indptr, indices, data, x, out)``."""
+    indptr, indices, data, x, out = p.args
     for i in range(out.size):
         acc = 0.0
         for k in range(indptr[i], indptr[i + 1]):
@@ -45,11 +48,12 @@ def _csr_matvec(indptr, indices, data, x, out):
 
 
 @numba.njit(cache=True)
-def _spring_loads(indptr, indices, data, k, d, x, v, xr, vr, load, first, f0, f1):
+def _spring_loads(p, first):
     """Loads ``f0 + f1 tau`` of cut spring-dampers: ``f0 += V (k x + d v)`` and
     ``f1 += V (k xr + d vr)`` (element forces, N and N/s, spread onto the DOFs by the CSR
     arrays of V (n_dofs, n_elements)); the ``first`` cut starts them from ``f0 = load``,
-    ``f1 = 0``."""
+    ``f1 = 0``.  ``p``: ``(indptr, indices, data, k, d, x, v, xr, vr, load, f0, f1)``."""
+    indptr, indices, data, k, d, x, v, xr, vr, load, f0, f1 = p.args
     if first:
         for i in range(f0.size):
             f0[i] = load[i]
@@ -66,9 +70,11 @@ def _spring_loads(indptr, indices, data, k, d, x, v, xr, vr, load, first, f0, f1
 
 
 @numba.njit(cache=True)
-def _spring_forces(indptr, indices, data, x, v, x_in, v_in, k, d, sign, damped, out):
+def _spring_forces(p):
     """Forces (N) of cut spring-dampers: ``k delta + d sign (V^T v - v_in)`` with
-    ``delta = sign (V^T x - x_in)`` (``V^T`` in CSR arrays; without ``damped`` ``k delta``)."""
+    ``delta = sign (V^T x - x_in)`` (``V^T`` in CSR arrays; without ``damped`` ``k delta``);
+    ``p``: ``(indptr, indices, data, x, v, x_in, v_in, k, d, sign, damped, out)``."""
+    indptr, indices, data, x, v, x_in, v_in, k, d, sign, damped, out = p.args
     for i in range(out.size):
         tx = 0.0
         tv = 0.0
@@ -82,12 +88,14 @@ def _spring_forces(indptr, indices, data, x, v, x_in, v_in, k, d, sign, damped, 
 
 
 @numba.njit(cache=True)
-def _inputs_at(given, tau, s, quadratic, at, contacts, cf, apply):
+def _inputs_at(p, tau, s, quadratic, apply):
     """Inputs ``tau`` s after they were set (rows of ``given``: values ``u``, rates ``r``,
     second derivatives ``c``) into the rows of ``at``: ``now = u + r tau`` and ``rate = r``,
     or with ``quadratic`` ``now = u + tau (r + tau / 2 c)`` and the slope ``rate = r + c s``
     at ``s``; with ``apply``, entries ``contacts[0]`` of them are the prescribed ends of the
-    contacts ``contacts[1]`` (rows ``CF_P0``, ``CF_P1`` of the integrator's ``cf``)."""
+    contacts ``contacts[1]`` (rows ``CF_P0``, ``CF_P1`` of the integrator's ``cf``).
+    ``p``: ``(given, at, contacts, cf)``."""
+    given, at, contacts, cf = p.args
     u, r, c, now, rate = given[0], given[1], given[2], at[0], at[1]
     if quadratic:
         h = tau / 2
@@ -105,13 +113,15 @@ def _inputs_at(given, tau, s, quadratic, at, contacts, cf, apply):
 
 
 @numba.njit(cache=True)
-def _contact_outputs(x, wheels, rail_dofs, c_x0, c_speed, rail_x0, rail_L, t, cuts, other,
-                     sign, hertz, force, out):
+def _contact_outputs(p, t):
     """Displacement (m) of the own tips of the contacts ``cuts`` at ``t`` into ``out``: the
     wheel DOFs ``wheels`` when given, else the rail under the wheels (Hermite interpolation,
     the kernel's geometry); with ``force`` instead their Hertz forces (N)
     ``hertz max(delta, 0)^1.5``, ``delta = sign (own - other)`` (m).  Returns -1, or the
-    position in ``cuts`` of a wheel off the rail."""
+    position in ``cuts`` of a wheel off the rail.  ``p``: ``(x, wheels, rail_dofs, c_x0,
+    c_speed, rail_x0, rail_L, cuts, other, sign, hertz, force, out)``."""
+    x, wheels, rail_dofs, c_x0, c_speed, rail_x0, rail_L, cuts, other, sign, hertz, force, out = \
+        p.args
     if wheels.size:
         for j in range(wheels.size):
             out[j] = x[wheels[j]]
@@ -340,10 +350,10 @@ class Cut:
         self._integ = integ
         if g == "contact":
             wheels = self._wheels if self.own == "a" else np.zeros(0, np.int64)
-            args = [integ.x, wheels, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0,
-                    s.rail_L, 0.0, self._cut, x_in if x_in is not None else zeros, sign,
-                    self._hertz, self.partner_role == "T", out[names[0]]]
-            self._contact = (compiled(_contact_outputs, args), args)
+            p = Packed((integ.x, wheels, s.rail_dofs, integ.c_x0, integ.c_speed, s.rail_x0,
+                        s.rail_L, self._cut, x_in if x_in is not None else zeros, sign,
+                        self._hertz, self.partner_role == "T", out[names[0]]))
+            self._contact = (compiled(_contact_outputs, (p, 0.0)), p)
             self.write_outputs = self._write_contact
             return
         if self.role == "X":
@@ -352,21 +362,21 @@ class Cut:
         else:  # the partner's element forces, compression positive: -sign f on own tips
             k, d = np.full(self.n_el, -sign), zeros
             terms = (now[f"{g}.force"], zeros, rate[f"{g}.force"], zeros)
-        self._load_args = [*self.V.v, k, d, *terms, s.load, False, integ.f0, integ.f1]
-        self._loads = compiled(_spring_loads, self._load_args)
+        self._load_args = Packed((*self.V.v, k, d, *terms, s.load, integ.f0, integ.f1))
+        self._loads = compiled(_spring_loads, (self._load_args, False))
         if self.partner_role == "T":  # the spring-dampers' forces from the inputs now
-            args = (*self.V.vt, integ.x, integ.v, x_in if x_in is not None else zeros, v_in,
-                    self.k, self.d, sign, self.damped, out[f"{g}.force"])
-            kernel = compiled(_spring_forces, args)
-            self.write_outputs = lambda: kernel(*args)
+            p = Packed((*self.V.vt, integ.x, integ.v, x_in if x_in is not None else zeros,
+                        v_in, self.k, self.d, sign, self.damped, out[f"{g}.force"]))
+            kernel = compiled(_spring_forces, (p,))
+            self.write_outputs = lambda: kernel(p)
         else:  # the own tips' displacements (m) and velocities (m/s): V^T x, V^T v
-            reads = [(*self.V.vt, y, out[k]) for y, k in zip((integ.x, integ.v), names,
-                                                            strict=False)]
-            read = compiled(_csr_matvec, reads[0])
+            reads = [Packed((*self.V.vt, y, out[k])) for y, k in zip((integ.x, integ.v), names,
+                                                                    strict=False)]
+            read = compiled(_csr_matvec, reads[:1])
 
             def write_outputs():
                 for r in reads:
-                    read(*r)
+                    read(r)
             self.write_outputs = write_outputs
 
     @property
@@ -378,16 +388,14 @@ class Cut:
         """A spring group's bound inputs and rates added to the loads ``f0 + f1 tau``, which
         the ``first`` group starts from the structure's loads (a contact's inputs are its
         prescribed ends, :func:`_inputs_at`)."""
-        args = self._load_args
-        args[-3] = first
-        self._loads(*args)
+        self._loads(self._load_args, first)
 
     def _write_contact(self) -> None:
         """The contact cut's outputs now: the own tips' displacements (m) or, towards a T
         side, the Hertz forces (N)."""
-        kernel, args = self._contact
-        t = args[7] = self._integ.t
-        off = kernel(*args)
+        kernel, p = self._contact
+        t = self._integ.t
+        off = kernel(p, t)
         if off >= 0:
             raise ValueError(f"contact {self.cut_contacts[off]} is off the rail at t = "
                              f"{t:.7g} s")
@@ -448,8 +456,8 @@ class StructuralSubsystem(Subsystem):
         src = [in_spans[c.held_input].start + j for c in contacts for j in range(c.n_el)]
         dst = [i for c in contacts for i in c.cut_contacts]
         pairs = np.array([src, dst], np.int64).reshape(2, len(src))
-        self._at_args = [self._set, 0.0, 0.0, False, self._at, pairs, self.integ.cf, False]
-        self._inputs_at = compiled(_inputs_at, self._at_args)
+        self._at_args = Packed((self._set, self._at, pairs, self.integ.cf))
+        self._inputs_at = compiled(_inputs_at, (self._at_args, 0.0, 0.0, False, False))
         self._quadratic = False
         self._zero = [True, True]  # rates, second derivatives known zero (fills skipped)
         self._t_set = self._t_applied = 0.0
@@ -494,11 +502,9 @@ class StructuralSubsystem(Subsystem):
         """The bound buffers of the inputs and rates at the integrator's time (a quadratic
         input's rate: the chord's slope over the next ``h`` s); with ``apply`` also the
         prescribed contact ends."""
-        t = self._t_now = self.integ.t
-        tau = t - self._t_set
-        a = self._at_args
-        a[1], a[2], a[3], a[-1] = tau, tau + h / 2, self._quadratic, apply
-        self._inputs_at(*a)
+        tau = (t := self.integ.t) - self._t_set
+        self._t_now = t
+        self._inputs_at(self._at_args, tau, tau + h / 2, self._quadratic, apply)
 
     def _apply_inputs(self, h: float = 0.0) -> None:
         """Loads / prescribed contact ends of the integrator from the inputs at its time
