@@ -70,6 +70,7 @@ class Jacobi(Scheme):
         self._local = [s.do_step if type(s).start_step is Subsystem.start_step else None
                        for s in subs]
         self._remote = [i for i, f in enumerate(self._local) if f is None]
+        self._held = master.feedthrough == "held"
 
     def pass_(self, t, H, rates):
         m, subs = self.m, self.m.subs
@@ -86,7 +87,7 @@ class Jacobi(Scheme):
                 reports[i] = subs[i].wait_step()
         else:
             reports = [f(t, H) for f in self._local]
-        if m.feedthrough == "held":
+        if self._held:
             for i in range(len(subs)):
                 m.gather(i, t + H)
             for sub, u in zip(subs, m.u_flat, strict=False):
@@ -338,21 +339,17 @@ class Master:
 
     def step(self, H: float) -> MacroReport:
         """One macro step ``t -> t + H``."""
-        t, idx = self.t, self._it
-        rep = MacroReport(t + H)
-        explicit = self.max_iterations == 1
+        t, idx, order = self.t, self._it, self.predictor.order
         try:
-            order = self.predictor.order
             if self._keep_u0:
                 self.u0[:] = self.u
-            if explicit and not order:
-                rep.reports = self._scheme.pass_(t, H, False)
-            elif explicit:  # the extrapolated line (rates written in place)
-                self.predictor.rates(t + H, idx, self.u0, H, self.rate)
-                rep.reports = self._scheme.pass_(t, H, True)
+            if self.max_iterations == 1:
+                if order:  # the extrapolated line (rates written in place)
+                    self.predictor.rates(t + H, idx, self.u0, H, self.rate)
+                rep = MacroReport(t + H, self._scheme.pass_(t, H, order > 0))
             else:
                 x = self.predictor.predict(t + H, idx) if order else self.u[idx].copy()
-                rep.reports, rep.iterations, rep.residual = self._iterate(t, H, x)
+                rep = MacroReport(t + H, *self._iterate(t, H, x))
         except CoSimulationDiverged:
             raise
         except SubsystemDiverged as exc:

@@ -487,14 +487,15 @@ class StructuralSubsystem(Subsystem):
     def set_inputs_flat(self, values, rates=None, second=None) -> None:
         given = self._set
         given[0] = values  # in place: no per-step allocation
-        for i, extra in ((1, rates), (2, second)):
-            if extra is not None:
-                given[i] = extra
-                self._zero[i - 1] = False
-            elif not self._zero[i - 1]:
-                given[i].fill(0.0)
-                self._zero[i - 1] = True
-        self._quadratic = second is not None and bool(np.any(given[2]))
+        if rates is not None or second is not None or self._zero != [True, True]:
+            for i, extra in ((1, rates), (2, second)):
+                if extra is not None:
+                    given[i] = extra
+                    self._zero[i - 1] = False
+                elif not self._zero[i - 1]:
+                    given[i].fill(0.0)
+                    self._zero[i - 1] = True
+            self._quadratic = second is not None and bool(np.any(given[2]))
         self._t_set = self.integ.t
         self._apply_inputs()
 
@@ -563,7 +564,8 @@ class StructuralSubsystem(Subsystem):
             raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {now} s")
         if now != self._t_applied:  # a second step on the same inputs: ramp on from here
             self._apply_inputs()
-        c0 = integ.clock.tolist()  # newton iterations, rejected, accepted, above tolerance
+        clock = integ.clock
+        c0 = clock.tolist()  # newton iterations, rejected, accepted, above tolerance
         try:
             if self._quadratic:  # the chord over each micro-step
                 n = max(int(np.ceil(H / integ.dt_max - 1e-9)), 1)
@@ -579,7 +581,7 @@ class StructuralSubsystem(Subsystem):
             ke = self.s.kinetic_energy(integ.v)
             if not ke <= self.s.energy_limit:
                 raise SubsystemDiverged(self.name, integ.t, "kinetic energy [J]", ke)
-        c1 = integ.clock.tolist()
+        c1 = clock.tolist()
         return StepReport(c1[2] - c0[2], c1[0] - c0[0], c1[1] - c0[1], c1[3] - c0[3])
 
     def save_state(self) -> np.ndarray:
