@@ -497,24 +497,20 @@ class StructuralSubsystem(Subsystem):
                     self._zero[i - 1] = True
             self._quadratic = second is not None and bool(np.any(given[2]))
         self._t_set = self.integ.t
-        self._apply_inputs()
+        self._inputs_now(0.0, True)
 
     def _inputs_now(self, h: float = 0.0, apply: bool = False) -> None:
         """The bound buffers of the inputs and rates at the integrator's time (a quadratic
         input's rate: the chord's slope over the next ``h`` s); with ``apply`` also the
-        prescribed contact ends."""
+        integrator's loads and prescribed contact ends from them (the kernel ramps them from
+        the start of each ``advance``; over the next ``h`` s, the chord of a quadratic input)."""
         tau = (t := self.integ.t) - self._t_set
         self._t_now = t
         self._inputs_at(self._at_args, tau, tau + h / 2, self._quadratic, apply)
-
-    def _apply_inputs(self, h: float = 0.0) -> None:
-        """Loads / prescribed contact ends of the integrator from the inputs at its time
-        (the kernel ramps them from the start of each ``advance``; over the next ``h`` s, the
-        chord of a quadratic input)."""
-        self._t_applied = self.integ.t
-        self._inputs_now(h, True)
-        for i, cut in enumerate(self._springs):  # the spring groups add to the loads
-            cut.apply(i == 0)
+        if apply:
+            self._t_applied = t
+            for i, cut in enumerate(self._springs):  # the spring groups add to the loads
+                cut.apply(i == 0)
 
     # -- outputs -----------------------------------------------------------------------------
     def get_outputs(self) -> dict[str, np.ndarray]:
@@ -563,14 +559,14 @@ class StructuralSubsystem(Subsystem):
         if abs(now - t) > 1e-9 * max(H, 1e-300) + 1e-15:
             raise RuntimeError(f"{self.name}: asked to step from t = {t} s, state at {now} s")
         if now != self._t_applied:  # a second step on the same inputs: ramp on from here
-            self._apply_inputs()
+            self._inputs_now(0.0, True)
         clock = integ.clock
         c0 = clock.tolist()  # newton iterations, rejected, accepted, above tolerance
         try:
             if self._quadratic:  # the chord over each micro-step
                 n = max(int(np.ceil(H / integ.dt_max - 1e-9)), 1)
                 for _ in range(n):
-                    self._apply_inputs(H / n)
+                    self._inputs_now(H / n, True)
                     integ.advance(H / n)
             else:
                 integ.advance(H)
@@ -597,7 +593,7 @@ class StructuralSubsystem(Subsystem):
         self._set.ravel()[:] = state[k + 1:]
         self._zero = [False, False]
         self._quadratic = bool(np.any(self._set[2]))
-        self._apply_inputs()
+        self._inputs_now(0.0, True)
 
     def recording(self) -> Recording:
         return self._recording.declaration
