@@ -29,6 +29,7 @@ import numba
 import numpy as np
 
 from ..errors import CoSimulationDiverged, SubsystemDiverged
+from .subsystem import spans
 
 
 @dataclass(frozen=True)
@@ -114,11 +115,7 @@ class Targets:
     :attr:`dst` ``[i]``; :attr:`spans`: each output's slice of the flat outputs."""
 
     def __init__(self, src: int, entries, sub):
-        self.src, self.read = src, sub.get_outputs_flat
-        self.spans, pos = {}, 0
-        for k, n in sub.outputs.items():
-            self.spans[k] = slice(pos, pos + n)
-            pos += n
+        self.src, self.read, self.spans = src, sub.get_outputs_flat, spans(sub.outputs)
         self.dst = np.concatenate([np.arange(e.slice.start, e.slice.stop, dtype=np.int64)
                                    for e in entries] or [np.zeros(0, np.int64)])
         self.at = np.concatenate([np.arange(self.spans[e.name].start, self.spans[e.name].stop,

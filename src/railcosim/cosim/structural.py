@@ -30,7 +30,7 @@ from ..integrate.newmark_kernel import CF_P0, CF_P1, contact_geometry
 from ..integrate.packed import Packed
 from ..model.assembly import assemble
 from ..model.system import System, hertz_force
-from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable
+from .subsystem import Coordinate, Recording, StepReport, Subsystem, Variable, spans
 
 ENERGY_CHECK_EVERY = 64  # macro steps between kinetic-energy checks
 
@@ -445,13 +445,13 @@ class StructuralSubsystem(Subsystem):
         self._set, self._at = np.zeros((3, sum(self.inputs.values()))), np.zeros((2, sum(
             self.inputs.values())))
         self._out = np.zeros(sum(self.outputs.values()))
-        self._out_spans = self._spans(self.outputs)
+        self._out_spans = spans(self.outputs)
         now, rate = (self._views(b, self.inputs) for b in self._at)
         out = self._views(self._out, self.outputs)
         for cut in self.cuts:
             cut.bind(self.integ, s, now, rate, out)
         self._writers = [c.write_outputs for c in self.cuts]
-        in_spans = self._spans(self.inputs)
+        in_spans = spans(self.inputs)
         contacts = [c for c in self.cuts if c.group == "contact"]
         src = [in_spans[c.held_input].start + j for c in contacts for j in range(c.n_el)]
         dst = [i for c in contacts for i in c.cut_contacts]
@@ -469,14 +469,9 @@ class StructuralSubsystem(Subsystem):
                                              **(record or {}))
 
     @staticmethod
-    def _spans(sizes: dict[str, int]) -> dict[str, slice]:
-        """``name -> slice`` of arrays of ``sizes`` concatenated in their order."""
-        pos = np.cumsum([0, *sizes.values()]).tolist()
-        return {k: slice(a, b) for k, a, b in zip(sizes, pos, pos[1:], strict=False)}
-
-    def _views(self, buf: np.ndarray, sizes: dict[str, int]) -> dict[str, np.ndarray]:
+    def _views(buf: np.ndarray, sizes: dict[str, int]) -> dict[str, np.ndarray]:
         """``name -> view`` of a flat buffer of arrays of ``sizes`` (in their order)."""
-        return {k: buf[sl] for k, sl in self._spans(sizes).items()}
+        return {k: buf[sl] for k, sl in spans(sizes).items()}
 
     # -- inputs ------------------------------------------------------------------------------
     def set_inputs(self, values, rates=None, second=None) -> None:

@@ -142,9 +142,14 @@ class Subsystem(ABC):
         """:meth:`set_inputs` with each argument one flat array, the inputs concatenated in
         the order of :attr:`inputs` (how the master holds them; read before the call
         returns).  By default split by name and passed to :meth:`set_inputs`."""
-        split = self._split(self.inputs)
+        where = getattr(self, "_input_spans", None)
+        if where is None:
+            where = self._input_spans = spans(self.inputs)
+
+        def split(flat):
+            return None if flat is None else {k: flat[sl] for k, sl in where.items()}
         if second is None:
-            self.set_inputs(split(values), None if rates is None else split(rates))
+            self.set_inputs(split(values), split(rates))
         else:
             self.set_inputs(split(values), split(rates), split(second))
 
@@ -158,13 +163,6 @@ class Subsystem(ABC):
             raise ValueError(f"{self.name}: outputs of sizes {sizes}, declared {self.outputs}")
         return np.concatenate([np.ravel(out[k]) for k in self.outputs] or [np.zeros(0)]
                               ).astype(float, copy=False)
-
-    @staticmethod
-    def _split(sizes: dict[str, int]):
-        """``flat -> {name: view}`` for arrays concatenated in the order of ``sizes``."""
-        pos = np.cumsum([0, *sizes.values()]).tolist()
-        spans = [(k, slice(a, b)) for k, a, b in zip(sizes, pos, pos[1:], strict=False)]
-        return lambda flat: {k: flat[sl] for k, sl in spans}
 
     @abstractmethod
     def save_state(self) -> np.ndarray:
@@ -205,3 +203,10 @@ class Subsystem(ABC):
 
     def terminate(self) -> None:  # noqa: B027 (an optional hook: nothing to release by default)
         """Release resources (processes, files, factorisations); nothing by default."""
+
+
+def spans(sizes: dict[str, int]) -> dict[str, slice]:
+    """``name -> slice`` of arrays of ``sizes`` concatenated in their order (the flat inputs
+    and outputs of :meth:`Subsystem.set_inputs_flat`, :meth:`Subsystem.get_outputs_flat`)."""
+    pos = np.cumsum([0, *sizes.values()]).tolist()
+    return {k: slice(a, b) for k, a, b in zip(sizes, pos, pos[1:], strict=False)}
