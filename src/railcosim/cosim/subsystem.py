@@ -137,6 +137,33 @@ class Subsystem(ABC):
     def get_outputs(self) -> dict[str, np.ndarray]:
         """Outputs at the current time (copies)."""
 
+    def set_inputs_flat(self, values: np.ndarray, rates: np.ndarray | None = None,
+                        second: np.ndarray | None = None) -> None:
+        """:meth:`set_inputs` with each argument one flat array, the inputs concatenated in
+        the order of :attr:`inputs` (how the master holds them; read before the call
+        returns).  By default split by name and passed to :meth:`set_inputs`."""
+        where = getattr(self, "_input_spans", None)
+        if where is None:
+            where = self._input_spans = spans(self.inputs)
+
+        def split(flat):
+            return None if flat is None else {k: flat[sl] for k, sl in where.items()}
+        if second is None:
+            self.set_inputs(split(values), split(rates))
+        else:
+            self.set_inputs(split(values), split(rates), split(second))
+
+    def get_outputs_flat(self) -> np.ndarray:
+        """:meth:`get_outputs` concatenated in the order of :attr:`outputs` (the subsystem may
+        return its own buffer, valid until its next call).  By default from
+        :meth:`get_outputs`."""
+        out = self.get_outputs()
+        sizes = {k: int(np.size(out[k])) for k in self.outputs}
+        if sizes != self.outputs:
+            raise ValueError(f"{self.name}: outputs of sizes {sizes}, declared {self.outputs}")
+        return np.concatenate([np.ravel(out[k]) for k in self.outputs] or [np.zeros(0)]
+                              ).astype(float, copy=False)
+
     @abstractmethod
     def save_state(self) -> np.ndarray:
         """The full state as one float array (for iterations and restarts)."""
@@ -176,3 +203,10 @@ class Subsystem(ABC):
 
     def terminate(self) -> None:  # noqa: B027 (an optional hook: nothing to release by default)
         """Release resources (processes, files, factorisations); nothing by default."""
+
+
+def spans(sizes: dict[str, int]) -> dict[str, slice]:
+    """``name -> slice`` of arrays of ``sizes`` concatenated in their order (the flat inputs
+    and outputs of :meth:`Subsystem.set_inputs_flat`, :meth:`Subsystem.get_outputs_flat`)."""
+    pos = np.cumsum([0, *sizes.values()]).tolist()
+    return {k: slice(a, b) for k, a, b in zip(sizes, pos, pos[1:], strict=False)}
