@@ -18,7 +18,6 @@ under its temporary name (the message names it).
 from __future__ import annotations
 
 import contextlib
-import signal
 import time
 from pathlib import Path
 from typing import Optional
@@ -35,6 +34,7 @@ from .io.progress import ProgressReport
 from .io.results import RESULT_SUFFIX, OutputError, check_folder, check_output, written
 from .reproduce import FIGURES
 from .runs import check_outputs, check_runnable, simulate
+from .runs.interrupt import Terminated, terminate_as_interrupt
 from .transport.client import TransportError
 
 EXIT_TRANSPORT = 5  # a remote side or worker process failed or fell silent
@@ -70,27 +70,6 @@ def _output(path: Path, suffix: str, overwrite: bool, protect=()) -> Path:
         return check_output(path, suffix, overwrite, protect)
     except OutputError as exc:
         _fail(str(exc))
-
-
-class Terminated(KeyboardInterrupt):
-    """SIGTERM or SIGHUP received (handled like Ctrl-C)."""
-
-
-@contextlib.contextmanager
-def _terminate_as_interrupt():
-    """SIGTERM and SIGHUP raise :class:`Terminated` in the main thread while the block runs."""
-    def handler(signum, _frame):
-        raise Terminated(signal.Signals(signum).name)
-
-    old = {}
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        with contextlib.suppress(ValueError):  # not the main thread: leave them alone
-            old[sig] = signal.signal(sig, handler)
-    try:
-        yield
-    finally:
-        for sig, previous in old.items():
-            signal.signal(sig, previous)
 
 
 def _where(exc: BaseException) -> str:
@@ -146,7 +125,7 @@ def run(
     bar = (Progress(TextColumn("simulated"), BarColumn(), TextColumn("{task.fields[t]:.4f} s"),
                     TimeRemainingColumn(), console=console, transient=True)
            if console.is_terminal and not quiet else None)
-    with bar or contextlib.nullcontext(), _terminate_as_interrupt():
+    with bar or contextlib.nullcontext(), terminate_as_interrupt():
         progress = None if quiet else ProgressReport(
             lambda line: say(line), c.solver.t_end,
             _bar_updater(bar, c.solver.t_end) if bar else None)
@@ -165,9 +144,7 @@ def run(
                               f"{escape(_where(exc))}", highlight=False)
             raise typer.Exit(2 if setup else EXIT_TRANSPORT) from None
         except KeyboardInterrupt as exc:
-            what = f" ({exc})" if isinstance(exc, Terminated) else ""
-            err_console.print(f"interrupted{what}; {escape(_where(exc))}", highlight=False)
-            raise typer.Exit(130) from None
+            _interrupted(exc, _where(exc))
         except OutputError as exc:
             _fail(str(exc))
         except OSError as exc:  # disk full, I/O error: the writer set status "failed"
@@ -371,11 +348,12 @@ def stability(
     except ValueError as exc:
         err_console.print(f"[red]error[/red] {escape(str(exc))}")
         raise typer.Exit(2) from None
-    result = stability_map(c, Hs, positions, orders, log=console.print, jobs=jobs,
-                           feedthroughs=feeds, iterations=passes)
-    for line in summary(result):
-        console.print(line)
-    nc, png = _plot(write_map, result, out)
+    with _interruptible("no map written", ""):
+        result = stability_map(c, Hs, positions, orders, log=console.print, jobs=jobs,
+                               feedthroughs=feeds, iterations=passes)
+        for line in summary(result):
+            console.print(line)
+        nc, png = _plot(write_map, result, out)
     console.print(f"wrote {nc} and {png} in {result.wall:.1f} s wall")
 
 
@@ -402,8 +380,28 @@ def reproduce(figure: str = typer.Argument(..., metavar="FIGURE",
         _fail(str(exc))
     except OSError as exc:
         _fail(f"--out: cannot create {out} ({exc.strerror or exc})")
-    for line in reproduce_figure(figure, out, quick=quick, log=console.print, fine=fine):
-        console.print(line)
+    with _interruptible(f"{figure}: " + "{summary}",
+                        f"the complete runs in {out} are reused by the next reproduce into it"):
+        for line in reproduce_figure(figure, out, quick=quick, log=console.print, fine=fine):
+            console.print(line)
+
+
+@contextlib.contextmanager
+def _interruptible(said: str, otherwise: str):
+    """Ctrl-C, SIGTERM or SIGHUP in the block: one line ``interrupted (SIGNAL); said`` (its
+    ``{summary}``: the exception's, else ``otherwise``), exit 130 as ``run``."""
+    with terminate_as_interrupt():
+        try:
+            yield
+        except KeyboardInterrupt as exc:
+            _interrupted(exc, said.format(summary=getattr(exc, "summary", otherwise)))
+
+
+def _interrupted(exc: KeyboardInterrupt, text: str):
+    """The one line of an interrupted command, ``interrupted (SIGNAL); text``; exit 130."""
+    what = f" ({exc})" if isinstance(exc, Terminated) else ""
+    err_console.print(f"interrupted{what}; {escape(text)}", highlight=False)
+    raise typer.Exit(130) from None
 
 
 def _version(value: bool) -> None:

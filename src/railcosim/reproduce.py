@@ -29,7 +29,6 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -89,21 +88,58 @@ def _run(job: Job, out_dir: str) -> tuple[str, str, str]:
 
 
 def run_jobs(jobs: list[Job], out: Path, log: Log, workers: int | None = None) -> dict:
-    """Run jobs on the machine's cores; ``{name: (path, status)}``."""
+    """Run jobs on the machine's cores; ``{name: (path, status)}``.  Interrupted (Ctrl-C,
+    SIGTERM: the workers stop too, :class:`~railcosim.runs.pool.WorkerPool`), the
+    ``KeyboardInterrupt`` is re-raised with ``summary``: the runs kept for the next
+    invocation, those to redo."""
+    from .runs.pool import WorkerPool
     out.mkdir(parents=True, exist_ok=True)
     workers = workers or min(os.cpu_count() or 1, 2, len(jobs))
-    results = {}
-    if workers == 1:
-        outs = (_run(j, str(out)) for j in jobs)
-    else:
-        pool = ProcessPoolExecutor(workers)
-        outs = pool.map(_run, jobs, [str(out)] * len(jobs))
-    for name, path, status in outs:
+    results, ended, futures = {}, {}, []
+
+    def record(name, path, status):
         results[name] = (path, status)
         log(f"  {name}: {status}")
-    if workers > 1:
-        pool.shutdown()
+
+    try:
+        if workers == 1:
+            for j in jobs:
+                try:
+                    record(*_run(j, str(out)))
+                except KeyboardInterrupt as exc:
+                    ended[j.name] = exc
+                    raise
+        else:
+            with WorkerPool(workers) as pool:
+                futures = [pool.submit(_run, j, str(out)) for j in jobs]
+                for f in futures:
+                    record(*f.result())
+    except KeyboardInterrupt as exc:
+        if workers > 1:  # the pool has stopped: what its workers ended with
+            for j, f in zip(jobs, futures, strict=False):
+                if j.name in results or not f.done() or f.cancelled():
+                    continue
+                if f.exception() is None:
+                    record(*f.result())
+                else:
+                    ended[j.name] = f.exception()
+        exc.summary = _interrupted(jobs, results, ended, out)
+        raise
     return results
+
+
+def _interrupted(jobs: list[Job], results: dict, ended: dict, out: Path) -> str:
+    """What an interrupted :func:`run_jobs` kept (reused next time) and left to redo."""
+    kept = [j.name for j in jobs if j.name in results]
+    cut = [n + (f" (interrupted: {Path(e.result_path).name})" if getattr(e, "result_path", None)
+                else " (stopped before writing)" if isinstance(e, KeyboardInterrupt)
+                else f" ({type(e).__name__})") for n, e in ended.items()
+           if not (isinstance(e, KeyboardInterrupt) and str(e) == "not started")]
+    rest = len(jobs) - len(kept) - len(cut)
+    return (f"{len(kept)} of {len(jobs)} runs complete in {out}, reused by the next reproduce "
+            "into it"
+            + (f" ({', '.join(kept)})" if kept else "") + "; redone: "
+            + ", ".join(cut + ([f"{rest} not started"] if rest else [])))
 
 
 LEAN = ("output.sleepers=[20, 40]", "output.coupling=false")  # the figures use the snapshots

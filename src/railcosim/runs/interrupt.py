@@ -6,9 +6,13 @@ asks :attr:`pending` after each macro step, writes its checkpoint, then calls :m
 which restores the previous handlers and acts as they would have (``KeyboardInterrupt`` for
 Ctrl-C, the command line's own SIGTERM/SIGHUP handling, the default action otherwise).  A second
 signal before the step ends is delivered at once.  Outside the main thread nothing is deferred.
+
+:func:`terminate_as_interrupt` turns SIGTERM and SIGHUP into :class:`Terminated` (a
+``KeyboardInterrupt``), so that the command line stops on them as on Ctrl-C.
 """
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import threading
@@ -56,3 +60,24 @@ class DeferredInterrupt:
     def __exit__(self, *exc) -> bool:
         self._restore()
         return False
+
+
+class Terminated(KeyboardInterrupt):
+    """SIGTERM or SIGHUP received (handled like Ctrl-C)."""
+
+
+@contextlib.contextmanager
+def terminate_as_interrupt():
+    """SIGTERM and SIGHUP raise :class:`Terminated` in the main thread while the block runs."""
+    def handler(signum, _frame):
+        raise Terminated(signal.Signals(signum).name)
+
+    old = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        with contextlib.suppress(ValueError):  # not the main thread: leave them alone
+            old[sig] = signal.signal(sig, handler)
+    try:
+        yield
+    finally:
+        for sig, previous in old.items():
+            signal.signal(sig, previous)

@@ -65,7 +65,6 @@ at ``CHECK_POSITIONS`` contact positions, compounded over the run's macro steps.
 from __future__ import annotations
 
 import time
-from concurrent.futures import ProcessPoolExecutor
 from contextlib import nullcontext
 from dataclasses import dataclass
 from itertools import product
@@ -81,6 +80,7 @@ from ..io.results import written
 from ..model.build import build_system
 from .cosim import make_master
 from .monolithic import monolithic_static
+from .pool import WorkerPool
 from .sides import (
     SIDES,
     build_sides,
@@ -438,7 +438,7 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     # foundation when processes share them (balance: X-X configurations cost twice X-T)
     every = list(range(len(times)))
     groups = [[i] for i in every] if statics and jobs > 1 else [every]
-    with ProcessPoolExecutor(jobs) if jobs > 1 else nullcontext() as pool:
+    with WorkerPool(jobs, grace=5.0) if jobs > 1 else nullcontext() as pool:
         run = pool.submit if pool else _Now
         futures = {(ci, tuple(g)): run(_map_one, c, Hs, [times[i] for i in g], statics,
                                        reference if g[0] == 0 else None)

@@ -1,0 +1,161 @@
+"""SIGTERM, SIGINT and SIGKILL on `railcosim reproduce` and `railcosim stability --jobs 2`: the
+parent stops with one line and exit 130, its worker processes stop too (none left running),
+the complete runs are kept and reused, the interrupted ones say so and are redone."""
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+
+from railcosim.io.results import open_result
+
+# `railcosim reproduce tiny`: a 2 ms monolithic run (done first) and two co-simulations of
+# argv[2] s on two worker processes (the command line with one more figure)
+TINY = '''
+import sys
+from railcosim import reproduce
+from railcosim.cli import app
+
+def tiny(out, quick, log):
+    base = ("solver.dt=1e-5", "output.dt=1e-5", "output.snapshot_times=[]", *reproduce.LEAN)
+    long = (f"solver.t_end={sys.argv[2]}", *reproduce._cosim("wheel_rail", "X-X", "jacobi", 1e-5))
+    jobs = [reproduce.Job("monolithic", (*base, "solver.t_end=0.002"))] + [
+        reproduce.Job(f"long{k}", (*base, *long)) for k in range(2)]
+    reproduce.run_jobs(jobs, out, log, workers=2)
+    return ["tiny done"]
+
+reproduce.FIGURES["tiny"] = tiny
+app(["reproduce", "tiny", "--out", sys.argv[1]], prog_name="railcosim")
+'''
+T_LONG = "0.3"  # s simulated by the co-simulations: seconds, not done when the first run is
+
+
+def children(pid: int) -> list[int]:
+    """Processes whose parent is ``pid`` (from /proc)."""
+    found = []
+    for d in os.listdir("/proc"):
+        if d.isdigit():
+            try:
+                with open(f"/proc/{d}/stat") as f:
+                    fields = f.read().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                found.append(int(d))
+    return found
+
+
+def running(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            return f.read().rsplit(")", 1)[1].split()[0] != "Z"
+    except OSError:
+        return False
+
+
+def assert_none_left(pids, within: float = 10.0) -> None:
+    deadline = time.monotonic() + within
+    while any(running(p) for p in pids) and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert not [p for p in pids if running(p)], "worker processes left running"
+
+
+def start(args, tmp_path, stdout=subprocess.DEVNULL):
+    """A command with Ctrl-C's default action (a shell may start tests with SIGINT ignored)."""
+    return subprocess.Popen(args, stdout=stdout, stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path, preexec_fn=lambda: signal.signal(signal.SIGINT,
+                                                                           signal.SIG_DFL))
+
+
+def tiny(tmp_path, out, stdout=subprocess.DEVNULL):
+    script = tmp_path / "tiny.py"
+    script.write_text(TINY)
+    return start([sys.executable, str(script), str(out), T_LONG], tmp_path, stdout)
+
+
+def statuses(folder) -> dict:
+    found = {}
+    for p in sorted(folder.glob("*.nc")):
+        with open_result(p) as ds:
+            found[p.name] = ds.attrs["status"]
+    return found
+
+
+def first_done(proc, folder, within: float = 120.0) -> list[int]:
+    """Wait for the first complete run; the parent's worker processes."""
+    deadline = time.monotonic() + within
+    while not (folder / "monolithic.nc").exists():
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+        time.sleep(0.05)
+    workers = children(proc.pid)
+    assert len(workers) == 2
+    return workers
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_reproduce_interrupted_keeps_the_complete_runs_and_redoes_the_others(tmp_path, sig):
+    out = tmp_path / "d"
+    folder = out / "tiny"
+    proc = tiny(tmp_path, out)
+    workers = first_done(proc, folder)
+    proc.send_signal(sig)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    done = statuses(folder)
+    kept = [n for n, s in done.items() if s == "completed"]
+    assert "monolithic.nc" in kept and "running" not in done.values(), done
+    assert set(done.values()) <= {"completed", "interrupted"}
+    what = " (SIGTERM)" if sig == signal.SIGTERM else ""
+    assert lines[0].startswith(f"interrupted{what}; tiny: {len(kept)} of 3 runs complete in ")
+    assert "reused by the next reproduce into it (monolithic" in lines[0]
+    assert "; redone: long" in lines[0]
+    assert not list(folder.glob("*.partial-*"))
+    assert_none_left(workers)
+    if sig == signal.SIGINT:
+        return
+    again = subprocess.run([sys.executable, str(tmp_path / "tiny.py"), str(out), T_LONG],
+                           capture_output=True, text=True, timeout=300, cwd=tmp_path)
+    assert again.returncode == 0, again.stderr
+    for name in ("monolithic", "long0", "long1"):  # kept: reused; else (re)done
+        earlier = f"{name}.nc" in kept
+        assert f"  {name}: completed" + (" (earlier run)" if earlier else "\n") in again.stdout
+    assert set(statuses(folder).values()) == {"completed"}
+
+
+@pytest.mark.slow
+def test_reproduce_parent_killed_stops_its_workers(tmp_path):
+    """SIGKILL leaves the parent no say: its workers notice it is gone and stop, their files
+    marked interrupted (not "running")."""
+    folder = tmp_path / "d" / "tiny"
+    proc = tiny(tmp_path, tmp_path / "d")
+    workers = first_done(proc, folder)
+    proc.kill()
+    proc.communicate(timeout=30)
+    assert_none_left(workers)
+    done = statuses(folder)
+    assert done.pop("monolithic.nc") == "completed"
+    assert set(done.values()) <= {"interrupted"}, done
+    assert not list(folder.glob("*.partial-*"))
+
+
+@pytest.mark.slow
+def test_stability_jobs_interrupted(tmp_path):
+    proc = start([sys.executable, "-m", "railcosim.cli", "stability", "--H", "1e-4,2e-4",
+                  "--positions", "2", "--jobs", "2", "-o", "s.nc"], tmp_path)
+    deadline = time.monotonic() + 120
+    while len(children(proc.pid)) < 2:
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+        time.sleep(0.05)
+    workers = children(proc.pid)
+    time.sleep(1.0)  # at work
+    proc.send_signal(signal.SIGTERM)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130, err
+    assert err.strip() == "interrupted (SIGTERM); no map written"
+    assert_none_left(workers)
+    assert not list(tmp_path.glob("s*.nc")) and not list(tmp_path.glob("s*.png"))
