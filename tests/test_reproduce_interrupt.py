@@ -159,3 +159,35 @@ def test_stability_jobs_interrupted(tmp_path):
     assert err.strip() == "interrupted (SIGTERM); no map written"
     assert_none_left(workers)
     assert not list(tmp_path.glob("s*.nc")) and not list(tmp_path.glob("s*.png"))
+
+
+def _stubborn(seconds):
+    """A task that ignores the stop request."""
+    end = time.monotonic() + seconds
+    while time.monotonic() < end:
+        try:
+            time.sleep(0.05)
+        except KeyboardInterrupt:
+            pass
+    return "done"
+
+
+def _quick(x):
+    return x
+
+
+def test_worker_pool_waits_a_bounded_time_then_kills():
+    from railcosim.runs.pool import WorkerPool
+    t0 = time.monotonic()
+    with pytest.raises(KeyboardInterrupt):
+        with WorkerPool(2, grace=0.5) as pool:
+            assert pool.submit(_quick, 3).result() == 3
+            futures = [pool.submit(_stubborn, 60) for _ in range(3)]
+            time.sleep(0.5)
+            pids = list(pool._processes)
+            raise KeyboardInterrupt
+    assert time.monotonic() - t0 < 15
+    assert sorted(pool.killed) == sorted(pids)  # the two running the stubborn tasks
+    assert_none_left(pids, within=2.0)
+    waiting = futures[2]  # never run: cancelled, or failed with its killed pool
+    assert waiting.done() and (waiting.cancelled() or waiting.exception() is not None)

@@ -29,6 +29,7 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
+from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -133,7 +134,9 @@ def _interrupted(jobs: list[Job], results: dict, ended: dict, out: Path) -> str:
     kept = [j.name for j in jobs if j.name in results]
     cut = [n + (f" (interrupted: {Path(e.result_path).name})" if getattr(e, "result_path", None)
                 else " (stopped before writing)" if isinstance(e, KeyboardInterrupt)
-                else f" ({type(e).__name__})") for n, e in ended.items()
+                else " (its worker killed: a partial file says running)"
+                if isinstance(e, BrokenProcessPool) else f" ({type(e).__name__})")
+           for n, e in ended.items()
            if not (isinstance(e, KeyboardInterrupt) and str(e) == "not started")]
     rest = len(jobs) - len(kept) - len(cut)
     return (f"{len(kept)} of {len(jobs)} runs complete in {out}, reused by the next reproduce "
