@@ -189,5 +189,23 @@ def test_worker_pool_waits_a_bounded_time_then_kills():
     assert time.monotonic() - t0 < 15
     assert sorted(pool.killed) == sorted(pids)  # the two running the stubborn tasks
     assert_none_left(pids, within=2.0)
-    waiting = futures[2]  # never run: cancelled, or failed with its killed pool
-    assert waiting.done() and (waiting.cancelled() or waiting.exception() is not None)
+    waiting = futures[2]  # never run: cancelled, failed or left "running" by its killed pool
+    assert not waiting.done() or waiting.cancelled() or waiting.exception() is not None
+
+
+def test_worker_pool_second_signal_kills_at_once():
+    """A second Ctrl-C while the pool waits for its workers ends the wait."""
+    import threading
+
+    from railcosim.runs.pool import WorkerPool
+    with pytest.raises(KeyboardInterrupt):
+        with WorkerPool(1, grace=60.0) as pool:
+            pool.submit(_stubborn, 60)
+            time.sleep(0.5)
+            pids = list(pool._processes)
+            threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT)).start()
+            t0 = time.monotonic()
+            raise KeyboardInterrupt
+    assert time.monotonic() - t0 < 10  # not the 60 s grace
+    assert pool.killed == pids
+    assert_none_left(pids, within=2.0)

@@ -29,7 +29,6 @@ from __future__ import annotations
 import json
 import os
 from collections.abc import Callable
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -96,7 +95,7 @@ def run_jobs(jobs: list[Job], out: Path, log: Log, workers: int | None = None) -
     from .runs.pool import WorkerPool
     out.mkdir(parents=True, exist_ok=True)
     workers = workers or min(os.cpu_count() or 1, 2, len(jobs))
-    results, ended, futures = {}, {}, []
+    results, ended, futures, pool = {}, {}, [], None
 
     def record(name, path, status):
         results[name] = (path, status)
@@ -124,25 +123,26 @@ def run_jobs(jobs: list[Job], out: Path, log: Log, workers: int | None = None) -
                     record(*f.result())
                 else:
                     ended[j.name] = f.exception()
-        exc.summary = _interrupted(jobs, results, ended, out)
+        exc.summary = _interrupted(jobs, results, ended, out, pool)
         raise
     return results
 
 
-def _interrupted(jobs: list[Job], results: dict, ended: dict, out: Path) -> str:
-    """What an interrupted :func:`run_jobs` kept (reused next time) and left to redo."""
+def _interrupted(jobs: list[Job], results: dict, ended: dict, out: Path, pool) -> str:
+    """What an interrupted :func:`run_jobs` kept (reused next time) and left to redo, and
+    the workers ``pool`` killed (None: none)."""
     kept = [j.name for j in jobs if j.name in results]
     cut = [n + (f" (interrupted: {Path(e.result_path).name})" if getattr(e, "result_path", None)
                 else " (stopped before writing)" if isinstance(e, KeyboardInterrupt)
-                else " (its worker killed: a partial file says running)"
-                if isinstance(e, BrokenProcessPool) else f" ({type(e).__name__})")
-           for n, e in ended.items()
+                else f" ({type(e).__name__})") for n, e in ended.items()
            if not (isinstance(e, KeyboardInterrupt) and str(e) == "not started")]
     rest = len(jobs) - len(kept) - len(cut)
     return (f"{len(kept)} of {len(jobs)} runs complete in {out}, reused by the next reproduce "
             "into it"
             + (f" ({', '.join(kept)})" if kept else "") + "; redone: "
-            + ", ".join(cut + ([f"{rest} not started"] if rest else [])))
+            + ", ".join(cut + ([f"{rest} not started"] if rest else []))
+            + (f"; {len(pool.killed)} worker(s) killed after {pool.grace:g} s: a partial file "
+               "of theirs says running" if pool is not None and pool.killed else ""))
 
 
 LEAN = ("output.sleepers=[20, 40]", "output.coupling=false")  # the figures use the snapshots
