@@ -176,36 +176,63 @@ def _quick(x):
     return x
 
 
-def test_worker_pool_waits_a_bounded_time_then_kills():
-    from railcosim.runs.pool import WorkerPool
-    t0 = time.monotonic()
-    with pytest.raises(KeyboardInterrupt):
-        with WorkerPool(2, grace=0.5) as pool:
-            assert pool.submit(_quick, 3).result() == 3
-            futures = [pool.submit(_stubborn, 60) for _ in range(3)]
-            time.sleep(0.5)
-            pids = list(pool._processes)
-            raise KeyboardInterrupt
-    assert time.monotonic() - t0 < 15
-    assert sorted(pool.killed) == sorted(pids)  # the two running the stubborn tasks
-    assert_none_left(pids, within=2.0)
+BOUNDED = """
+import sys, time
+sys.path.insert(0, sys.argv[1])
+from test_reproduce_interrupt import _quick, _stubborn
+from railcosim.runs.pool import WorkerPool
+t0 = time.monotonic()
+try:
+    with WorkerPool(2, grace=0.5) as pool:
+        assert pool.submit(_quick, 3).result() == 3
+        futures = [pool.submit(_stubborn, 60) for _ in range(3)]
+        time.sleep(0.5)
+        pids = list(pool._processes)
+        raise KeyboardInterrupt
+except KeyboardInterrupt:
     waiting = futures[2]  # never run: cancelled, failed or left "running" by its killed pool
-    assert not waiting.done() or waiting.cancelled() or waiting.exception() is not None
+    never = not waiting.done() or waiting.cancelled() or waiting.exception() is not None
+    print(time.monotonic() - t0, sorted(pool.killed) == sorted(pids), never, *pids)
+"""
+
+
+def _in_own_process(script: str) -> list[str]:
+    """``script`` run by a Python of its own (signals sent there, not to the test runner)."""
+    out = subprocess.run([sys.executable, "-c", script, os.path.dirname(__file__)],
+                         capture_output=True, text=True, timeout=60)
+    assert out.returncode == 0, out.stderr
+    return out.stdout.split()
+
+
+def test_worker_pool_waits_a_bounded_time_then_kills():
+    waited, killed, never, *pids = _in_own_process(BOUNDED)
+    assert float(waited) < 15 and killed == "True" and never == "True"
+    assert_none_left([int(p) for p in pids], within=2.0)  # the two running the stubborn tasks
+
+
+SECOND = """
+import os, signal, sys, threading, time
+sys.path.insert(0, sys.argv[1])
+from test_reproduce_interrupt import _quick, _stubborn
+from railcosim.runs.pool import WorkerPool
+try:
+    with WorkerPool(1, grace=60.0) as pool:
+        assert pool.submit(_quick, 1).result() == 1  # the worker is up
+        pool.submit(_stubborn, 60)
+        time.sleep(1.0)
+        pids = list(pool._processes)
+        threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT)).start()
+        t0 = time.monotonic()
+        raise KeyboardInterrupt
+except KeyboardInterrupt:
+    print(time.monotonic() - t0, pool.killed == pids, *pids)
+"""
 
 
 def test_worker_pool_second_signal_kills_at_once():
-    """A second Ctrl-C while the pool waits for its workers ends the wait."""
-    import threading
-
-    from railcosim.runs.pool import WorkerPool
-    with pytest.raises(KeyboardInterrupt):
-        with WorkerPool(1, grace=60.0) as pool:
-            pool.submit(_stubborn, 60)
-            time.sleep(0.5)
-            pids = list(pool._processes)
-            threading.Timer(1.0, os.kill, (os.getpid(), signal.SIGINT)).start()
-            t0 = time.monotonic()
-            raise KeyboardInterrupt
-    assert time.monotonic() - t0 < 10  # not the 60 s grace
-    assert pool.killed == pids
-    assert_none_left(pids, within=2.0)
+    """A second Ctrl-C while the pool waits for its workers ends the wait (in a process of
+    its own: the signal is sent to the pool's process)."""
+    waited, killed, *pids = _in_own_process(SECOND)
+    assert float(waited) < 10  # not the 60 s grace
+    assert killed == "True"
+    assert_none_left([int(p) for p in pids], within=2.0)
