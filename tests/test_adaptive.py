@@ -1,6 +1,4 @@
 """Adaptive macro step: integer ticks, rejected steps restored, error controlled, resumable."""
-import re
-
 import numpy as np
 import pytest
 
@@ -19,8 +17,7 @@ ADAPTIVE = ("solver.dt=1e-6", "solver.method='cosim'", f"solver.t_end={T}", "out
 def run(tmp_path, rtol):
     out = simulate(case(*ADAPTIVE, f"cosim.rtol={rtol}"), tmp_path / f"a{rtol:g}.nc")
     with open_result(out) as ds:
-        steps, rejected = map(int, re.search(r"(\d+) macro steps \((\d+) rejected\)",
-                                             ds.attrs["status_message"]).groups())
+        steps, rejected = (int(ds.attrs[f"macro_steps_{k}"]) for k in ("accepted", "rejected"))
         return ds["rail_deflection"].values[-1], ds["time"].values, steps, rejected
 
 

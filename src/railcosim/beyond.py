@@ -22,7 +22,6 @@ runner of :mod:`railcosim.reproduce` (reused when done).
 """
 from __future__ import annotations
 
-import re
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -178,8 +177,7 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
         for p in paths:
             with open_result(p) as ds:
                 steps.append(ds.attrs.get("watch_macro_steps", 0))
-                m = re.search(r"\((\d+) rejected\)", ds.attrs.get("status_message", ""))
-                rejected.append(int(m.group(1)) if m else 0)
+                rejected.append(int(ds.attrs.get("macro_steps_rejected", 0)))
         return (np.array([s.error(res["monolithic"][0], p) for p in paths]),
                 np.array(steps, float), run_verdicts(paths)[0], np.array(rejected))
 

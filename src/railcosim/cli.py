@@ -105,7 +105,9 @@ def describe(case: Case) -> str:
     how = s.method
     if s.method == "cosim":
         c = case.cosim
-        how += f" ({c.scheme}, split {c.split}, {c.coupling}, H = {c.macro_step:g} s)"
+        H = (f"adaptive H in [{c.H_min:g}, {c.H_max:g}] s" if c.adaptive
+             else f"H = {c.macro_step:g} s")
+        how += f" ({c.scheme}, split {c.split}, {c.coupling}, {H})"
     adaptive = " adaptive" if s.adaptive else ""
     return f"{what}; {how}; dt = {s.dt:g} s{adaptive}; t_end = {s.t_end:g} s"
 
@@ -151,6 +153,7 @@ def run(
             lambda line: say(line), c.solver.t_end,
             _bar_updater(bar, c.solver.t_end) if bar else None)
         try:
+            _adaptive_warning(c)
             if state is None:
                 _stability_warning(c)
             result = simulate(c, out, progress, overwrite, state)
@@ -190,6 +193,13 @@ def run(
     if plot:
         from .io.plots import plot_result
         say(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
+
+
+def _adaptive_warning(c: Case) -> None:
+    """One line when ``output.dt`` caps the adaptive macro step below ``cosim.H_max``."""
+    note = c.adaptive_note()
+    if note:
+        err_console.print("warning: " + escape(note), highlight=False)
 
 
 def _stability_warning(c: Case) -> None:
@@ -243,6 +253,7 @@ def check(case: Optional[str] = typer.Argument(None, help="case file or shipped 
         n, gb = c.soil_size()
         soil = f"; soil about {n:,} DOFs, {gb:.1f} GB (estimates)"
     console.print(f"ok: {describe(c)}{soil}")
+    _adaptive_warning(c)
 
 
 @app.command()

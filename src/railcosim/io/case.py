@@ -275,6 +275,9 @@ class Cosim(Params):
 
     @model_validator(mode="after")
     def _adaptive_range(self) -> "Cosim":
+        if self.H_min > self.H_max:
+            raise ValueError(f"cosim.H_min, cosim.H_max: H_min = {self.H_min:g} s is larger than "
+                             f"H_max = {self.H_max:g} s (allowed: 0 < cosim.H_min <= cosim.H_max)")
         if self.adaptive and not self.H_min <= self.macro_step <= self.H_max:
             raise ValueError(f"cosim.macro_step: {self.macro_step:g} s outside [cosim.H_min, "
                              f"cosim.H_max] = [{self.H_min:g}, {self.H_max:g}] s (adaptive)")
@@ -323,6 +326,14 @@ class Case(Params):
     @property
     def wheelbase(self) -> float:
         return self.vehicle.axle_spacing if isinstance(self.vehicle, HalfCarParams) else 0.0
+
+    def adaptive_note(self) -> str | None:
+        """The warning of an adaptive macro step that ``output.dt`` caps below ``H_max``."""
+        c, dt = self.cosim, self.output.dt
+        if self.solver.method != "cosim" or not c.adaptive or c.H_max <= dt * (1 + 1e-9):
+            return None
+        return (f"adaptive macro steps end on output times: H <= output.dt = {dt:g} s; raise "
+                f"output.dt to let H reach cosim.H_max = {c.H_max:g} s")
 
     def soil_size(self) -> tuple[int, float]:
         """Estimated soil DOFs and memory [GB] (:func:`~railcosim.model.soil.estimated_dofs`)."""
@@ -409,7 +420,29 @@ class Case(Params):
             section, key = name.split(".")
             errors += [f"{name}: {t:g} s outside [0, solver.t_end = {s.t_end:g}] s"
                        for t in getattr(getattr(self, section), key) if not 0 <= t <= s.t_end]
-        return errors + self._step_errors()
+        return errors + self._step_errors() + self._tick_errors()
+
+    def _tick_errors(self) -> list[str]:
+        """Adaptive macro step: the tick ``cosim.H_min`` a multiple of every micro-step (each
+        subsystem's ``dt_max`` or ``solver.dt``, the soil's ``foundation.dt``); ``output.dt``,
+        ``solver.t_end`` and the snapshot times multiples of the tick."""
+        c, s = self.cosim, self.solver
+        if s.method != "cosim" or not c.adaptive:
+            return []
+        micro = {f"cosim.{k}.dt_max" if sub.dt_max else "solver.dt": sub.dt_max or s.dt
+                 for k, sub in (("upper", c.upper), ("lower", c.lower))}
+        if self.foundation.type == "soil" and self.foundation.dt:
+            micro["foundation.dt"] = self.foundation.dt
+        errors = [f"cosim.H_min: the tick {c.H_min:g} s is not a multiple of {k} = {dt:g} s "
+                  f"(allowed: an integer multiple of every micro-step: {', '.join(micro)})"
+                  for k, dt in micro.items() if not is_multiple(c.H_min, dt)]
+        times = {"output.dt": (self.output.dt, 1), "solver.t_end": (s.t_end, 1)}
+        times.update({f"output.snapshot_times.{i}": (t, 0)
+                      for i, t in enumerate(self.output.snapshot_times)})
+        return errors + [f"{k}: {t:g} s is not a multiple of the tick cosim.H_min = {c.H_min:g} s "
+                         f"(allowed: {k} = n cosim.H_min, n = {n}, {n + 1}, ...; or another "
+                         "cosim.H_min)" for k, (t, n) in times.items()
+                         if not is_multiple(t, c.H_min, zero=not n)]
 
     def _soil_errors(self) -> list[str]:
         """The soil run's own checks: its parameters, the footings inside the kernel, the
@@ -693,3 +726,9 @@ def load_case(path: str | Path | None = None, overrides: list[str] | None = None
 def n_steps(duration: float, dt: float) -> int:
     """Whole number of steps of at most ``dt`` in ``duration``."""
     return max(int(math.ceil(duration / dt - 1e-9)), 1)
+
+
+def is_multiple(t: float, step: float, zero: bool = False, rtol: float = 1e-9) -> bool:
+    """``t = n step`` with an integer ``n >= 1`` (``n >= 0`` with ``zero``), to ``rtol``."""
+    n = round(t / step)
+    return (n >= 1 or zero and n == 0) and abs(t - n * step) <= rtol * max(abs(t), step)

@@ -35,8 +35,10 @@ def config_label(case) -> str:
         f", interpolation {c.interpolation}" if c.interpolation else "") + (
         f", {c.iterations.acceleration} iterations <= {c.iterations.max}"
         if c.iterations.max > 1 else "")
+    H = (f"adaptive H in [{c.H_min:g}, {c.H_max:g}] s from {c.macro_step:g} s" if c.adaptive
+         else f"H = {c.macro_step:g} s")
     return (f"scheme {c.scheme}{' (' + c.first + ' first)' if c.scheme == 'gauss_seidel' else ''}, "
-            f"split {c.split}, type {c.coupling}{ft}{more}, H = {c.macro_step:g} s")
+            f"split {c.split}, type {c.coupling}{ft}{more}, {H}")
 
 
 def make_master(case, subs: list) -> Master:
@@ -81,7 +83,31 @@ def coupling_recording(case, master: Master) -> tuple[Recording, dict[str, int]]
                             "coupling passes in the macro step", dtype="i4"),
                    Variable("coupling_residual", (), "1",
                             "relative coupling residual at the end of the macro step")]
+    if case.cosim.adaptive:
+        series += [Variable("macro_step", (), "s", "adaptive: the macro step H that ended the "
+                            "row (0: none)"),
+                   Variable("rejected_macro_steps", (), "1", "adaptive: macro steps rejected "
+                            "and retried since the start (cumulative)", dtype="i4")]
     return Recording(series=tuple(series)), dims
+
+
+def adaptive_attrs(case, counters: dict, k: int, t: float) -> dict:
+    """Totals of an adaptive run after ``k`` accepted macro steps to ``t``: the attributes
+    ``macro_steps_accepted``, ``_rejected`` and the accepted H's ``macro_step_min``, ``_mean``,
+    ``_max`` [s] (empty without the adaptive step)."""
+    if not case.cosim.adaptive:
+        return {}
+    tick = case.cosim.H_min
+    return {"macro_steps_accepted": k, "macro_steps_rejected": counters.get("rejected", 0),
+            "macro_step_min": counters.get("H_ticks_min", 0) * tick,
+            "macro_step_mean": t / k if k else 0.0,
+            "macro_step_max": counters.get("H_ticks_max", 0) * tick}
+
+
+def h_summary(attrs: dict) -> str:
+    """``H = min / mean / max`` of :func:`adaptive_attrs`."""
+    return "H min/mean/max = " + " / ".join(f"{attrs[f'macro_step_{x}']:.3g}"
+                                            for x in ("min", "mean", "max")) + " s"
 
 
 def fixed_steps(master, steps: list[float], k0: int, every: int, snap_steps):
@@ -95,14 +121,16 @@ def adaptive_steps(case, master, k0: int, counters: dict):
     """Adaptive macro steps (:mod:`railcosim.cosim.adaptive`) from the master's time: rejected
     ones restored and retried (and the step after a retry does not grow); every step ends on the
     tick grid and on the output and snapshot
-    times; ``counters`` keep the next step (``H_ticks``) and the rejections."""
+    times; ``counters`` keep the next step (``H_ticks``), the rejections, the last accepted
+    step and the smallest and largest (``H_ticks_last``, ``_min``, ``_max``)."""
     c = case.cosim
     ctl = MacroStepControl(c.H_min, c.H_max, c.rtol, c.atol, master, c.interpolation)
     end, every = ctl.ticks(case.solver.t_end), max(ctl.ticks(case.output.dt), 1)
     snaps = sorted({ctl.ticks(ts) for ts in case.output.snapshot_times})
     ticks, k = ctl.ticks(master.t), k0
     n = counters.setdefault("H_ticks", ctl.clamp(ctl.ticks(c.macro_step)))
-    counters.setdefault("rejected", 0)
+    for key in ("rejected", "H_ticks_last", "H_ticks_min", "H_ticks_max"):
+        counters.setdefault(key, 0)
     retried, v = False, ctl.consistent()
     while ticks < end:
         h = min(n, end - ticks, every - ticks % every, *[s - ticks for s in snaps if s > ticks])
@@ -117,6 +145,8 @@ def adaptive_steps(case, master, k0: int, counters: dict):
             n, retried = min(ctl.propose(h, err), h - 1), True
             continue
         ticks, k, v = ticks + h, k + 1, v_end
+        counters.update(H_ticks_last=h, H_ticks_max=max(counters["H_ticks_max"], h),
+                        H_ticks_min=min(counters["H_ticks_min"] or h, h))
         n = ctl.propose(h, err) if h == n else max(n, ctl.propose(h, err))
         if retried:  # no growth right after a rejection
             n, retried = min(n, h), False
@@ -180,6 +210,9 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
             if iterating:
                 row["coupling_iterations"] = step.iterations if step else 0
                 row["coupling_residual"] = step.residual if step else 0.0
+            if c.adaptive:
+                row["macro_step"] = counters["H_ticks_last"] * c.H_min if step else 0.0
+                row["rejected_macro_steps"] = counters.get("rejected", 0)
             if step:
                 watch.row(k, row)
             for key, v in row.items():
@@ -239,15 +272,17 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
                         clock["progress"] = time.monotonic()
                         progress(master.t)
             except CoSimulationDiverged as exc:
-                w.set_status("diverged", str(exc), extra=watch.attrs())
+                w.set_status("diverged", str(exc),
+                             extra=watch.attrs() | adaptive_attrs(case, counters, k, master.t))
                 raise
             finally:  # whatever stops the run, what was computed reaches the file
                 flush()
         warnings = (tolerance_warning(counters["above_tolerance"], case.solver.dt,
                                       case.solver.levels), watch.warning())
-        done = (f"{k} macro steps ({counters['rejected']} rejected)" if c.adaptive
-                else f"{n_macro} macro steps")
+        totals = adaptive_attrs(case, counters, k, master.t)
+        done = (f"{k} macro steps ({counters['rejected']} rejected), {h_summary(totals)}"
+                if c.adaptive else f"{n_macro} macro steps")
         w.set_status("completed", f"{label}; {done}",
-                     "; ".join(m for m in warnings if m), extra=watch.attrs())
+                     "; ".join(m for m in warnings if m), extra=watch.attrs() | totals)
     ckpt.unlink(missing_ok=True)  # the run is complete: nothing left to resume
     return w.final_path
