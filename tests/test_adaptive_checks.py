@@ -47,6 +47,18 @@ def test_bad_tick_one_line_each(sets, expected):
     assert "Traceback" not in res.output and "macro_step:" not in res.output
 
 
+def test_soil_step_required():
+    """With the soil's step left to the macro step, every new H would set it up anew."""
+    sets = ["cosim.adaptive=true", "cosim.H_min=1e-5", "cosim.H_max=1e-3", "cosim.macro_step=1e-4"]
+    res = cli("check", *sets, case="beyond/wheel_medium_three_GS")
+    assert res.exit_code == 2 and res.output.startswith("error foundation.dt: none"), res.output
+    assert len(res.output.strip().splitlines()) == 1
+    assert cli("check", *sets, "foundation.dt=1e-5", case="beyond/wheel_medium_three_GS"
+               ).exit_code == 0
+    res = cli("check", *sets, "foundation.dt=2e-5", case="beyond/wheel_medium_three_GS")
+    assert res.exit_code == 2 and "multiple of foundation.dt = 2e-05 s" in res.output
+
+
 def test_h_min_above_h_max_rejected_without_adaptive():
     res = cli("check", "cosim.H_min=1e-3", "cosim.H_max=1e-4")
     assert res.exit_code == 2 and "H_min = 0.001 s is larger than H_max" in res.output
@@ -64,7 +76,8 @@ def test_shipped_cases_valid_adaptive():
     for name, _ in shipped_cases():
         c = load_case(name)
         tick = max(c.solver.dt, *(s.dt_max or 0 for s in (c.cosim.upper, c.cosim.lower)))
-        load_case(name, ["cosim.adaptive=true", f"cosim.H_min={tick}"])
+        soil = [f"foundation.dt={tick}"] if c.foundation.type == "soil" else []
+        load_case(name, ["cosim.adaptive=true", f"cosim.H_min={tick}", *soil])
 
 
 def test_output_dt_cap_warned_in_check():

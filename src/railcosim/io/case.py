@@ -424,16 +424,22 @@ class Case(Params):
 
     def _tick_errors(self) -> list[str]:
         """Adaptive macro step: the tick ``cosim.H_min`` a multiple of every micro-step (each
-        subsystem's ``dt_max`` or ``solver.dt``, the soil's ``foundation.dt``); ``output.dt``,
+        subsystem's ``dt_max`` or ``solver.dt``, the soil's ``foundation.dt``, which must be
+        set: with none the soil's step is H, set up anew for each H); ``output.dt``,
         ``solver.t_end`` and the snapshot times multiples of the tick."""
         c, s = self.cosim, self.solver
         if s.method != "cosim" or not c.adaptive:
             return []
         micro = {f"cosim.{k}.dt_max" if sub.dt_max else "solver.dt": sub.dt_max or s.dt
                  for k, sub in (("upper", c.upper), ("lower", c.lower))}
+        errors = []
         if self.foundation.type == "soil" and self.foundation.dt:
             micro["foundation.dt"] = self.foundation.dt
-        errors = [f"cosim.H_min: the tick {c.H_min:g} s is not a multiple of {k} = {dt:g} s "
+        elif self.foundation.type == "soil":  # the soil's step would be each new H
+            errors.append("foundation.dt: none (the macro step) with cosim.adaptive would set "
+                          "the soil integrator up again for every new H (allowed: a soil step "
+                          "[s] that cosim.H_min is a multiple of)")
+        errors += [f"cosim.H_min: the tick {c.H_min:g} s is not a multiple of {k} = {dt:g} s "
                   f"(allowed: an integer multiple of every micro-step: {', '.join(micro)})"
                   for k, dt in micro.items() if not is_multiple(c.H_min, dt)]
         times = {"output.dt": (self.output.dt, 1), "solver.t_end": (s.t_end, 1)}

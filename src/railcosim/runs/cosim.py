@@ -176,6 +176,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
     c = case.cosim
     label = master.config
     H, t_end = c.macro_step, case.solver.t_end
+    grid = c.H_min if c.adaptive else H  # the times are multiples of this
     n_full = int(np.floor(t_end / H + 1e-9))
     steps = [H] * n_full + ([t_end - n_full * H] if t_end - n_full * H > 1e-9 * H else [])
     n_macro = len(steps)  # the last one shorter when H does not divide t_end
@@ -199,7 +200,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
 
         def sample(t: float, step=None, k: int = 0) -> None:
             reports = step.reports if step else None
-            row = {"t": on_grid(t, H, t_end)}
+            row = {"t": on_grid(t, grid, t_end)}
             for sub in reversed(subs):  # the first subsystem's value wins
                 row.update(sub.record())
             for name, v in (master.coupling_values() if case.output.coupling else {}).items():
@@ -232,7 +233,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
             values = {}
             for sub in reversed(subs):
                 values.update(sub.snapshot())
-            rec.snapshot(on_grid(t, H, t_end), values)
+            rec.snapshot(on_grid(t, grid, t_end), values)
 
         counters = {"above_tolerance": 0}
         watch = Watch(master, counters, case)
