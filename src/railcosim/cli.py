@@ -188,28 +188,27 @@ def run(
     force = ("" if f is None else
              f"contact force {f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; ")
     say(f"wrote {result}{moved} in {wall:.2f} s wall; {force}{msg}")
-    _warn(warning)
+    if warning:
+        err_console.print("warning: " + escape(warning), highlight=False)
     if plot:
         from .io.plots import plot_result
         say(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
 
 
-def _warn(note: str | None) -> None:
-    """One ``warning:`` line on stderr (nothing for no note)."""
-    if note:
-        err_console.print("warning: " + escape(note), highlight=False)
-
-
 def _adaptive_warning(c: Case) -> None:
     """One line when ``output.dt`` caps the adaptive macro step below ``cosim.H_max``."""
-    _warn(c.adaptive_note())
+    note = c.adaptive_note()
+    if note:
+        err_console.print("warning: " + escape(note), highlight=False)
 
 
 def _stability_warning(c: Case) -> None:
     """One line before stepping when the stability map calls the run's configuration
     unstable (:func:`railcosim.runs.stability.run_warning`)."""
     from .runs.stability import run_warning
-    _warn(run_warning(c))
+    note = run_warning(c)
+    if note:
+        err_console.print("warning: " + escape(note), highlight=False)
 
 
 def _say(quiet: bool):
