@@ -167,7 +167,7 @@ def part_c(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
         Job(f"c_fixed_H{H:.0e}", _gs(s, H), needs=WATCHED) for H in s.H_c] + [
         Job(f"c_adaptive_rtol{r:.0e}", _gs(s, lo, ("cosim.adaptive=true", f"cosim.rtol={r}",
                                                   f"cosim.H_min={lo}", "cosim.H_max=1e-3")),
-            needs=WATCHED) for r in s.rtol]
+            needs=(*WATCHED, "macro_steps_rejected")) for r in s.rtol]  # not from before it
     res = run_jobs(jobs, out, log)
 
     def measure(names):
