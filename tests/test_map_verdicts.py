@@ -99,3 +99,26 @@ def test_growth_along_the_path_is_one_more_position():
     frozen = (_one(0.999), _one(1), _one(np.nan), [1e-4], 0.2)
     for moving, expected in ((np.nan, 1), (1.2, 1), (20.0, -1)):
         assert _verdict(*frozen, moving=_one(moving)[0], path=0.05).item() == expected
+
+
+def test_positions_the_path_crosses_are_not_mapped_again(monkeypatch):
+    """Where the path runs, the frozen positions after the first are not mapped (NaN, no
+    claim): W/R X-T Gauss-Seidel 'held' on a short track, at H = 2e-4 s stable frozen at the
+    first position and growing at the three others, which the path crosses and finds the
+    growth at (unstable either way); at 1e-4 s stable everywhere."""
+    from helpers import case
+    from railcosim.runs import stability as S
+    from test_stability import SHORT
+    monkeypatch.setattr(S, "PAPER", [("wheel_rail", "X-T", "gauss_seidel")])
+    c = case(*SHORT)
+    Hs = np.array([1e-4, 2e-4])
+    m = S.stability_map(c, Hs, positions=4)
+    assert all(S.moving_steps(H, m.path) for H in Hs)
+    assert np.isnan(m.growth[0, :, 1:]).all() and np.isfinite(m.growth[0, :, 0]).all()
+    times = S.contact_times(c, m.positions)
+    every = S._map_one(S.configurations(c)[0], Hs, times, S.Statics.solve(c, times, m.path))
+    assert every[2][0, 0] == m.growth[0, 0, 0]  # the first position as mapped alone
+    assert every[2][1, 0] <= S.GROWTH_STABLE < S.GROWTH_UNSTABLE < every[2][1, 1:].min()
+    full = _verdict(every[0], every[1], every[2], Hs, c.solver.t_end, m.accuracy[0],
+                    m.moving[0], m.path)
+    assert m.verdict()[0].tolist() == full.tolist() == [1, -1]

@@ -160,7 +160,8 @@ def _verdict(rho, source, growth, Hs, t_end: float, accuracy=None, moving=None,
     """Verdicts over the last axis (the positions; the one before is ``Hs``) for a run of
     ``t_end`` s (module docstring): 1 stable, -1 unstable, 0 undetermined, 2 stable but the
     predicted error ``accuracy`` above ``ERROR_BOUND``; ``moving``: the growth along a path
-    of ``path`` s (NaN: not run), one more position."""
+    of ``path`` s (NaN: not run), one more position.  A position not mapped (``rho`` and
+    ``growth`` NaN) claims nothing."""
     Hs = np.asarray(Hs, float)
     m = np.array([growth_steps(H) - growth_steps(H) // 2 for H in Hs])[:, None]
     if moving is not None:
@@ -177,9 +178,8 @@ def _verdict(rho, source, growth, Hs, t_end: float, accuracy=None, moving=None,
         run_growth = np.where(eig, rho ** half, growth ** (half / m))
     grows = np.where(eig, rho > 1 + RHO_MARGIN, growth > GROWTH_STABLE) & (run_growth > GROWTH)
     unstable = np.any(grows, axis=-1)
-    ok = ((source == 1) & (rho <= 1 + RHO_MARGIN)) | (growth <= GROWTH_STABLE)
-    if moving is not None:
-        ok[..., -1] |= np.isnan(moving)
+    not_mapped = np.isnan(rho) & np.isnan(growth)  # the path not run, a position skipped
+    ok = ((source == 1) & (rho <= 1 + RHO_MARGIN)) | (growth <= GROWTH_STABLE) | not_mapped
     out = np.where(unstable, -1, np.where(np.all(ok, axis=-1), 1, 0))
     if accuracy is not None:
         out = np.where((out == 1) & (accuracy > ERROR_BOUND), 2, out)
@@ -359,28 +359,33 @@ def _started(c, times, statics: Statics | None):
 def _moving(master, sides, statics: Statics, H: float, n: int) -> float:
     """The growth over the second half of the power iteration along the path: the map at
     each macro step ``k`` linearised at the static state with the contacts at ``t_k``."""
+    where = [statics.index(sub.labels()) for sub in sides]
+
     def maps():
         for k in range(n):
             t = statics.path_t[0] + k * H
             x = statics.along(t)
-            for sub in sides:
-                sub.start = x[statics.index(sub.labels())]
+            for sub, i in zip(sides, where, strict=True):
+                sub.start = x[i]
             master.initialize(t)
             master.predictor.reset(t, master.u)
             yield StepMap(master, H)
     return power_growth(maps(), n, GROWTH_UNSTABLE)[0]
 
 
-def _map_one(c, Hs, times, statics: Statics | None, reference=None):
+def _map_one(c, Hs, times, statics: Statics | None, reference=None, mapped=None):
     """``(rho, source, growth, accuracy, moving)`` of configuration ``c`` over ``Hs`` (x
-    ``times``, the contact positions); with the monolithic ``reference``, the accuracy
-    (:func:`window_error`) and the growth along the path (:func:`_moving`), NaN without or
-    where the first position is already unstable."""
+    ``times``, the contact positions; only at the H where ``mapped`` is true, default all,
+    NaN elsewhere); with the monolithic ``reference``, the accuracy (:func:`window_error`)
+    and the growth along the path (:func:`_moving`), NaN without or where the first position
+    is already unstable."""
     master, sides, starts = _started(c, times, statics)
     shape = (len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
     for pi, (t, start) in enumerate(zip(times, starts, strict=True)):
         for hi, H in enumerate(Hs):
+            if mapped is not None and not mapped[hi]:
+                continue
             master.restore_state(start)
             master.predictor.reset(t, master.u)
             step = StepMap(master, H)
@@ -424,17 +429,20 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     shape = (len(cases), len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
     acc, moving = np.full(shape[:2], np.nan), np.full(shape[:2], np.nan)
-    # a task maps a configuration at its positions, building its sides and their
-    # factorisations once for all of them; (configuration, position) tasks on the rigid
-    # foundation when processes share them (balance: X-X configurations cost twice X-T)
+    # a task maps a configuration at some of its positions, building its sides and their
+    # factorisations once for them; on the rigid foundation the first position (with the
+    # path and the window: the longest tasks, queued first) apart from the others, mapped
+    # only at the H where the path does not run (it crosses them)
     every = list(range(len(times)))
-    groups = [[i] for i in every] if statics and jobs > 1 else [every]
+    groups = [every] if statics is None else [every[:1], every[1:]]
+    frozen = None if statics is None else np.array([not moving_steps(H, path) for H in Hs])
     with ProcessPoolExecutor(jobs) if jobs > 1 else nullcontext() as pool:
         run = pool.submit if pool else _Now
         futures = {(ci, tuple(g)): run(_map_one, c, Hs, [times[i] for i in g], statics,
-                                       reference if g[0] == 0 else None)
-                   for ci, c in enumerate(cases) for g in groups}
-        for (ci, g), fut in futures.items():
+                                       reference if g[0] == 0 else None,
+                                       None if g[0] == 0 else frozen)
+                   for g in groups if g for ci, c in enumerate(cases)}
+        for (ci, g), fut in sorted(futures.items()):
             rho[ci][:, g], src[ci][:, g], grow[ci][:, g], a, mv = fut.result()
             if g[0] == 0:
                 acc[ci], moving[ci] = a, mv
