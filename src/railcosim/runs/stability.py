@@ -100,6 +100,7 @@ MOVING_TIME = 0.05  # s of the test along the path: 7 bays at 300 km/h (a growth
                     # is e^1.5 over its second half, beyond the neutral modes' oscillation)
 MOVING_CAP = 1000  # its applications at most: run where H >= its duration / MOVING_CAP
 PATH_POINTS = 16  # static states per sleeper bay along the path (linear in between)
+PATH_POSITIONS = 1  # frozen positions mapped where the path runs (it crosses the others)
 
 
 def growth_steps(H: float) -> int:
@@ -430,11 +431,11 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
     acc, moving = np.full(shape[:2], np.nan), np.full(shape[:2], np.nan)
     # a task maps a configuration at some of its positions, building its sides and their
-    # factorisations once for them; on the rigid foundation the first position (with the
-    # path and the window: the longest tasks, queued first) apart from the others, mapped
+    # factorisations once for them; on the rigid foundation the first PATH_POSITIONS (with
+    # the path and the window: the longest tasks, queued first) apart from the others, mapped
     # only at the H where the path does not run (it crosses them)
     every = list(range(len(times)))
-    groups = [every] if statics is None else [every[:1], every[1:]]
+    groups = [every] if statics is None else [every[:PATH_POSITIONS], every[PATH_POSITIONS:]]
     frozen = None if statics is None else np.array([not moving_steps(H, path) for H in Hs])
     with ProcessPoolExecutor(jobs) if jobs > 1 else nullcontext() as pool:
         run = pool.submit if pool else _Now
