@@ -43,7 +43,10 @@ deviation doubles every 5 ms): where it takes at most ``MOVING_CAP`` application
 test is also run along the path (:func:`_moving`), each application the map linearised at
 the static state with the contacts where they are at that macro step (``PATH_POINTS``
 static states per bay, linear in between), over ``MOVING_TIME`` (at most the run's time
-left), from the first position; it is one more position of the verdict.
+left), from the first position; it is one more position of the verdict.  There the frozen
+positions after the first ``PATH_POSITIONS`` are not mapped (they claim nothing): the path
+crosses them (7 bays on the default case), its map linearised where the contact is, and their
+frozen tests were the map's most expensive part (``200 H / dt`` micro-steps each per H).
 *Unstable* when at some position ``g > GROWTH_STABLE`` (beyond the norm oscillation of the
 neutral modes: stable maps measure up to 1.7) and ``g^(N / 2m) > GROWTH``, or a converged
 eigenvalue has ``|lambda| > 1 + RHO_MARGIN`` and ``|lambda|^(N/2) > GROWTH``; *stable* when
@@ -418,7 +421,7 @@ def _map_one(c, Hs, times, statics: Statics | None, reference=None, mapped=None)
 def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
                   jobs: int = 1) -> StabilityMap:
     """The map over ``Hs`` for the configurations of ``case`` (module docstring), the
-    (configuration, position) pairs shared among ``jobs`` processes."""
+    (configuration, group of positions) tasks shared among ``jobs`` processes."""
     t_wall = time.perf_counter()
     cases = configurations(case, extrapolations)
     fractions = np.arange(positions) / positions
