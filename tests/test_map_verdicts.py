@@ -102,10 +102,12 @@ def test_growth_along_the_path_is_one_more_position():
 
 
 def test_positions_the_path_crosses_are_not_mapped_again(monkeypatch):
-    """Where the path runs, the frozen positions after the first are not mapped (NaN, no
-    claim): W/R X-T Gauss-Seidel 'held' on a short track, at H = 2e-4 s stable frozen at the
-    first position and growing at the three others, which the path crosses and finds the
-    growth at (unstable either way); at 1e-4 s stable everywhere."""
+    """The frozen positions after the first are mapped where the path does not decide: W/R
+    X-T Gauss-Seidel 'held' on a short track, at H = 2e-4 s stable frozen at the first
+    position and growing at the three others, which the path crosses and finds the growth at
+    (unstable either way: not mapped); at 1e-4 s stable everywhere, the path's perturbation
+    growing (1.29x: mapped) or, with PATH_DECAYED above that, taken as decaying (not mapped).
+    The verdicts are those with every position mapped."""
     from helpers import case
     from railcosim.runs import stability as S
     from test_stability import SHORT
@@ -114,11 +116,15 @@ def test_positions_the_path_crosses_are_not_mapped_again(monkeypatch):
     Hs = np.array([1e-4, 2e-4])
     m = S.stability_map(c, Hs, positions=4)
     assert all(S.moving_steps(H, m.path) for H in Hs)
-    assert np.isnan(m.growth[0, :, 1:]).all() and np.isfinite(m.growth[0, :, 0]).all()
+    assert 1 < m.moving[0, 0] < S.GROWTH_STABLE < m.moving[0, 1]
+    assert np.isfinite(m.growth[0, 0]).all() and np.isnan(m.growth[0, 1, 1:]).all()
     times = S.contact_times(c, m.positions)
     every = S._map_one(S.configurations(c)[0], Hs, times, S.Statics.solve(c, times, m.path))
-    assert every[2][0, 0] == m.growth[0, 0, 0]  # the first position as mapped alone
+    assert np.array_equal(every[2][0], m.growth[0, 0])  # as mapped in two tasks
     assert every[2][1, 0] <= S.GROWTH_STABLE < S.GROWTH_UNSTABLE < every[2][1, 1:].min()
     full = _verdict(every[0], every[1], every[2], Hs, c.solver.t_end, m.accuracy[0],
                     m.moving[0], m.path)
     assert m.verdict()[0].tolist() == full.tolist() == [1, -1]
+    monkeypatch.setattr(S, "PATH_DECAYED", 1.5)
+    m = S.stability_map(c, Hs, positions=4)
+    assert np.isnan(m.growth[0, :, 1:]).all() and m.verdict()[0].tolist() == [1, -1]

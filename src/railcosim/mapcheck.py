@@ -59,7 +59,8 @@ def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2, orders=None,
     key = {"case": case.model_dump(mode="json"), "H": [float(h) for h in Hs],
            "orders": list(orders or []), "positions": positions,
            "rules": [S.RHO_MARGIN, S.GROWTH_STABLE, S.GROWTH_UNSTABLE, S.GROWTH, ERROR_BOUND,
-                     S.WINDOW, S.MOVING_TIME, S.MOVING_CAP, S.PATH_POINTS, S.PATH_POSITIONS]}
+                     S.WINDOW, S.MOVING_TIME, S.MOVING_CAP, S.PATH_POINTS, S.PATH_POSITIONS,
+                     S.PATH_DECAYED]}
     side = out / f"{name}.json"
     if side.exists():
         earlier = json.loads(side.read_text())

@@ -43,10 +43,15 @@ deviation doubles every 5 ms): where it takes at most ``MOVING_CAP`` application
 test is also run along the path (:func:`_moving`), each application the map linearised at
 the static state with the contacts where they are at that macro step (``PATH_POINTS``
 static states per bay, linear in between), over ``MOVING_TIME`` (at most the run's time
-left), from the first position; it is one more position of the verdict.  There the frozen
-positions after the first ``PATH_POSITIONS`` are not mapped (they claim nothing): the path
-crosses them (7 bays on the default case), its map linearised where the contact is, and their
-frozen tests were the map's most expensive part (``200 H / dt`` micro-steps each per H).
+left), from the first position; it is one more position of the verdict.  The frozen
+positions after the first ``PATH_POSITIONS`` are mapped afterwards, only where the first and
+the path leave the verdict open (not unstable), and where the path ran only where the
+perturbation grew along it (``g > PATH_DECAYED``): a path that crosses them (7 bays on the
+default case), its map linearised where the contact is, with the perturbation decaying; they
+claim nothing where not mapped.  Their frozen tests at large H were the map's most expensive
+part (``200 H / dt`` micro-steps each); the growth along the path of the default case's
+stable configurations is at most 1.31, of GS W/R X-T at 1.49e-4 s 1.93 (below
+``GROWTH_STABLE``), where frozen positions grow and the run's contact opens.
 *Unstable* when at some position ``g > GROWTH_STABLE`` (beyond the norm oscillation of the
 neutral modes: stable maps measure up to 1.7) and ``g^(N / 2m) > GROWTH``, or a converged
 eigenvalue has ``|lambda| > 1 + RHO_MARGIN`` and ``|lambda|^(N/2) > GROWTH``; *stable* when
@@ -103,7 +108,8 @@ MOVING_TIME = 0.05  # s of the test along the path: 7 bays at 300 km/h (a growth
                     # is e^1.5 over its second half, beyond the neutral modes' oscillation)
 MOVING_CAP = 1000  # its applications at most: run where H >= its duration / MOVING_CAP
 PATH_POINTS = 16  # static states per sleeper bay along the path (linear in between)
-PATH_POSITIONS = 1  # frozen positions mapped where the path runs (it crosses the others)
+PATH_POSITIONS = 1  # frozen positions mapped at every H (with the path and the window)
+PATH_DECAYED = 1.0  # the path's growth up to which the others are not mapped (it crosses them)
 
 
 def growth_steps(H: float) -> int:
@@ -418,6 +424,16 @@ def _map_one(c, Hs, times, statics: Statics | None, reference=None, mapped=None)
     return rho, src, grow, acc, moving
 
 
+def _others(rho, source, growth, Hs, t_end: float, moving, path: float) -> np.ndarray:
+    """Per H whether the frozen positions after the first ones (``rho``, ``source``,
+    ``growth``) are mapped: where those and the path did not already call it unstable, and,
+    where the path ran (``moving`` not NaN), only where the perturbation grew along it
+    (``moving > PATH_DECAYED``)."""
+    decided = _verdict(rho, source, growth, Hs, t_end, None, moving, path) == -1
+    with np.errstate(invalid="ignore"):
+        return ~decided & (np.isnan(moving) | (moving > PATH_DECAYED))
+
+
 def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
                   jobs: int = 1) -> StabilityMap:
     """The map over ``Hs`` for the configurations of ``case`` (module docstring), the
@@ -434,23 +450,30 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
     acc, moving = np.full(shape[:2], np.nan), np.full(shape[:2], np.nan)
     # a task maps a configuration at some of its positions, building its sides and their
-    # factorisations once for them; on the rigid foundation the first PATH_POSITIONS (with
-    # the path and the window: the longest tasks, queued first) apart from the others, mapped
-    # only at the H where the path does not run (it crosses them)
+    # factorisations once for them; on the rigid foundation the first PATH_POSITIONS with the
+    # path and the window (the longest tasks, queued first), then the others where those
+    # leave the verdict open (_others)
     every = list(range(len(times)))
-    groups = [every] if statics is None else [every[:PATH_POSITIONS], every[PATH_POSITIONS:]]
-    frozen = None if statics is None else np.array([not moving_steps(H, path) for H in Hs])
+    first, rest = (every, []) if statics is None else (every[:PATH_POSITIONS],
+                                                       every[PATH_POSITIONS:])
     with ProcessPoolExecutor(jobs) if jobs > 1 else nullcontext() as pool:
         run = pool.submit if pool else _Now
-        futures = {(ci, tuple(g)): run(_map_one, c, Hs, [times[i] for i in g], statics,
-                                       reference if g[0] == 0 else None,
-                                       None if g[0] == 0 else frozen)
-                   for g in groups if g for ci, c in enumerate(cases)}
-        for (ci, g), fut in sorted(futures.items()):
-            rho[ci][:, g], src[ci][:, g], grow[ci][:, g], a, mv = fut.result()
-            if g[0] == 0:
-                acc[ci], moving[ci] = a, mv
-            if log and g[-1] == len(times) - 1:
+        tasks = {ci: run(_map_one, c, Hs, [times[i] for i in first], statics, reference)
+                 for ci, c in enumerate(cases)}
+        later = {}
+        for ci, fut in tasks.items():
+            rho[ci][:, first], src[ci][:, first], grow[ci][:, first], acc[ci], moving[ci] = (
+                fut.result())
+            if rest:
+                mapped = _others(rho[ci][:, first], src[ci][:, first], grow[ci][:, first], Hs,
+                                 case.solver.t_end, moving[ci], path)
+                later[ci] = run(_map_one, cases[ci], Hs, [times[i] for i in rest], statics,
+                                None, mapped)
+            elif log:
+                log(f"{label(cases[ci])} mapped ({time.perf_counter() - t_wall:.1f} s)")
+        for ci, fut in later.items():
+            rho[ci][:, rest], src[ci][:, rest], grow[ci][:, rest] = fut.result()[:3]
+            if log:
                 log(f"{label(cases[ci])} mapped ({time.perf_counter() - t_wall:.1f} s)")
     return StabilityMap([label(c) for c in cases], Hs, fractions, rho, src, grow, acc, moving,
                         statics.path if statics else 0.0, case.solver.t_end,
