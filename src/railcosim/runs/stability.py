@@ -537,7 +537,7 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
     ds = xr.Dataset(
         {"spectral_radius": (("configuration", "H", "position"), result.rho,
                              {"long_name": "spectral radius of the one-macro-step map (see "
-                              "rho_source)"}),
+                              "rho_source; NaN: position not mapped)"}),
          "rho_source": (("configuration", "H", "position"), result.source.astype(np.int8),
                         {"flag_values": "1 ARPACK converged, 0 ARPACK partial (lower bound), "
                          "-1 growth-test bound, -2 growth per macro step"}),
