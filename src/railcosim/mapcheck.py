@@ -61,7 +61,7 @@ def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2, orders=None,
            "orders": list(orders or []), "positions": positions,
            "rules": [S.RHO_MARGIN, S.GROWTH_STABLE, S.GROWTH_UNSTABLE, S.GROWTH, ERROR_BOUND,
                      S.WINDOW, S.MOVING_TIME, S.MOVING_CAP, S.PATH_POINTS, S.LONG_RUNS,
-                     S.LONG_CAP]}
+                     S.LONG_CAP, S.PATH_POSITIONS, S.PATH_DECAYED]}
     side = out / f"{name}.json"
     if side.exists():
         earlier = json.loads(side.read_text())

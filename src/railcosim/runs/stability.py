@@ -52,6 +52,14 @@ path tests found no growth at the first position, the *long test* repeats the gr
 there over ``LONG_RUNS`` times the run's ``N`` macro steps (:func:`long_steps`: where that
 is longer than the growth test and at most ``LONG_CAP`` applications; the cost of about two
 runs of the case, for these pairs only); it is one more position of the verdict.
+The frozen positions after the first ``PATH_POSITIONS`` are mapped afterwards, only where the
+first and the path leave the verdict open (not unstable), and where the path ran only where the
+perturbation grew along it (``g > PATH_DECAYED``): a path that crosses them (7 bays on the
+default case), its map linearised where the contact is, with the perturbation decaying; they
+claim nothing where not mapped.  Their frozen tests at large H were the map's most expensive
+part (``200 H / dt`` micro-steps each); the growth along the path of the default case's
+stable configurations is at most 1.31, of GS W/R X-T at 1.49e-4 s 1.93 (below
+``GROWTH_STABLE``), where frozen positions grow and the run's contact opens.
 *Unstable* when at some position ``g > GROWTH_STABLE`` (beyond the norm oscillation of the
 neutral modes: stable maps measure up to 1.7) and ``g^(N / 2m) > GROWTH``, or a converged
 eigenvalue has ``|lambda| > 1 + RHO_MARGIN`` and ``|lambda|^(N/2) > GROWTH``; *stable* when
@@ -113,6 +121,8 @@ MOVING_CAP = 1000  # its applications at most: run where H >= its duration / MOV
 PATH_POINTS = 16  # static states per sleeper bay along the path (linear in between)
 LONG_RUNS = 2  # the long test of an "E" candidate: this many times the run's macro steps,
 LONG_CAP = 2000  # at most this many applications (else not run)
+PATH_POSITIONS = 1  # frozen positions mapped at every H (with the path and the window)
+PATH_DECAYED = 1.0  # the path's growth up to which the others are not mapped (it crosses them)
 
 
 def growth_steps(H: float) -> int:
@@ -183,11 +193,10 @@ def _verdict(rho, source, growth, Hs, t_end: float, accuracy=None, moving=None,
     ``t_end`` s (module docstring): 1 stable, -1 unstable, 0 undetermined, 2 not found
     unstable but the predicted error ``accuracy`` above ``ERROR_BOUND``; ``moving``: the
     growth along a path of ``path`` s, ``long``: that of the long test (NaN: not run), each
-    one more position."""
+    one more position.  A position not mapped (``rho`` and ``growth`` NaN) claims nothing."""
     Hs = np.asarray(Hs, float)
     m = np.broadcast_to(np.array([growth_steps(H) - growth_steps(H) // 2 for H in Hs])[:, None],
                         rho.shape)
-    known = np.ones(rho.shape, bool)
     for extra, steps in ((moving, lambda H: moving_steps(H, path)),
                          (long, lambda H: long_steps(H, t_end))):
         if extra is None:
@@ -198,14 +207,14 @@ def _verdict(rho, source, growth, Hs, t_end: float, accuracy=None, moving=None,
         nan = np.full(np.shape(extra) + (1,), np.nan)
         rho, growth = np.concatenate([rho, nan], -1), np.concatenate([growth, extra[..., None]], -1)
         source = np.concatenate([source, np.full(nan.shape, -1)], -1)
-        known = np.concatenate([known, ~np.isnan(extra[..., None])], -1)
     half = (t_end / Hs / 2)[:, None]  # the run's growth window: its second half [macro steps]
     eig = source >= 0
     with np.errstate(over="ignore", divide="ignore", invalid="ignore"):
         run_growth = np.where(eig, rho ** half, growth ** (half / m))
     grows = np.where(eig, rho > 1 + RHO_MARGIN, growth > GROWTH_STABLE) & (run_growth > GROWTH)
     unstable = np.any(grows, axis=-1)
-    ok = ((source == 1) & (rho <= 1 + RHO_MARGIN)) | (growth <= GROWTH_STABLE) | ~known
+    not_mapped = np.isnan(rho) & np.isnan(growth)  # the path not run, a position skipped
+    ok = ((source == 1) & (rho <= 1 + RHO_MARGIN)) | (growth <= GROWTH_STABLE) | not_mapped
     out = np.where(unstable, -1, np.where(np.all(ok, axis=-1), 1, 0))
     if accuracy is not None:
         out = np.where((out == 1) & (accuracy > ERROR_BOUND), 2, out)
@@ -399,29 +408,34 @@ def _started(c, times, statics: Statics | None):
 def _moving(master, sides, statics: Statics, H: float, n: int) -> float:
     """The growth over the second half of the power iteration along the path: the map at
     each macro step ``k`` linearised at the static state with the contacts at ``t_k``."""
+    where = [statics.index(sub.labels()) for sub in sides]
+
     def maps():
         for k in range(n):
             t = statics.path_t[0] + k * H
             x = statics.along(t)
-            for sub in sides:
-                sub.start = x[statics.index(sub.labels())]
+            for sub, i in zip(sides, where, strict=True):
+                sub.start = x[i]
             master.initialize(t)
             master.predictor.reset(t, master.u)
             yield StepMap(master, H)
     return power_growth(maps(), n, GROWTH_UNSTABLE)[0]
 
 
-def _map_one(c, Hs, times, statics: Statics | None, reference=None):
+def _map_one(c, Hs, times, statics: Statics | None, reference=None, mapped=None):
     """``(rho, source, growth, accuracy, moving, long)`` of configuration ``c`` over ``Hs`` (x
-    ``times``, the contact positions); with the monolithic ``reference``, the accuracy
-    (:func:`window_error`), the growth along the path (:func:`_moving`), NaN without or
-    where the first position is already unstable, and where the accuracy is above
-    ``ERROR_BOUND`` the long test at the first position (:func:`long_steps`; NaN not run)."""
+    ``times``, the contact positions; only at the H where ``mapped`` is true, default all,
+    NaN elsewhere); with the monolithic ``reference``, the accuracy (:func:`window_error`),
+    the growth along the path (:func:`_moving`), NaN without or where the first position is
+    already unstable, and where the accuracy is above ``ERROR_BOUND`` the long test at the
+    first position (:func:`long_steps`; NaN not run)."""
     master, sides, starts = _started(c, times, statics)
     shape = (len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
     for pi, (t, start) in enumerate(zip(times, starts, strict=True)):
         for hi, H in enumerate(Hs):
+            if mapped is not None and not mapped[hi]:
+                continue
             master.restore_state(start)
             master.predictor.reset(t, master.u)
             step = StepMap(master, H)
@@ -461,10 +475,20 @@ def _map_one(c, Hs, times, statics: Statics | None, reference=None):
     return rho, src, grow, acc, moving, long
 
 
+def _others(rho, source, growth, Hs, t_end: float, moving, path: float) -> np.ndarray:
+    """Per H whether the frozen positions after the first ones (``rho``, ``source``,
+    ``growth``) are mapped: where those and the path did not already call it unstable, and,
+    where the path ran (``moving`` not NaN), only where the perturbation grew along it
+    (``moving > PATH_DECAYED``)."""
+    decided = _verdict(rho, source, growth, Hs, t_end, None, moving, path) == -1
+    with np.errstate(invalid="ignore"):
+        return ~decided & (np.isnan(moving) | (moving > PATH_DECAYED))
+
+
 def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
                   jobs: int = 1, feedthroughs=None, iterations=None) -> StabilityMap:
     """The map over ``Hs`` for the configurations of ``case`` (:func:`configurations`; module
-    docstring), the (configuration, position) pairs shared among ``jobs`` processes."""
+    docstring), the (configuration, group of positions) tasks shared among ``jobs`` processes."""
     t_wall = time.perf_counter()
     cases = configurations(case, extrapolations, feedthroughs, iterations)
     names = [label(c, feedthrough=len(set(feedthroughs or ())) > 1) for c in cases]
@@ -477,21 +501,31 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     shape = (len(cases), len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
     acc, moving, long = (np.full(shape[:2], np.nan) for _ in range(3))
-    # a task maps a configuration at its positions, building its sides and their
-    # factorisations once for all of them; (configuration, position) tasks on the rigid
-    # foundation when processes share them (balance: X-X configurations cost twice X-T)
+    # a task maps a configuration at some of its positions, building its sides and their
+    # factorisations once for them; on the rigid foundation the first PATH_POSITIONS with the
+    # path and the window (the longest tasks, queued first), then the others where those
+    # leave the verdict open (_others)
     every = list(range(len(times)))
-    groups = [[i] for i in every] if statics and jobs > 1 else [every]
+    first, rest = (every, []) if statics is None else (every[:PATH_POSITIONS],
+                                                       every[PATH_POSITIONS:])
     with WorkerPool(jobs, grace=5.0) if jobs > 1 else nullcontext() as pool:
         run = pool.submit if pool else _Now
-        futures = {(ci, tuple(g)): run(_map_one, c, Hs, [times[i] for i in g], statics,
-                                       reference if g[0] == 0 else None)
-                   for ci, c in enumerate(cases) for g in groups}
-        for (ci, g), fut in futures.items():
-            rho[ci][:, g], src[ci][:, g], grow[ci][:, g], a, mv, lg = fut.result()
-            if g[0] == 0:
-                acc[ci], moving[ci], long[ci] = a, mv, lg
-            if log and g[-1] == len(times) - 1:
+        tasks = {ci: run(_map_one, c, Hs, [times[i] for i in first], statics, reference)
+                 for ci, c in enumerate(cases)}
+        later = {}
+        for ci, fut in tasks.items():
+            (rho[ci][:, first], src[ci][:, first], grow[ci][:, first], acc[ci], moving[ci],
+             long[ci]) = fut.result()
+            if rest:
+                mapped = _others(rho[ci][:, first], src[ci][:, first], grow[ci][:, first], Hs,
+                                 case.solver.t_end, moving[ci], path)
+                later[ci] = run(_map_one, cases[ci], Hs, [times[i] for i in rest], statics,
+                                None, mapped)
+            elif log:
+                log(f"{names[ci]} mapped ({time.perf_counter() - t_wall:.1f} s)")
+        for ci, fut in later.items():
+            rho[ci][:, rest], src[ci][:, rest], grow[ci][:, rest] = fut.result()[:3]
+            if log:
                 log(f"{names[ci]} mapped ({time.perf_counter() - t_wall:.1f} s)")
     return StabilityMap(names, Hs, fractions, rho, src, grow, acc, moving,
                         statics.path if statics else 0.0, case.solver.t_end,
@@ -562,7 +596,7 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
     ds = xr.Dataset(
         {"spectral_radius": (("configuration", "H", "position"), result.rho,
                              {"long_name": "spectral radius of the one-macro-step map (see "
-                              "rho_source)"}),
+                              "rho_source; NaN: position not mapped)"}),
          "rho_source": (("configuration", "H", "position"), result.source.astype(np.int8),
                         {"flag_values": "1 ARPACK converged, 0 ARPACK partial (lower bound), "
                          "-1 growth-test bound, -2 growth per macro step"}),
