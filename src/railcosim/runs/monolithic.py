@@ -18,6 +18,7 @@ from ..integrate.newmark import (
 from ..io.results import ResultWriter
 from ..model.assembly import Structure, assemble
 from ..model.build import build_system
+from .interrupt import DeferredInterrupt
 from .recorder import Recorder
 
 Progress = Callable[[float], None]  # progress(t): simulated time reached [s]
@@ -117,25 +118,31 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
                 progress(integ.t)
 
         stage(progress, "time stepping")
-        try:
-            for _a, b, every in output_segments(snaps, n_end, output_steps(case)):
-                te = t_end if b == n_end else b * dt
-                while integ.t < te - 1e-12:
-                    integ.advance(te - integ.t, rec if every else None, every * dt)
-                    flush()
-                    ke = s.kinetic_energy(integ.v)
-                    if not ke <= e_limit:
-                        raise SubsystemDiverged("monolithic", integ.t, "kinetic energy [J]", ke)
-                if b in snaps:
-                    recorder.snapshot(on_grid(te, dt, t_end), sr.snapshot(integ.x))
-        except IntegrationError as exc:
-            w.set_status("diverged", f"monolithic: {exc}")
-            raise SubsystemDiverged("monolithic", exc.time, exc.quantity) from exc
-        except SubsystemDiverged as exc:
-            w.set_status("diverged", str(exc))
-            raise
-        finally:  # whatever stops the run, what was computed reaches the file
-            flush()
+        # a signal is acted on between two calls of the kernel, in Python (an exception raised
+        # by a handler inside library code could be lost: 1 SIGTERM in about 20 was)
+        with DeferredInterrupt() as signals:
+            try:
+                for _a, b, every in output_segments(snaps, n_end, output_steps(case)):
+                    te = t_end if b == n_end else b * dt
+                    while integ.t < te - 1e-12:
+                        integ.advance(te - integ.t, rec if every else None, every * dt)
+                        flush()
+                        if signals.pending is not None:
+                            signals.deliver()
+                        ke = s.kinetic_energy(integ.v)
+                        if not ke <= e_limit:
+                            raise SubsystemDiverged("monolithic", integ.t,
+                                                    "kinetic energy [J]", ke)
+                    if b in snaps:
+                        recorder.snapshot(on_grid(te, dt, t_end), sr.snapshot(integ.x))
+            except IntegrationError as exc:
+                w.set_status("diverged", f"monolithic: {exc}")
+                raise SubsystemDiverged("monolithic", exc.time, exc.quantity) from exc
+            except SubsystemDiverged as exc:
+                w.set_status("diverged", str(exc))
+                raise
+            finally:  # whatever stops the run, what was computed reaches the file
+                flush()
         newton, rejected, accepted, above = integ.clock.tolist()
         w.set_status("completed", f"t_end = {t_end} s; accepted steps {accepted}, "
                      f"rejected {rejected}, Newton iterations {newton}",
