@@ -27,3 +27,15 @@ def test_unconverged_iterations_are_reported(tmp_path):
                   SHORT + ["cosim.iterations.max=2", "cosim.iterations.tolerance=1e-12"])
     with open_result(simulate(c, tmp_path / "r.nc")) as ds:
         assert "above cosim.iterations.tolerance" in ds.attrs["warning"]
+
+
+def test_contact_opening_advice_fits_the_scheme(tmp_path):
+    """A chattering Gauss-Seidel run is not advised to use Gauss-Seidel (Jacobi is, above)."""
+    at = ["cosim.macro_step=3e-4", "output.dt=3e-4", "cosim.check_stability=false"]
+    warnings = {}
+    for name in ("paper/wheel_rigid_cosim_WR_XT_GS", "paper/wheel_rigid_cosim_WR_XT_J"):
+        out = simulate(load_case(name, SHORT + at), tmp_path / f"{name[-2:]}.nc")
+        with open_result(out) as ds:
+            warnings[name[-2:]] = ds.attrs.get("warning", "")
+    assert "contact opened" in warnings["GS"] and "contact opened" in warnings["_J"]
+    assert "gauss_seidel" not in warnings["GS"] and "gauss_seidel" in warnings["_J"]

@@ -55,6 +55,7 @@ class Watch:
     def __init__(self, master, counters: dict, case):
         self.m, self.c = master, counters
         self.static, self.t_end = float(case.static_wheel_load), float(case.solver.t_end)
+        self.jacobi = case.cosim.scheme == "jacobi"  # the remedies named by warning()
         self.cut = Cut(master, laws(case), master.interpolation, isinstance(master, OneWay),
                        self.t_end)
         self._s = self.cut.state
@@ -125,8 +126,9 @@ class Watch:
         if c["contact_opened"]:
             out.append(f"the wheel/rail contact opened in {c['contact_opened']} macro steps "
                        f"(first at t = {c['first_contact_opened'] * 1e-9:.6g} s): chatter of the "
-                       "coupling; lower cosim.macro_step, use cosim.scheme = 'gauss_seidel' or "
-                       "iterate (cosim.iterations), see railcosim stability")
+                       "coupling; lower cosim.macro_step, "
+                       + ("use cosim.scheme = 'gauss_seidel' or " if self.jacobi else "")
+                       + "iterate (cosim.iterations), see railcosim stability")
         if c["contact_outside"]:
             out.append(f"the contact force left {self.static / 1e3:.1f} kN +- {BAND:.0%} in "
                        f"{c['contact_outside'] / c['contact_rows']:.1%} of the "
