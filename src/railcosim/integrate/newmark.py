@@ -15,6 +15,7 @@ import scipy.sparse.linalg as spla
 from ..errors import SubsystemDiverged
 from ..model.assembly import Structure
 from ..model.beam import hermite_shape
+from ..model.system import hertz_compression
 from . import newmark_kernel as nk
 from .banded import cholesky_band, diagonals, half_bandwidth
 
@@ -190,6 +191,13 @@ class Newmark:
         if contact_force is not None:
             self.c_force[:] = contact_force
 
+    def start_static(self, x0: np.ndarray, contact_force: np.ndarray) -> None:
+        """At rest at t = 0 in the static state ``x0`` [m] with its contact forces [N] (the
+        compressions from the Hertz law)."""
+        zero = np.zeros(self.s.n)
+        self.set_state(0.0, x0, zero, zero, contact_force)
+        self.c_delta[:] = hertz_compression(self.c_K, contact_force)
+
     def state(self) -> np.ndarray:
         return np.concatenate([[self.t], self.x, self.v, self.a, self.c_force, self.c_delta,
                                [self.ctl[nk.LEVEL], self.ctl[nk.GOOD_STEPS]]])
@@ -299,7 +307,7 @@ def static_equilibrium(s: Structure, load: np.ndarray, prescribed: np.ndarray, t
     hertz = np.array([cc.mode == 0 for cc in s.contacts], bool)
     Kh = np.array([cc.contact.hertz_constant for cc in s.contacts])
     weight = max(abs(rhs).sum() / max(hertz.sum(), 1), 1.0)
-    delta0 = (weight / Kh) ** (2 / 3) if m else np.zeros(0)
+    delta0 = hertz_compression(Kh, weight) if m else np.zeros(0)
     x = np.zeros(n)
     K = s.K.tocsc()
     scale = max(np.max(np.abs(rhs)), weight)

@@ -70,6 +70,12 @@ def hertz_force(K: float, delta: float) -> float:
     return K * max(delta, 0.0) ** 1.5
 
 
+def hertz_compression(K, force):
+    """Compression ``(max(F, 0) / K)^(2/3)`` [m] at which the Hertz law carries ``force`` [N]
+    (the inverse of :func:`hertz_force`; arrays element-wise)."""
+    return (np.maximum(force, 0.0) / K) ** (2 / 3)
+
+
 @dataclass(frozen=True)
 class HertzContact:
     """Wheel/rail Hertz contact; the wheel is at ``x = x0 + speed * t`` on the rail."""

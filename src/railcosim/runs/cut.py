@@ -61,7 +61,7 @@ from __future__ import annotations
 import numba
 import numpy as np
 
-from ..model.system import hertz_force
+from ..model.system import hertz_compression, hertz_force
 
 RESIDUAL_GROWTH = 2.0  # late / early peak coupling residual above which it grows [-]
 RESIDUAL_FLOOR = 0.05  # ... when the late peak is also above this (relative to S_b) [-]
@@ -168,7 +168,7 @@ def _static_energy(kind: int, c: float, force: float) -> float:
     """V(delta_0) of an element carrying ``force`` [J]: ``0.4 F delta_0`` with
     ``delta_0 = (F / c)^(2/3)`` (Hertz), ``F^2 / (2 c)`` (linear), 0 without a law."""
     if kind == HERTZ:
-        return 0.4 * force * (max(force, 0.0) / c) ** (2 / 3)
+        return 0.4 * force * float(hertz_compression(c, force))
     return force * force / (2 * c) if kind == LINEAR else 0.0
 
 

@@ -86,8 +86,7 @@ def run_monolithic(case, out: str | Path, progress: Progress | None = None,
     s, x0, f0 = monolithic_static(system)
     m = len(s.contacts)
     integ = Newmark(s, **case.integrator_options())
-    integ.set_state(0.0, x0, np.zeros(s.n), np.zeros(s.n), f0)
-    integ.c_delta[:] = (f0 / integ.c_K) ** (2 / 3)
+    integ.start_static(x0, f0)
     sr = StructureRecording(system, s, contacts=True, **case.recording_options())
     rec = Record.allocate(sr.dofs, m, case.output.flush_rows)
     e_limit = s.energy_limit

@@ -340,8 +340,7 @@ def window_reference(case, Hs) -> list[np.ndarray]:
     system = build_system(c)
     s, x0, f0 = monolithic_static(system)
     nm = Newmark(s, **c.integrator_options())
-    nm.set_state(0.0, x0, np.zeros(s.n), np.zeros(s.n), f0)
-    nm.c_delta[:] = (f0 / nm.c_K) ** (2 / 3)
+    nm.start_static(x0, f0)
     rec = StructureRecording(system, s, contacts=True, **c.recording_options())
     ends = [window_steps(H) * H for H in Hs]
     out = {}
