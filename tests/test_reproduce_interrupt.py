@@ -101,6 +101,10 @@ def test_reproduce_interrupted_keeps_the_complete_runs_and_redoes_the_others(tmp
     folder = out / "tiny"
     proc = tiny(tmp_path, out)
     workers = first_done(proc, folder)
+    deadline = time.monotonic() + 60
+    while not list(folder.glob("long*.partial-*")):  # a co-simulation is writing its file
+        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
+        time.sleep(0.05)
     proc.send_signal(sig)
     _, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
@@ -110,6 +114,10 @@ def test_reproduce_interrupted_keeps_the_complete_runs_and_redoes_the_others(tmp
     kept = [n for n, s in done.items() if s == "completed"]
     assert "monolithic.nc" in kept and "running" not in done.values(), done
     assert set(done.values()) <= {"completed", "interrupted"}
+    assert "interrupted" in done.values(), done
+    for name in (n for n, s in done.items() if s == "interrupted"):  # the signal sent, named
+        with open_result(folder / name) as ds:
+            assert ds.attrs["status_message"].endswith(sig.name), ds.attrs["status_message"]
     what = " (SIGTERM)" if sig == signal.SIGTERM else ""
     assert lines[0].startswith(f"interrupted{what}; tiny: {len(kept)} of 3 runs complete in ")
     assert "reused by the next reproduce into it (monolithic" in lines[0]

@@ -20,7 +20,7 @@ import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing.connection import wait
 
-from .interrupt import SIGNALS
+from .interrupt import SIGNALS, Terminated
 
 PARENT_POLL = 1.0  # s between a worker's checks that its parent is alive
 _state = {"busy": False, "stop": False}  # of this process, when it is a worker
@@ -72,11 +72,14 @@ class WorkerPool(ProcessPoolExecutor):
     def __exit__(self, exc_type, exc, tb) -> bool:
         if exc_type is None:
             return super().__exit__(exc_type, exc, tb)
-        self.stop()
+        # the workers are asked with the parent's signal, so their files name the one sent
+        self.stop(getattr(signal, str(exc), signal.SIGINT) if isinstance(exc, Terminated)
+                  else signal.SIGINT)
         return False
 
-    def stop(self) -> None:
-        """Cancel the tasks not started, ask the workers to stop and wait (module docstring)."""
+    def stop(self, signum: int = signal.SIGINT) -> None:
+        """Cancel the tasks not started, ask the workers to stop with ``signum`` and wait
+        (module docstring)."""
         procs = list((self._processes or {}).values())
         hurry = []
         old = {}
@@ -89,7 +92,7 @@ class WorkerPool(ProcessPoolExecutor):
             self.shutdown(wait=False, cancel_futures=True)
             for p in procs:
                 with contextlib.suppress(ProcessLookupError):  # already exited
-                    os.kill(p.pid, signal.SIGINT)
+                    os.kill(p.pid, signum)
             end = time.monotonic() + self.grace
             alive = {p.sentinel: p for p in procs}  # a sentinel is ready once its process exited
             while alive and not hurry and time.monotonic() < end:
