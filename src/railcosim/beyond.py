@@ -276,7 +276,7 @@ def part_d(s: Setup, out: Path, log: Log) -> tuple[dict, list[str]]:
     ax[0, 0].plot(t[:n], ref[:n] * 1e6, "k-", lw=2, label="monolithic")
     for k in [*names, "two-step"]:
         ax[0, 0].plot(t[:n], series[k][:n] * 1e6, "--" if "IQN" in k else "-", label=k)
-    ax[0, 0].set(xlabel="time (s)", ylabel="soil displacement under the mid sleeper (um, + down)",
+    ax[0, 0].set(xlabel="time (s)", ylabel="soil displacement, mid sleeper [µm, + down]",
                  title="soft soil, small mesh, H = 1e-3 s")
     ax[0, 0].invert_yaxis()
     ax[0, 0].legend(fontsize=8)

@@ -67,6 +67,8 @@ def mapped(case, Hs, out: Path, name: str, log, jobs: int = 2, orders=None,
         earlier = json.loads(side.read_text())
         if earlier.get("key") == key:
             log(f"  {name}: stability map (earlier run)")
+            if (out / f"{name}.nc").exists():  # its figure drawn again by this code
+                S.redraw_map(out / f"{name}.nc")
             return earlier["map"]
     log(f"  {name}: stability map over {len(Hs)} H ...")
     result = S.stability_map(case, np.asarray(Hs, float), positions, orders, jobs=jobs)

@@ -587,10 +587,7 @@ def run_warning(case) -> str | None:
 
 def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
     """``out`` (.nc) and ``out.png``, each written to a temporary name and renamed."""
-    import matplotlib
     import xarray as xr
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
     out = Path(out)
     ds = xr.Dataset(
         {"spectral_radius": (("configuration", "H", "position"), result.rho,
@@ -629,22 +626,71 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
                "window_s": WINDOW, "run_t_end_s": result.t_end, "wall_time_s": result.wall})
     with written(out, overwrite=True) as tmp:  # the CLI checked the name (--overwrite)
         ds.to_netcdf(tmp)
-    fig, (a1, a2) = plt.subplots(1, 2, figsize=(12, 4.5))
-    for i, lab in enumerate(result.labels):
-        a1.loglog(result.H, result.worst[i], label=lab)
-        a2.loglog(result.H, result.accuracy[i], label=lab)
-    a1.axhline(1 + RHO_MARGIN, color="k", lw=0.8, ls="--")
-    a1.set(xlabel="H [s]", ylabel="worst spectral radius over the bay",
-           title="stability (growth-test bounds near 1: see the verdicts)")
-    a2.axhline(ERROR_BOUND, color="k", lw=0.8, ls="--")
-    a2.set(xlabel="H [s]", ylabel=f"predicted error ({WINDOW:g} s window)", title="accuracy")
-    a1.legend(fontsize=7)
-    fig.tight_layout()
-    png = out.with_suffix(".png")
+    return out, redraw_map(out)
+
+
+VERDICT_COLOURS = {-1: ("unstable", "#d62728"), 0: ("undetermined", "#bbbbbb"),
+                   1: ("stable", "#2ca02c"), 2: (f"error > {ERROR_BOUND:.0%}", "#ff7f0e")}
+
+
+def redraw_map(nc: Path) -> Path:
+    """Draw again the PNG of a map written by :func:`write_map` from its netCDF file."""
+    import matplotlib
+    import xarray as xr
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    with xr.open_dataset(nc) as ds:
+        fig = _draw([str(v) for v in ds["configuration"].values], ds["H"].values,
+                    ds["verdict"].values, ds["largest_stable_H"].values,
+                    ds["accuracy"].values, plt)
+    png = Path(nc).with_suffix(".png")
     with written(png, overwrite=True) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
     plt.close(fig)
-    return out, png
+    return png
+
+
+def _draw(labels, H, verdict, largest, accuracy, plt):
+    """The map's figure: the verdict of every (configuration, H) as a grid, the largest stable
+    H marked; the predicted error where not unstable, one colour per configuration without
+    its extrapolation order, one line style per order."""
+    from matplotlib.colors import BoundaryNorm, ListedColormap
+    from matplotlib.patches import Patch
+    H, verdict, accuracy = np.asarray(H, float), np.asarray(verdict), np.asarray(accuracy)
+    n = len(labels)
+    fig, (a1, a2) = plt.subplots(1, 2, figsize=(13, max(4.5, 1.8 + 0.24 * n)),
+                                 gridspec_kw={"width_ratios": [1, 1.15]})
+    edges = np.sqrt(H[:-1] * H[1:]) if len(H) > 1 else np.array([])
+    edges = np.concatenate([[H[0] ** 1.5 / H[1] ** 0.5 if len(H) > 1 else H[0] / 1.2], edges,
+                            [H[-1] ** 1.5 / H[-2] ** 0.5 if len(H) > 1 else H[0] * 1.2]])
+    keys = sorted(VERDICT_COLOURS)
+    cmap = ListedColormap([VERDICT_COLOURS[k][1] for k in keys])
+    norm = BoundaryNorm(np.arange(len(keys) + 1) - 0.5, len(keys))
+    a1.pcolormesh(edges, np.arange(n + 1) - 0.5, np.searchsorted(keys, verdict), cmap=cmap,
+                  norm=norm, edgecolors="white", linewidth=0.3)
+    largest = np.asarray(largest, float)
+    a1.plot(largest, np.arange(n), "k|", ms=12, mew=2)
+    a1.set(xscale="log", xlabel="H [s]", yticks=np.arange(n), title="verdict over the bay "
+           "(| largest stable H)", ylim=(n - 0.5, -0.5))
+    a1.set_yticklabels(labels, fontsize=8)
+    a1.legend(handles=[Patch(color=c, label=t) for t, c in VERDICT_COLOURS.values()],
+              fontsize=7, loc="upper center", bbox_to_anchor=(0.5, -0.13), ncol=4)
+    bases, styles = [], ["-", "--", ":", "-."]
+    for i, lab in enumerate(labels):
+        words = lab.split()
+        order = next((int(w[1:]) for w in words if w[:1] == "p" and w[1:].isdigit()), 0)
+        base = " ".join(w for w in words if not (w[:1] == "p" and w[1:].isdigit()))
+        if base not in bases:
+            bases.append(base)
+        shown = np.where(verdict[i] == -1, np.nan, accuracy[i])
+        a2.loglog(H, shown, label=lab, color=plt.get_cmap("tab10")(bases.index(base) % 10),
+                  ls=styles[order % len(styles)], lw=1.3)
+    a2.axhline(ERROR_BOUND, color="k", lw=0.8, ls="--")
+    a2.set(xlabel="H [s]", ylabel=f"predicted error ({WINDOW:g} s window)",
+           title="accuracy where not unstable")
+    a2.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    fig.tight_layout()
+    return fig
 
 
 LEGEND = ("configuration: split (W/R wheel/rail, R/S rail/sleeper, S/S sleeper/soil), coupling "
