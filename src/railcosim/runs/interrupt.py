@@ -9,16 +9,47 @@ signal before the step ends is delivered at once.  Outside the main thread nothi
 
 :func:`terminate_as_interrupt` turns SIGTERM and SIGHUP into :class:`Terminated` (a
 ``KeyboardInterrupt``), so that the command line stops on them as on Ctrl-C.
+
+A handler that raises may run inside library code that swallows the exception (a weakref
+callback of importlib prints "Exception ignored", some compiled code clears it): so the
+raising handlers also :func:`note` their signal, a :class:`DeferredInterrupt` entered later
+treats a noted signal as pending (the run stops after its first step instead of completing),
+and the lost exception's "Exception ignored" report is not printed (:func:`quiet_lost`).
 """
 from __future__ import annotations
 
 import contextlib
 import os
 import signal
+import sys
 import threading
 
 SIGNALS = tuple(getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP")
                 if hasattr(signal, name))
+
+
+_noted: list[int] = []  # signals whose handler raised (the raise may have been lost)
+
+
+def note(signum: int) -> None:
+    """Record that a raising handler ran for ``signum`` (module docstring)."""
+    _noted.append(signum)
+
+
+def forget() -> None:
+    """Clear the noted signals (a new command in this process)."""
+    _noted.clear()
+
+
+def quiet_lost(hook=None):
+    """An ``sys.unraisablehook`` that drops a ``KeyboardInterrupt`` (a noted signal's lost
+    raise) and passes anything else to ``hook`` (default: the one installed now)."""
+    hook = hook or sys.unraisablehook
+
+    def unraisable(u) -> None:
+        if not (_noted and isinstance(u.exc_value, KeyboardInterrupt)):
+            hook(u)
+    return unraisable
 
 
 class DeferredInterrupt:
@@ -32,6 +63,8 @@ class DeferredInterrupt:
         if threading.current_thread() is threading.main_thread():
             for s in SIGNALS:
                 self._old[s] = signal.signal(s, self._record)
+            if _noted:  # a signal came before and its exception was lost: act on it
+                self.pending = _noted[-1]
         return self
 
     def _record(self, signum, frame) -> None:
@@ -68,16 +101,24 @@ class Terminated(KeyboardInterrupt):
 
 @contextlib.contextmanager
 def terminate_as_interrupt():
-    """SIGTERM and SIGHUP raise :class:`Terminated` in the main thread while the block runs."""
+    """SIGTERM and SIGHUP raise :class:`Terminated` in the main thread while the block runs,
+    SIGINT ``KeyboardInterrupt``; each signal :func:`note`-d (module docstring)."""
     def handler(signum, _frame):
+        note(signum)
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
         raise Terminated(signal.Signals(signum).name)
 
-    old = {}
-    for sig in (signal.SIGTERM, signal.SIGHUP):
+    old, hook = {}, sys.unraisablehook
+    forget()
+    for sig in SIGNALS:
         with contextlib.suppress(ValueError):  # not the main thread: leave them alone
             old[sig] = signal.signal(sig, handler)
+    sys.unraisablehook = quiet_lost(hook)
     try:
         yield
     finally:
+        sys.unraisablehook = hook
         for sig, previous in old.items():
             signal.signal(sig, previous)
+        forget()

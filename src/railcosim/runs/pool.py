@@ -15,12 +15,13 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
+import sys
 import threading
 import time
 from concurrent.futures import ProcessPoolExecutor
 from multiprocessing.connection import wait
 
-from .interrupt import SIGNALS, Terminated
+from .interrupt import SIGNALS, Terminated, note, quiet_lost
 
 PARENT_POLL = 1.0  # s between a worker's checks that its parent is alive
 _state = {"busy": False, "stop": False}  # of this process, when it is a worker
@@ -29,6 +30,7 @@ _state = {"busy": False, "stop": False}  # of this process, when it is a worker
 def _stop(signum, _frame) -> None:
     _state["stop"] = True
     if _state["busy"]:
+        note(signum)  # a raise lost in library code: the task's next DeferredInterrupt acts
         raise KeyboardInterrupt(signal.Signals(signum).name)
 
 
@@ -45,6 +47,7 @@ def _init() -> None:
     os.setpgrp()
     for s in SIGNALS:
         signal.signal(s, _stop)
+    sys.unraisablehook = quiet_lost()
     threading.Thread(target=_watch_parent, args=(os.getppid(),), daemon=True).start()
 
 
