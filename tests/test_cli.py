@@ -74,6 +74,19 @@ def test_check_ok_builtin():
     assert res.exit_code == 0 and res.output.startswith("ok: wheel"), res.output
 
 
+@pytest.mark.parametrize("sets, said", [
+    ((), "; dt = 1e-06 s; "),  # the shipped case: both sides at dt_max = 1e-6 s
+    (("solver.dt=2e-6",), "; dt = 1e-06 s (cosim.upper/lower.dt_max; solver.dt = 2e-06 s unused)"),
+    (("cosim.lower.dt_max=2e-6",), "; dt = upper 1e-06 s, lower 2e-06 s; "),
+])
+def test_check_names_the_micro_steps_used(sets, said):
+    args = ["check", "paper/wheel_rigid_cosim_WR_XT_GS"]
+    for s in sets:
+        args += ["--set", s]
+    res = runner.invoke(app, args)
+    assert res.exit_code == 0 and said in res.output.replace("\n", ""), res.output
+
+
 def test_run_writes_result_and_plot(tmp_path):
     out = tmp_path / "r[b].nc"  # square brackets are text, not console markup
     res = runner.invoke(app, ["run", "-o", str(out), "--set", "solver.t_end=0.21",

@@ -88,7 +88,20 @@ def describe(case: Case) -> str:
              else f"H = {c.macro_step:g} s")
         how += f" ({c.scheme}, split {c.split}, {c.coupling}, {H})"
     adaptive = " adaptive" if s.adaptive else ""
-    return f"{what}; {how}; dt = {s.dt:g} s{adaptive}; t_end = {s.t_end:g} s"
+    return f"{what}; {how}; {_micro_steps(case)}{adaptive}; t_end = {s.t_end:g} s"
+
+
+def _micro_steps(case: Case) -> str:
+    """``dt = ...``: the micro-steps the subsystems use (a side's ``dt_max`` overrides
+    ``solver.dt``: said, so that a ``--set solver.dt`` without effect is seen)."""
+    s, c = case.solver, case.cosim
+    if s.method != "cosim":
+        return f"dt = {s.dt:g} s"
+    up, low = (sub.dt_max or s.dt for sub in (c.upper, c.lower))
+    text = f"dt = {up:g} s" if up == low else f"dt = upper {up:g} s, lower {low:g} s"
+    if c.upper.dt_max and c.lower.dt_max and s.dt not in (up, low):
+        text += f" (cosim.upper/lower.dt_max; solver.dt = {s.dt:g} s unused)"
+    return text
 
 
 @app.command()
