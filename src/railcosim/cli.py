@@ -195,13 +195,15 @@ def _adaptive_warning(c: Case) -> None:
 def _stability_warning(c: Case, progress) -> None:
     """One line before stepping when the stability map calls the run's configuration
     unstable (:func:`railcosim.runs.stability.run_warning`), its stage announced."""
+    from .io.soil_cache import reporting
     from .runs.stability import run_checked, run_warning
     if not run_checked(c):
         return
     if progress:
         progress.stage(f"stability check at H = {c.cosim.macro_step:g} s "
                        "(cosim.check_stability = false skips it)")
-    note = run_warning(c)
+    with reporting(progress.stage if progress else lambda line: None):  # it builds the soil
+        note = run_warning(c)
     if note:
         err_console.print("warning: " + escape(note), highlight=False)
 
