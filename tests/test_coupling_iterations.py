@@ -148,3 +148,17 @@ def test_iqn_ils_reaches_monolithic_where_explicit_fails(reference):
     iterated, passes = rail_error(reference, 2e-4, *sets, "cosim.iterations.max=30",
                                   "cosim.iterations.tolerance=1e-9")
     assert explicit > 0.3 and iterated < 1e-4 and passes <= 6, (explicit, iterated, passes)
+
+
+def test_the_summary_gives_the_mean_passes(tmp_path):
+    """``coupling_passes_mean`` counts every accepted macro step: with a row per macro step it
+    is the mean of the recorded ``coupling_iterations``."""
+    from railcosim.io.case import load_case
+    c = load_case("paper/wheel_rigid_cosim_WR_XT_J", [
+        "solver.t_end=0.005", "output.dt=1e-4", "output.snapshot_times=[]",
+        "cosim.iterations.max=20", "cosim.iterations.acceleration='iqn-ils'"])
+    with open_result(simulate(c, tmp_path / "r.nc")) as ds:
+        passes = ds["coupling_iterations"].values[1:]  # row 0: the start, no macro step
+        assert len(passes) == 50 and passes.min() >= 2
+        assert ds.attrs["coupling_passes_mean"] == pytest.approx(passes.mean(), rel=1e-12)
+        assert f"{passes.mean():.2f} coupling passes per macro step" in ds.attrs["status_message"]

@@ -235,15 +235,16 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
                 values.update(sub.snapshot())
             rec.snapshot(on_grid(t, grid, t_end), values)
 
-        counters = {"above_tolerance": 0}
+        counters = {"above_tolerance": 0, "passes": 0}  # passes: of the accepted macro steps
         watch = Watch(master, counters, case)
-        k0, ckpt = 0, checkpoint_path(out)
+        k0, ckpt, passes_known = 0, checkpoint_path(out), True
         if resume is None:
             sample(0.0)
             if 0 in snap_steps:
                 snapshot(0.0)
         else:
             k0 = resume.restore(master, rec, counters)
+            passes_known = "passes" in resume.counters  # not in an older checkpoint
         watch.start()
         interval, digest = case.output.checkpoint_interval, case_digest(case)
         stage(progress, "time stepping")
@@ -256,6 +257,7 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
                 for k, step, sample_now, snapshot_now in stepper:
                     counters["above_tolerance"] += sum(r.above_tolerance_steps
                                                        for r in step.reports)
+                    counters["passes"] += step.iterations
                     watch.check(k, step)
                     if sample_now:
                         sample(master.t, step, k)
@@ -283,6 +285,9 @@ def _drive(case, out, master: Master, subs: list, progress, overwrite: bool,
         totals = adaptive_attrs(case, counters, k, master.t)
         done = (f"{k} macro steps ({counters['rejected']} rejected), {h_summary(totals)}"
                 if c.adaptive else f"{n_macro} macro steps")
+        if iterating and k and passes_known:
+            totals["coupling_passes_mean"] = counters["passes"] / k
+            done += f", {totals['coupling_passes_mean']:.2f} coupling passes per macro step"
         w.set_status("completed", f"{label}; {done}",
                      "; ".join(m for m in warnings if m), extra=watch.attrs() | totals)
     ckpt.unlink(missing_ok=True)  # the run is complete: nothing left to resume
