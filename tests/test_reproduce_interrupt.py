@@ -7,7 +7,9 @@ import subprocess
 import sys
 import time
 
+import numpy as np
 import pytest
+from xarray import open_dataset
 
 from railcosim.io.results import open_result
 
@@ -152,21 +154,33 @@ def test_reproduce_parent_killed_stops_its_workers(tmp_path):
 
 
 @pytest.mark.slow
-def test_stability_jobs_interrupted(tmp_path):
+@pytest.mark.parametrize("jobs", [1, 2])
+def test_stability_jobs_interrupted(tmp_path, jobs):
+    """SIGTERM once a configuration is mapped: its workers stop, the finished configurations
+    are written (status interrupted), the others NaN with verdict 0."""
     proc = start([sys.executable, "-m", "railcosim.cli", "stability", "--H", "1e-4,2e-4",
-                  "--positions", "2", "--jobs", "2", "-o", "s.nc"], tmp_path)
-    deadline = time.monotonic() + 120
-    while len(children(proc.pid)) < 2:
-        assert proc.poll() is None and time.monotonic() < deadline, proc.stderr.read()
-        time.sleep(0.05)
+                  "--positions", "2", "--jobs", str(jobs), "-o", "s.nc"], tmp_path,
+                 subprocess.PIPE)
+    first = ""
+    while " mapped in " not in first:
+        first = proc.stdout.readline()
+        assert first or proc.poll() is None, proc.stderr.read()
     workers = children(proc.pid)
-    time.sleep(1.0)  # at work
+    assert len(workers) >= (2 if jobs > 1 else 0)
     proc.send_signal(signal.SIGTERM)
-    _, err = proc.communicate(timeout=60)
+    out, err = proc.communicate(timeout=60)
     assert proc.returncode == 130, err
-    assert err.strip() == "interrupted (SIGTERM); no map written"
+    n = out.count(" mapped in ") + 1
+    assert err.strip() == f"interrupted (SIGTERM); partial map ({n} of 8 configurations) in s.nc"
+    assert n < 8
     assert_none_left(workers)
-    assert not list(tmp_path.glob("s*.nc")) and not list(tmp_path.glob("s*.png"))
+    with open_dataset(tmp_path / "s.nc") as ds:
+        assert ds.attrs["status"] == "interrupted" and int(ds["mapped"].sum()) == n
+        done = ds.sel(configuration=first.split(" mapped in ")[0])
+        assert done["mapped"] == 1 and np.isfinite(done["spectral_radius"][:, 0]).all()
+        left = ds.isel(configuration=np.flatnonzero(ds["mapped"].values == 0))
+        assert (left["verdict"] == 0).all() and left["spectral_radius"].isnull().all()
+    assert (tmp_path / "s.png").exists() and not list(tmp_path.glob("*.partial-*"))
 
 
 def _stubborn(seconds):

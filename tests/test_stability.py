@@ -51,7 +51,7 @@ def test_map_agrees_with_runs(monkeypatch, tmp_path):
     result = S.stability_map(c, [1e-4], positions=1)
     assert result.verdict().ravel().tolist() == [-1, 1] and result.rho[0, 0, 0] > 1.01
     nc, png = S.write_map(result, tmp_path / "map.nc")
-    assert nc.stat().st_size > 0 and png.stat().st_size > 0
+    assert nc.stat().st_size > 0 and png.stat().st_size > 0 and result.status == "completed"
     static = c.static_wheel_load
     for scheme, chatters in (("jacobi", True), ("gauss_seidel", False)):
         cc = case(*SHORT, f"cosim.scheme='{scheme}'", "cosim.macro_step=1e-4")
@@ -115,3 +115,22 @@ def test_summary_says_none_without_a_stable_H():
                      np.full((1, 2), np.nan), np.full((1, 2), np.nan), 0.0, 0.25, 0.0)
     lines = summary(m)
     assert lines[0] == LEGEND and "none" in lines[2] and "nan" not in lines[2]
+
+
+def test_interrupted_map_says_so_and_claims_nothing_unmapped(tmp_path):
+    """A configuration not mapped (the map interrupted) is undetermined, not stable (its
+    positions NaN would claim nothing), and the file's status says ``interrupted``."""
+    import xarray as xr
+
+    from railcosim.runs.stability import StabilityMap, write_map
+    shape = (2, 1, 1)
+    rho = np.array([0.999, np.nan]).reshape(shape)
+    m = StabilityMap(["W/R X-X J p0", "W/R X-X GS p0"], np.array([1e-4]), np.zeros(1), rho,
+                     np.full(shape, -1), np.where(np.isnan(rho), np.nan, 1.0),
+                     np.full((2, 1), 1e-3), np.full((2, 1), np.nan), 0.0, 0.25, 0.0,
+                     np.full((2, 1), np.nan), mapped=np.array([True, False]))
+    assert m.verdict().ravel().tolist() == [1, 0] and m.status == "interrupted"
+    nc, _ = write_map(m, tmp_path / "m.nc")
+    with xr.open_dataset(nc) as ds:
+        assert ds.attrs["status"] == "interrupted" and ds["mapped"].values.tolist() == [1, 0]
+        assert np.isnan(ds["largest_stable_H"].values[1])

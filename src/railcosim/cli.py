@@ -366,13 +366,28 @@ def stability(
     except ValueError as exc:
         err_console.print(f"[red]error[/red] {escape(str(exc))}")
         raise typer.Exit(2) from None
-    with _interruptible("no map written", ""):
-        result = stability_map(c, Hs, positions, orders, log=console.print, jobs=jobs,
-                               feedthroughs=feeds, iterations=passes)
+    with _interruptible("{summary}", "no map written"):
+        try:
+            result = stability_map(c, Hs, positions, orders, log=console.print, jobs=jobs,
+                                   feedthroughs=feeds, iterations=passes)
+        except KeyboardInterrupt as exc:
+            exc.summary = _partial_map(getattr(exc, "partial", None), out)
+            raise
         for line in summary(result):
             console.print(line)
         nc, png = _plot(write_map, result, out)
     console.print(f"wrote {nc} and {png} in {result.wall:.1f} s wall")
+
+
+def _partial_map(result, out: Path) -> str:
+    """Write the configurations an interrupted map finished (``result``, status
+    ``interrupted``) to ``out``; what was written, for the one line."""
+    from .runs.stability import write_map
+    if result is None or not result.mapped.any():
+        return "no configuration mapped; no map written"
+    nc, _ = _plot(write_map, result, out)
+    return (f"partial map ({int(result.mapped.sum())} of {len(result.labels)} configurations) "
+            f"in {nc}")
 
 
 @app.command()

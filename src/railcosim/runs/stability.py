@@ -83,8 +83,10 @@ at ``CHECK_POSITIONS`` contact positions, compounded over the run's macro steps.
 from __future__ import annotations
 
 import time
+from concurrent.futures import FIRST_COMPLETED, wait
 from contextlib import nullcontext
 from dataclasses import dataclass
+from functools import partial
 from itertools import product
 from pathlib import Path
 
@@ -166,6 +168,12 @@ class StabilityMap:
     t_end: float               # the run's duration [s] (the verdict's growth window)
     wall: float
     long: np.ndarray | None = None  # (config, H) growth of the long test (NaN: not run)
+    mapped: np.ndarray | None = None  # (config,) finished (None: all; the map interrupted)
+
+    @property
+    def status(self) -> str:
+        """``completed``, or ``interrupted`` when some configuration was not mapped."""
+        return "completed" if self.mapped is None or self.mapped.all() else "interrupted"
 
     @property
     def worst(self) -> np.ndarray:
@@ -176,8 +184,11 @@ class StabilityMap:
     def verdict(self) -> np.ndarray:
         """(config, H): 1 stable, -1 unstable, 0 undetermined, 2 error above the bound
         (module docstring)."""
-        return _verdict(self.rho, self.source, self.growth, self.H, self.t_end, self.accuracy,
-                        self.moving, self.path, self.long)
+        out = _verdict(self.rho, self.source, self.growth, self.H, self.t_end, self.accuracy,
+                       self.moving, self.path, self.long)
+        if self.mapped is not None:
+            out[~self.mapped] = 0  # not mapped: undetermined (its positions claim nothing)
+        return out
 
     def largest_stable(self) -> list[float]:
         out = []
@@ -487,7 +498,10 @@ def _others(rho, source, growth, Hs, t_end: float, moving, path: float) -> np.nd
 def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
                   jobs: int = 1, feedthroughs=None, iterations=None) -> StabilityMap:
     """The map over ``Hs`` for the configurations of ``case`` (:func:`configurations`; module
-    docstring), the (configuration, group of positions) tasks shared among ``jobs`` processes."""
+    docstring), the (configuration, group of positions) tasks shared among ``jobs`` processes;
+    ``log`` is told when each configuration starts and when it is mapped.  Interrupted
+    (``KeyboardInterrupt``), the exception carries the configurations finished as ``partial``
+    (a map of status ``interrupted``, the others NaN, verdict 0)."""
     t_wall = time.perf_counter()
     cases = configurations(case, extrapolations, feedthroughs, iterations)
     names = [label(c, feedthrough=len(set(feedthroughs or ())) > 1) for c in cases]
@@ -495,40 +509,80 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     times = contact_times(case, fractions)
     Hs = np.asarray(Hs, float)
     path = min(MOVING_TIME, case.solver.t_end - times[0])
-    statics = None if case.foundation.type == "soil" else Statics.solve(case, times, path)
-    reference = window_reference(case, Hs) if statics else None
     shape = (len(cases), len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
     acc, moving, long = (np.full(shape[:2], np.nan) for _ in range(3))
-    # a task maps a configuration at some of its positions, building its sides and their
-    # factorisations once for them; on the rigid foundation the first PATH_POSITIONS with the
-    # path and the window (the longest tasks, queued first), then the others where those
-    # leave the verdict open (_others)
-    every = list(range(len(times)))
-    first, rest = (every, []) if statics is None else (every[:PATH_POSITIONS],
-                                                       every[PATH_POSITIONS:])
-    with WorkerPool(jobs, grace=5.0) if jobs > 1 else nullcontext() as pool:
-        run = pool.submit if pool else _Now
-        tasks = {ci: run(_map_one, c, Hs, [times[i] for i in first], statics, reference)
-                 for ci, c in enumerate(cases)}
-        later = {}
-        for ci, fut in tasks.items():
-            (rho[ci][:, first], src[ci][:, first], grow[ci][:, first], acc[ci], moving[ci],
-             long[ci]) = fut.result()
-            if rest:
-                mapped = _others(rho[ci][:, first], src[ci][:, first], grow[ci][:, first], Hs,
-                                 case.solver.t_end, moving[ci], path)
-                later[ci] = run(_map_one, cases[ci], Hs, [times[i] for i in rest], statics,
-                                None, mapped)
-            elif log:
-                log(f"{names[ci]} mapped ({time.perf_counter() - t_wall:.1f} s)")
-        for ci, fut in later.items():
-            rho[ci][:, rest], src[ci][:, rest], grow[ci][:, rest] = fut.result()[:3]
-            if log:
-                log(f"{names[ci]} mapped ({time.perf_counter() - t_wall:.1f} s)")
-    return StabilityMap(names, Hs, fractions, rho, src, grow, acc, moving,
-                        statics.path if statics else 0.0, case.solver.t_end,
-                        time.perf_counter() - t_wall, long)
+    done, spent = np.zeros(len(cases), bool), np.zeros(len(cases))
+    statics = None
+
+    def result() -> StabilityMap:
+        for a in (rho, grow, acc, moving, long):
+            a[~done] = np.nan
+        src[~done] = -1
+        return StabilityMap(names, Hs, fractions, rho, src, grow, acc, moving,
+                            statics.path if statics else 0.0, case.solver.t_end,
+                            time.perf_counter() - t_wall, long, done)
+    try:
+        statics = None if case.foundation.type == "soil" else Statics.solve(case, times, path)
+        reference = window_reference(case, Hs) if statics else None
+        # a task maps a configuration at some of its positions, building its sides and their
+        # factorisations once for them; on the rigid foundation the first PATH_POSITIONS with
+        # the path and the window, then the others where those leave the verdict open
+        # (_others), queued first so that the configurations finish one after another
+        every = list(range(len(times)))
+        first, rest = (every, []) if statics is None else (every[:PATH_POSITIONS],
+                                                           every[PATH_POSITIONS:])
+        # the start line from the process that maps the configuration (a worker: stdout)
+        say = log if jobs == 1 else (partial(print, flush=True) if log else None)
+        queue = [((ci, True), (say, names[ci], _map_one, c, Hs, [times[i] for i in first],
+                               statics, reference)) for ci, c in enumerate(cases)]
+        with WorkerPool(jobs, grace=5.0) if jobs > 1 else nullcontext() as pool:
+            run, pending = pool.submit if pool else _Now, {}
+            while queue or pending:
+                while queue and len(pending) < jobs:  # a task only for a free process
+                    key, args = queue.pop(0)
+                    pending[run(_timed, *args)] = key
+                for fut in _next_done(pending, pool):
+                    ci, at_first = pending.pop(fut)
+                    out, seconds = fut.result()
+                    spent[ci] += seconds
+                    if not at_first:
+                        rho[ci][:, rest], src[ci][:, rest], grow[ci][:, rest] = out[:3]
+                    else:
+                        (rho[ci][:, first], src[ci][:, first], grow[ci][:, first], acc[ci],
+                         moving[ci], long[ci]) = out
+                        if rest:
+                            mapped = _others(rho[ci][:, first], src[ci][:, first],
+                                             grow[ci][:, first], Hs, case.solver.t_end,
+                                             moving[ci], path)
+                            queue.insert(0, ((ci, False), (None, names[ci], _map_one,
+                                                           cases[ci], Hs,
+                                                           [times[i] for i in rest], statics,
+                                                           None, mapped)))
+                            continue
+                    done[ci] = True
+                    if log:
+                        log(f"{names[ci]} mapped in {spent[ci]:.1f} s ({done.sum()} of "
+                            f"{len(cases)}; {time.perf_counter() - t_wall:.1f} s since the "
+                            "start)")
+    except KeyboardInterrupt as exc:
+        exc.partial = result()
+        raise
+    return result()
+
+
+def _timed(say, name: str, fn, *args):
+    """``(fn(*args), its wall time [s])``, ``say`` (None: quiet) told ``NAME started`` first."""
+    if say:
+        say(f"{name} started")
+    t = time.perf_counter()
+    return fn(*args), time.perf_counter() - t
+
+
+def _next_done(pending: dict, pool) -> list:
+    """The tasks of ``pending`` to collect next: those a ``pool`` finished (waiting for one),
+    else (computed here when collected) all."""
+    return wait(pending, return_when=FIRST_COMPLETED).done if pool else list(pending)
 
 
 class _Now:
@@ -586,7 +640,8 @@ def run_warning(case) -> str | None:
 
 
 def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
-    """``out`` (.nc) and ``out.png``, each written to a temporary name and renamed."""
+    """``out`` (.nc, its ``status`` attribute ``completed`` or ``interrupted``) and
+    ``out.png``, each written to a temporary name and renamed."""
     import xarray as xr
     out = Path(out)
     ds = xr.Dataset(
@@ -618,12 +673,17 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
                       {"long_name": "predicted error: max |rail deflection error| / max "
                        f"|monolithic| at the end of a {WINDOW:g} s window (NaN: not computed)"}),
          "largest_stable_H": (("configuration",), np.array(result.largest_stable()),
-                              {"units": "s"})},
+                              {"units": "s"}),
+         "mapped": (("configuration",), (np.ones(len(result.labels), bool) if result.mapped
+                                         is None else result.mapped).astype(np.int8),
+                    {"flag_values": "1 mapped, 0 not (the map was interrupted first: NaN, "
+                     "verdict 0)"})},
         coords={"configuration": result.labels, "H": ("H", result.H, {"units": "s"}),
                 "position": ("position", result.positions,
                              {"long_name": "contact position in the bay / sleeper spacing"})},
         attrs={"configurations": LEGEND, "rho_margin": RHO_MARGIN, "error_bound": ERROR_BOUND,
-               "window_s": WINDOW, "run_t_end_s": result.t_end, "wall_time_s": result.wall})
+               "window_s": WINDOW, "run_t_end_s": result.t_end, "wall_time_s": result.wall,
+               "status": result.status})
     with written(out, overwrite=True) as tmp:  # the CLI checked the name (--overwrite)
         ds.to_netcdf(tmp)
     return out, redraw_map(out)
@@ -643,6 +703,10 @@ def redraw_map(nc: Path) -> Path:
         fig = _draw([str(v) for v in ds["configuration"].values], ds["H"].values,
                     ds["verdict"].values, ds["largest_stable_H"].values,
                     ds["accuracy"].values, plt)
+        if ds.attrs.get("status") == "interrupted":
+            fig.suptitle(f"interrupted: {int(ds['mapped'].sum())} of {ds['mapped'].size} "
+                         "configurations mapped (grey: not mapped)", fontsize=10)
+            fig.tight_layout()
     png = Path(nc).with_suffix(".png")
     with written(png, overwrite=True) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
