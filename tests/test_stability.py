@@ -83,18 +83,33 @@ def test_stability_cli_refuses_bad_input(args, words, tmp_path):
 
 
 def test_configurations_sweep_feedthrough_and_iterations():
-    """--feedthrough / --iterations: every combination with the paper's eight, labelled apart."""
+    """--feedthrough / --iterations: every combination with the paper's eight, labelled apart;
+    those whose feed-throughs coincide (Gauss-Seidel, X-X) once, without the token."""
     from helpers import case
     from railcosim.runs.stability import configurations, label
     c = case()
-    cases = configurations(c, [0, 1], ["held", "exchange"], [1, 20])
-    assert len(cases) == 8 * 2 * 2 * 2
+    cases = configurations(c, [0, 1], ["held", "exchange", "held"], [1, 20])
+    assert len(cases) == (6 + 2 * 2) * 2 * 2  # W/R and R/S X-T Jacobi under both
     keys = {(x.cosim.split, x.cosim.coupling, x.cosim.scheme, x.cosim.feedthrough,
              x.cosim.iterations.max, x.cosim.extrapolation) for x in cases}
     assert len(keys) == len(cases)
     names = [label(x, feedthrough=True) for x in cases]
     assert len(set(names)) == len(cases) and "W/R X-T J p1 held it<=20" in names
+    assert "R/S X-T J p0 exchange" in names and "W/R X-T GS p1 it<=20" in names
+    assert not [n for n in names if "GS" in n or "X-X" in n if "held" in n or "exchange" in n]
     assert {x.cosim.iterations.acceleration for x in cases} == {c.cosim.iterations.acceleration}
+
+
+def test_configurations_interpolate_gauss_seidel_only():
+    """A case's interpolation N: its Gauss-Seidel configurations with it (label ``iN``), the
+    Jacobi ones without (a run refuses it)."""
+    from helpers import case
+    from railcosim.runs.stability import configurations, label
+    cases = configurations(case("cosim.scheme='gauss_seidel'", "cosim.interpolation=1"))
+    for x in cases:
+        gs = x.cosim.scheme == "gauss_seidel"
+        assert x.cosim.interpolation == int(gs) and label(x).endswith(" i1") == gs
+    assert label(cases[1]) == "W/R X-X GS p0 i1"
 
 
 def test_stability_cli_names_H_on_a_word(tmp_path):

@@ -257,32 +257,48 @@ def configurations(case, extrapolations=None, feedthroughs=None, iterations=None
     """The cases of the paper's eight configurations, or over the soil the sleeper/soil
     split's two schemes, or of a case split in three its two schemes with its contact coupling
     (x the extrapolation orders, feed-throughs and iteration limits asked for; the case's own
-    otherwise)."""
+    otherwise).  Jacobi without interpolation (Gauss-Seidel only: the case's); a
+    configuration whose feed-throughs coincide (:func:`feedthrough_matters`) once, with the
+    first feed-through asked for."""
     if case.cosim.split == THREE:
         splits = [(THREE, case.cosim.coupling, scheme) for scheme in SCHEMES]
     else:
         splits = SOIL if case.foundation.type == "soil" else PAPER
     out = []
     c = case.cosim
-    for (split, coupling, scheme), ft, n, p in product(
-            splits, feedthroughs or [c.feedthrough], iterations or [c.iterations.max],
-            extrapolations or [c.extrapolation]):
+    feeds, passes, orders = (list(dict.fromkeys(asked or [own])) for asked, own in (
+        (feedthroughs, c.feedthrough), (iterations, c.iterations.max),
+        (extrapolations, c.extrapolation)))
+    for (split, coupling, scheme), ft, n, p in product(splits, feeds, passes, orders):
         its = c.iterations.model_copy(update=dict(max=n))
-        cosim = c.model_copy(update=dict(split=split, coupling=coupling, scheme=scheme,
-                                         feedthrough=ft, iterations=its, extrapolation=p))
-        out.append(case.model_copy(update=dict(cosim=cosim)))
+        cosim = c.model_copy(update=dict(
+            split=split, coupling=coupling, scheme=scheme, feedthrough=ft, iterations=its,
+            extrapolation=p, interpolation=c.interpolation if scheme == "gauss_seidel" else 0))
+        if ft == feeds[0] or feedthrough_matters(cosim):
+            out.append(case.model_copy(update=dict(cosim=cosim)))
     return out
 
 
+def feedthrough_matters(cosim) -> bool:
+    """Whether ``cosim.feedthrough`` changes the coupling: Jacobi with an output that depends
+    on the partner's (the force of an X-T or T-X contact cut, or the split in three's ballast,
+    X towards the soil); ``held`` and ``exchange`` coincide for Gauss-Seidel and X-X
+    (:mod:`railcosim.cosim.master`)."""
+    return cosim.scheme == "jacobi" and (cosim.coupling != "X-X" or cosim.split == THREE)
+
+
 def label(case, feedthrough: bool = False) -> str:
-    """E.g. ``W/R X-T J p0``, ``R/S X-X GS p1 it<=20``; ``feedthrough``: with it (``held``)."""
+    """E.g. ``W/R X-T J p0``, ``R/S X-X GS p1 i1 it<=20`` (the Gauss-Seidel interpolation
+    order where > 0); ``feedthrough``: with it (``held``) where it matters
+    (:func:`feedthrough_matters`)."""
     c = case.cosim
     short = {"wheel_rail": "W/R", "rail_sleeper": "R/S", "sleeper_soil": "S/S",
              THREE: "W/R+S/S"}[c.split]
+    ip = f" i{c.interpolation}" if c.interpolation and c.scheme == "gauss_seidel" else ""
+    ft = f" {c.feedthrough}" if feedthrough and feedthrough_matters(c) else ""
     it = f" it<={c.iterations.max}" if c.iterations.max > 1 else ""
-    ft = f" {c.feedthrough}" if feedthrough else ""
     return (f"{short} {c.coupling} {'J' if c.scheme == 'jacobi' else 'GS'} p{c.extrapolation}"
-            f"{ft}{it}")
+            f"{ip}{ft}{it}")
 
 
 def contact_times(case, fractions) -> list[float]:
@@ -758,19 +774,23 @@ def _draw(labels, H, verdict, largest, accuracy, plt):
 
 
 LEGEND = ("configuration: split (W/R wheel/rail, R/S rail/sleeper, S/S sleeper/soil), coupling "
-          "type, scheme (J Jacobi, GS Gauss-Seidel), pN: extrapolation order N, it<=N: passes "
-          "per macro step; largest stable H: with every smaller H of the sweep stable")
+          "type, scheme (J Jacobi, GS Gauss-Seidel), pN: extrapolation order N, iN: "
+          "Gauss-Seidel interpolation order N (Jacobi: none), held/exchange: the feed-through "
+          "(where several are mapped; Gauss-Seidel and X-X: they coincide, mapped once, no "
+          "token), it<=N: passes per macro step; largest stable H: with every smaller H of the "
+          "sweep stable")
 
 
 def summary(result: StabilityMap) -> list[str]:
     """One line per configuration: largest stable H, worst rho, and the most accurate stable
     configuration per H."""
-    lines = [LEGEND, f"{'configuration':24s} {'largest stable H':>17s} {'unstable':>9s} "
+    w = max(24, *map(len, result.labels))
+    lines = [LEGEND, f"{'configuration':{w}s} {'largest stable H':>17s} {'unstable':>9s} "
              f"{'undetermined':>13s} {'error > ' + format(ERROR_BOUND, '.0%'):>12s}"]
     verdict = result.verdict()
     for lab, hs, v in zip(result.labels, result.largest_stable(), verdict, strict=False):
         largest = "none" if np.isnan(hs) else f"{hs:.3g} s"
-        lines.append(f"{lab:24s} {largest:>17s} {int(np.sum(v == -1)):9d} "
+        lines.append(f"{lab:{w}s} {largest:>17s} {int(np.sum(v == -1)):9d} "
                      f"{int(np.sum(v == 0)):13d} {int(np.sum(v == 2)):12d}")
     for hi, H in enumerate(result.H):
         ok = verdict[:, hi] == 1
