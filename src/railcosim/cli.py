@@ -344,7 +344,8 @@ def stability(
     feedthrough: str = typer.Option("", help="feed-throughs to map: held,exchange (default: "
                                     "the case's)"),
     iterations: str = typer.Option("", help="passes per macro step to map, e.g. 1,20 (1: "
-                                   "explicit; default: the case's cosim.iterations.max)"),
+                                   "explicit; default: the case's cosim.iterations.max; above "
+                                   "1 slow: minutes per R/S configuration and H)"),
     jobs: int = typer.Option(1, min=1, max=64, help="processes sharing the configurations"),
     overwrite: bool = OVERWRITE,
 ):

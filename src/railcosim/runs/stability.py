@@ -82,11 +82,11 @@ at ``CHECK_POSITIONS`` contact positions, compounded over the run's macro steps.
 """
 from __future__ import annotations
 
+import sys
 import time
 from concurrent.futures import FIRST_COMPLETED, wait
 from contextlib import nullcontext
 from dataclasses import dataclass
-from functools import partial
 from itertools import product
 from pathlib import Path
 
@@ -549,7 +549,7 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
         first, rest = (every, []) if statics is None else (every[:PATH_POSITIONS],
                                                            every[PATH_POSITIONS:])
         # the start line from the process that maps the configuration (a worker: stdout)
-        say = log if jobs == 1 else (partial(print, flush=True) if log else None)
+        say = log if jobs == 1 else (_say if log else None)
         queue = [((ci, True), (say, names[ci], _map_one, c, Hs, [times[i] for i in first],
                                statics, reference)) for ci, c in enumerate(cases)]
         with WorkerPool(jobs, grace=5.0) if jobs > 1 else nullcontext() as pool:
@@ -568,13 +568,13 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
                         (rho[ci][:, first], src[ci][:, first], grow[ci][:, first], acc[ci],
                          moving[ci], long[ci]) = out
                         if rest:
-                            mapped = _others(rho[ci][:, first], src[ci][:, first],
-                                             grow[ci][:, first], Hs, case.solver.t_end,
-                                             moving[ci], path)
+                            undecided = _others(rho[ci][:, first], src[ci][:, first],
+                                                grow[ci][:, first], Hs, case.solver.t_end,
+                                                moving[ci], path)
                             queue.insert(0, ((ci, False), (None, names[ci], _map_one,
                                                            cases[ci], Hs,
                                                            [times[i] for i in rest], statics,
-                                                           None, mapped)))
+                                                           None, undecided)))
                             continue
                     done[ci] = True
                     if log:
@@ -585,6 +585,12 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
         exc.partial = result()
         raise
     return result()
+
+
+def _say(line: str) -> None:
+    """``line`` to stdout in one write (the workers share it: lines not interleaved)."""
+    sys.stdout.write(f"{line}\n")
+    sys.stdout.flush()
 
 
 def _timed(say, name: str, fn, *args):
