@@ -51,7 +51,7 @@ def test_map_agrees_with_runs(monkeypatch, tmp_path):
     result = S.stability_map(c, [1e-4], positions=1)
     assert result.verdict().ravel().tolist() == [-1, 1] and result.rho[0, 0, 0] > 1.01
     nc, png = S.write_map(result, tmp_path / "map.nc")
-    assert nc.stat().st_size > 0 and png.stat().st_size > 0
+    assert nc.stat().st_size > 0 and png.stat().st_size > 0 and result.status == "completed"
     static = c.static_wheel_load
     for scheme, chatters in (("jacobi", True), ("gauss_seidel", False)):
         cc = case(*SHORT, f"cosim.scheme='{scheme}'", "cosim.macro_step=1e-4")
@@ -83,18 +83,33 @@ def test_stability_cli_refuses_bad_input(args, words, tmp_path):
 
 
 def test_configurations_sweep_feedthrough_and_iterations():
-    """--feedthrough / --iterations: every combination with the paper's eight, labelled apart."""
+    """--feedthrough / --iterations: every combination with the paper's eight, labelled apart;
+    those whose feed-throughs coincide (Gauss-Seidel, X-X) once, without the token."""
     from helpers import case
     from railcosim.runs.stability import configurations, label
     c = case()
-    cases = configurations(c, [0, 1], ["held", "exchange"], [1, 20])
-    assert len(cases) == 8 * 2 * 2 * 2
+    cases = configurations(c, [0, 1], ["held", "exchange", "held"], [1, 20])
+    assert len(cases) == (6 + 2 * 2) * 2 * 2  # W/R and R/S X-T Jacobi under both
     keys = {(x.cosim.split, x.cosim.coupling, x.cosim.scheme, x.cosim.feedthrough,
              x.cosim.iterations.max, x.cosim.extrapolation) for x in cases}
     assert len(keys) == len(cases)
     names = [label(x, feedthrough=True) for x in cases]
     assert len(set(names)) == len(cases) and "W/R X-T J p1 held it<=20" in names
+    assert "R/S X-T J p0 exchange" in names and "W/R X-T GS p1 it<=20" in names
+    assert not [n for n in names if "GS" in n or "X-X" in n if "held" in n or "exchange" in n]
     assert {x.cosim.iterations.acceleration for x in cases} == {c.cosim.iterations.acceleration}
+
+
+def test_configurations_interpolate_gauss_seidel_only():
+    """A case's interpolation N: its Gauss-Seidel configurations with it (label ``iN``), the
+    Jacobi ones without (a run refuses it)."""
+    from helpers import case
+    from railcosim.runs.stability import configurations, label
+    cases = configurations(case("cosim.scheme='gauss_seidel'", "cosim.interpolation=1"))
+    for x in cases:
+        gs = x.cosim.scheme == "gauss_seidel"
+        assert x.cosim.interpolation == int(gs) and label(x).endswith(" i1") == gs
+    assert label(cases[1]) == "W/R X-X GS p0 i1"
 
 
 def test_stability_cli_names_H_on_a_word(tmp_path):
@@ -115,3 +130,22 @@ def test_summary_says_none_without_a_stable_H():
                      np.full((1, 2), np.nan), np.full((1, 2), np.nan), 0.0, 0.25, 0.0)
     lines = summary(m)
     assert lines[0] == LEGEND and "none" in lines[2] and "nan" not in lines[2]
+
+
+def test_interrupted_map_says_so_and_claims_nothing_unmapped(tmp_path):
+    """A configuration not mapped (the map interrupted) is undetermined, not stable (its
+    positions NaN would claim nothing), and the file's status says ``interrupted``."""
+    import xarray as xr
+
+    from railcosim.runs.stability import StabilityMap, write_map
+    shape = (2, 1, 1)
+    rho = np.array([0.999, np.nan]).reshape(shape)
+    m = StabilityMap(["W/R X-X J p0", "W/R X-X GS p0"], np.array([1e-4]), np.zeros(1), rho,
+                     np.full(shape, -1), np.where(np.isnan(rho), np.nan, 1.0),
+                     np.full((2, 1), 1e-3), np.full((2, 1), np.nan), 0.0, 0.25, 0.0,
+                     np.full((2, 1), np.nan), mapped=np.array([True, False]))
+    assert m.verdict().ravel().tolist() == [1, 0] and m.status == "interrupted"
+    nc, _ = write_map(m, tmp_path / "m.nc")
+    with xr.open_dataset(nc) as ds:
+        assert ds.attrs["status"] == "interrupted" and ds["mapped"].values.tolist() == [1, 0]
+        assert np.isnan(ds["largest_stable_H"].values[1])

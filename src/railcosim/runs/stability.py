@@ -82,7 +82,9 @@ at ``CHECK_POSITIONS`` contact positions, compounded over the run's macro steps.
 """
 from __future__ import annotations
 
+import sys
 import time
+from concurrent.futures import FIRST_COMPLETED, wait
 from contextlib import nullcontext
 from dataclasses import dataclass
 from itertools import product
@@ -166,6 +168,12 @@ class StabilityMap:
     t_end: float               # the run's duration [s] (the verdict's growth window)
     wall: float
     long: np.ndarray | None = None  # (config, H) growth of the long test (NaN: not run)
+    mapped: np.ndarray | None = None  # (config,) finished (None: all; the map interrupted)
+
+    @property
+    def status(self) -> str:
+        """``completed``, or ``interrupted`` when some configuration was not mapped."""
+        return "completed" if self.mapped is None or self.mapped.all() else "interrupted"
 
     @property
     def worst(self) -> np.ndarray:
@@ -176,8 +184,11 @@ class StabilityMap:
     def verdict(self) -> np.ndarray:
         """(config, H): 1 stable, -1 unstable, 0 undetermined, 2 error above the bound
         (module docstring)."""
-        return _verdict(self.rho, self.source, self.growth, self.H, self.t_end, self.accuracy,
-                        self.moving, self.path, self.long)
+        out = _verdict(self.rho, self.source, self.growth, self.H, self.t_end, self.accuracy,
+                       self.moving, self.path, self.long)
+        if self.mapped is not None:
+            out[~self.mapped] = 0  # not mapped: undetermined (its positions claim nothing)
+        return out
 
     def largest_stable(self) -> list[float]:
         out = []
@@ -246,32 +257,48 @@ def configurations(case, extrapolations=None, feedthroughs=None, iterations=None
     """The cases of the paper's eight configurations, or over the soil the sleeper/soil
     split's two schemes, or of a case split in three its two schemes with its contact coupling
     (x the extrapolation orders, feed-throughs and iteration limits asked for; the case's own
-    otherwise)."""
+    otherwise).  Jacobi without interpolation (Gauss-Seidel only: the case's); a
+    configuration whose feed-throughs coincide (:func:`feedthrough_matters`) once, with the
+    first feed-through asked for."""
     if case.cosim.split == THREE:
         splits = [(THREE, case.cosim.coupling, scheme) for scheme in SCHEMES]
     else:
         splits = SOIL if case.foundation.type == "soil" else PAPER
     out = []
     c = case.cosim
-    for (split, coupling, scheme), ft, n, p in product(
-            splits, feedthroughs or [c.feedthrough], iterations or [c.iterations.max],
-            extrapolations or [c.extrapolation]):
+    feeds, passes, orders = (list(dict.fromkeys(asked or [own])) for asked, own in (
+        (feedthroughs, c.feedthrough), (iterations, c.iterations.max),
+        (extrapolations, c.extrapolation)))
+    for (split, coupling, scheme), ft, n, p in product(splits, feeds, passes, orders):
         its = c.iterations.model_copy(update=dict(max=n))
-        cosim = c.model_copy(update=dict(split=split, coupling=coupling, scheme=scheme,
-                                         feedthrough=ft, iterations=its, extrapolation=p))
-        out.append(case.model_copy(update=dict(cosim=cosim)))
+        cosim = c.model_copy(update=dict(
+            split=split, coupling=coupling, scheme=scheme, feedthrough=ft, iterations=its,
+            extrapolation=p, interpolation=c.interpolation if scheme == "gauss_seidel" else 0))
+        if ft == feeds[0] or feedthrough_matters(cosim):
+            out.append(case.model_copy(update=dict(cosim=cosim)))
     return out
 
 
+def feedthrough_matters(cosim) -> bool:
+    """Whether ``cosim.feedthrough`` changes the coupling: Jacobi with an output that depends
+    on the partner's (the force of an X-T or T-X contact cut, or the split in three's ballast,
+    X towards the soil); ``held`` and ``exchange`` coincide for Gauss-Seidel and X-X
+    (:mod:`railcosim.cosim.master`)."""
+    return cosim.scheme == "jacobi" and (cosim.coupling != "X-X" or cosim.split == THREE)
+
+
 def label(case, feedthrough: bool = False) -> str:
-    """E.g. ``W/R X-T J p0``, ``R/S X-X GS p1 it<=20``; ``feedthrough``: with it (``held``)."""
+    """E.g. ``W/R X-T J p0``, ``R/S X-X GS p1 i1 it<=20`` (the Gauss-Seidel interpolation
+    order where > 0); ``feedthrough``: with it (``held``) where it matters
+    (:func:`feedthrough_matters`)."""
     c = case.cosim
     short = {"wheel_rail": "W/R", "rail_sleeper": "R/S", "sleeper_soil": "S/S",
              THREE: "W/R+S/S"}[c.split]
+    ip = f" i{c.interpolation}" if c.interpolation and c.scheme == "gauss_seidel" else ""
+    ft = f" {c.feedthrough}" if feedthrough and feedthrough_matters(c) else ""
     it = f" it<={c.iterations.max}" if c.iterations.max > 1 else ""
-    ft = f" {c.feedthrough}" if feedthrough else ""
     return (f"{short} {c.coupling} {'J' if c.scheme == 'jacobi' else 'GS'} p{c.extrapolation}"
-            f"{ft}{it}")
+            f"{ip}{ft}{it}")
 
 
 def contact_times(case, fractions) -> list[float]:
@@ -487,7 +514,10 @@ def _others(rho, source, growth, Hs, t_end: float, moving, path: float) -> np.nd
 def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
                   jobs: int = 1, feedthroughs=None, iterations=None) -> StabilityMap:
     """The map over ``Hs`` for the configurations of ``case`` (:func:`configurations`; module
-    docstring), the (configuration, group of positions) tasks shared among ``jobs`` processes."""
+    docstring), the (configuration, group of positions) tasks shared among ``jobs`` processes;
+    ``log`` is told when each configuration starts and when it is mapped.  Interrupted
+    (``KeyboardInterrupt``), the exception carries the configurations finished as ``partial``
+    (a map of status ``interrupted``, the others NaN, verdict 0)."""
     t_wall = time.perf_counter()
     cases = configurations(case, extrapolations, feedthroughs, iterations)
     names = [label(c, feedthrough=len(set(feedthroughs or ())) > 1) for c in cases]
@@ -495,40 +525,86 @@ def stability_map(case, Hs, positions: int = 4, extrapolations=None, log=None,
     times = contact_times(case, fractions)
     Hs = np.asarray(Hs, float)
     path = min(MOVING_TIME, case.solver.t_end - times[0])
-    statics = None if case.foundation.type == "soil" else Statics.solve(case, times, path)
-    reference = window_reference(case, Hs) if statics else None
     shape = (len(cases), len(Hs), len(times))
     rho, src, grow = np.full(shape, np.nan), np.full(shape, -1), np.full(shape, np.nan)
     acc, moving, long = (np.full(shape[:2], np.nan) for _ in range(3))
-    # a task maps a configuration at some of its positions, building its sides and their
-    # factorisations once for them; on the rigid foundation the first PATH_POSITIONS with the
-    # path and the window (the longest tasks, queued first), then the others where those
-    # leave the verdict open (_others)
-    every = list(range(len(times)))
-    first, rest = (every, []) if statics is None else (every[:PATH_POSITIONS],
-                                                       every[PATH_POSITIONS:])
-    with WorkerPool(jobs, grace=5.0) if jobs > 1 else nullcontext() as pool:
-        run = pool.submit if pool else _Now
-        tasks = {ci: run(_map_one, c, Hs, [times[i] for i in first], statics, reference)
-                 for ci, c in enumerate(cases)}
-        later = {}
-        for ci, fut in tasks.items():
-            (rho[ci][:, first], src[ci][:, first], grow[ci][:, first], acc[ci], moving[ci],
-             long[ci]) = fut.result()
-            if rest:
-                mapped = _others(rho[ci][:, first], src[ci][:, first], grow[ci][:, first], Hs,
-                                 case.solver.t_end, moving[ci], path)
-                later[ci] = run(_map_one, cases[ci], Hs, [times[i] for i in rest], statics,
-                                None, mapped)
-            elif log:
-                log(f"{names[ci]} mapped ({time.perf_counter() - t_wall:.1f} s)")
-        for ci, fut in later.items():
-            rho[ci][:, rest], src[ci][:, rest], grow[ci][:, rest] = fut.result()[:3]
-            if log:
-                log(f"{names[ci]} mapped ({time.perf_counter() - t_wall:.1f} s)")
-    return StabilityMap(names, Hs, fractions, rho, src, grow, acc, moving,
-                        statics.path if statics else 0.0, case.solver.t_end,
-                        time.perf_counter() - t_wall, long)
+    done, spent = np.zeros(len(cases), bool), np.zeros(len(cases))
+    statics = None
+
+    def result() -> StabilityMap:
+        for a in (rho, grow, acc, moving, long):
+            a[~done] = np.nan
+        src[~done] = -1
+        return StabilityMap(names, Hs, fractions, rho, src, grow, acc, moving,
+                            statics.path if statics else 0.0, case.solver.t_end,
+                            time.perf_counter() - t_wall, long, done)
+    try:
+        statics = None if case.foundation.type == "soil" else Statics.solve(case, times, path)
+        reference = window_reference(case, Hs) if statics else None
+        # a task maps a configuration at some of its positions, building its sides and their
+        # factorisations once for them; on the rigid foundation the first PATH_POSITIONS with
+        # the path and the window, then the others where those leave the verdict open
+        # (_others), queued first so that the configurations finish one after another
+        every = list(range(len(times)))
+        first, rest = (every, []) if statics is None else (every[:PATH_POSITIONS],
+                                                           every[PATH_POSITIONS:])
+        # the start line from the process that maps the configuration (a worker: stdout)
+        say = log if jobs == 1 else (_say if log else None)
+        queue = [((ci, True), (say, names[ci], _map_one, c, Hs, [times[i] for i in first],
+                               statics, reference)) for ci, c in enumerate(cases)]
+        with WorkerPool(jobs, grace=5.0) if jobs > 1 else nullcontext() as pool:
+            run, pending = pool.submit if pool else _Now, {}
+            while queue or pending:
+                while queue and len(pending) < jobs:  # a task only for a free process
+                    key, args = queue.pop(0)
+                    pending[run(_timed, *args)] = key
+                for fut in _next_done(pending, pool):
+                    ci, at_first = pending.pop(fut)
+                    out, seconds = fut.result()
+                    spent[ci] += seconds
+                    if not at_first:
+                        rho[ci][:, rest], src[ci][:, rest], grow[ci][:, rest] = out[:3]
+                    else:
+                        (rho[ci][:, first], src[ci][:, first], grow[ci][:, first], acc[ci],
+                         moving[ci], long[ci]) = out
+                        if rest:
+                            undecided = _others(rho[ci][:, first], src[ci][:, first],
+                                                grow[ci][:, first], Hs, case.solver.t_end,
+                                                moving[ci], path)
+                            queue.insert(0, ((ci, False), (None, names[ci], _map_one,
+                                                           cases[ci], Hs,
+                                                           [times[i] for i in rest], statics,
+                                                           None, undecided)))
+                            continue
+                    done[ci] = True
+                    if log:
+                        log(f"{names[ci]} mapped in {spent[ci]:.1f} s ({done.sum()} of "
+                            f"{len(cases)}; {time.perf_counter() - t_wall:.1f} s since the "
+                            "start)")
+    except KeyboardInterrupt as exc:
+        exc.partial = result()
+        raise
+    return result()
+
+
+def _say(line: str) -> None:
+    """``line`` to stdout in one write (the workers share it: lines not interleaved)."""
+    sys.stdout.write(f"{line}\n")
+    sys.stdout.flush()
+
+
+def _timed(say, name: str, fn, *args):
+    """``(fn(*args), its wall time [s])``, ``say`` (None: quiet) told ``NAME started`` first."""
+    if say:
+        say(f"{name} started")
+    t = time.perf_counter()
+    return fn(*args), time.perf_counter() - t
+
+
+def _next_done(pending: dict, pool) -> list:
+    """The tasks of ``pending`` to collect next: those a ``pool`` finished (waiting for one),
+    else (computed here when collected) all."""
+    return wait(pending, return_when=FIRST_COMPLETED).done if pool else list(pending)
 
 
 class _Now:
@@ -586,7 +662,8 @@ def run_warning(case) -> str | None:
 
 
 def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
-    """``out`` (.nc) and ``out.png``, each written to a temporary name and renamed."""
+    """``out`` (.nc, its ``status`` attribute ``completed`` or ``interrupted``) and
+    ``out.png``, each written to a temporary name and renamed."""
     import xarray as xr
     out = Path(out)
     ds = xr.Dataset(
@@ -618,12 +695,17 @@ def write_map(result: StabilityMap, out: Path) -> tuple[Path, Path]:
                       {"long_name": "predicted error: max |rail deflection error| / max "
                        f"|monolithic| at the end of a {WINDOW:g} s window (NaN: not computed)"}),
          "largest_stable_H": (("configuration",), np.array(result.largest_stable()),
-                              {"units": "s"})},
+                              {"units": "s"}),
+         "mapped": (("configuration",), (np.ones(len(result.labels), bool) if result.mapped
+                                         is None else result.mapped).astype(np.int8),
+                    {"flag_values": "1 mapped, 0 not (the map was interrupted first: NaN, "
+                     "verdict 0)"})},
         coords={"configuration": result.labels, "H": ("H", result.H, {"units": "s"}),
                 "position": ("position", result.positions,
                              {"long_name": "contact position in the bay / sleeper spacing"})},
         attrs={"configurations": LEGEND, "rho_margin": RHO_MARGIN, "error_bound": ERROR_BOUND,
-               "window_s": WINDOW, "run_t_end_s": result.t_end, "wall_time_s": result.wall})
+               "window_s": WINDOW, "run_t_end_s": result.t_end, "wall_time_s": result.wall,
+               "status": result.status})
     with written(out, overwrite=True) as tmp:  # the CLI checked the name (--overwrite)
         ds.to_netcdf(tmp)
     return out, redraw_map(out)
@@ -643,6 +725,10 @@ def redraw_map(nc: Path) -> Path:
         fig = _draw([str(v) for v in ds["configuration"].values], ds["H"].values,
                     ds["verdict"].values, ds["largest_stable_H"].values,
                     ds["accuracy"].values, plt)
+        if ds.attrs.get("status") == "interrupted":
+            fig.suptitle(f"interrupted: {int(ds['mapped'].sum())} of {ds['mapped'].size} "
+                         "configurations mapped (grey: not mapped)", fontsize=10)
+            fig.tight_layout()
     png = Path(nc).with_suffix(".png")
     with written(png, overwrite=True) as tmp:
         fig.savefig(tmp, dpi=120, format="png")
@@ -694,19 +780,23 @@ def _draw(labels, H, verdict, largest, accuracy, plt):
 
 
 LEGEND = ("configuration: split (W/R wheel/rail, R/S rail/sleeper, S/S sleeper/soil), coupling "
-          "type, scheme (J Jacobi, GS Gauss-Seidel), pN: extrapolation order N, it<=N: passes "
-          "per macro step; largest stable H: with every smaller H of the sweep stable")
+          "type, scheme (J Jacobi, GS Gauss-Seidel), pN: extrapolation order N, iN: "
+          "Gauss-Seidel interpolation order N (Jacobi: none), held/exchange: the feed-through "
+          "(where several are mapped; Gauss-Seidel and X-X: they coincide, mapped once, no "
+          "token), it<=N: passes per macro step; largest stable H: with every smaller H of the "
+          "sweep stable")
 
 
 def summary(result: StabilityMap) -> list[str]:
     """One line per configuration: largest stable H, worst rho, and the most accurate stable
     configuration per H."""
-    lines = [LEGEND, f"{'configuration':24s} {'largest stable H':>17s} {'unstable':>9s} "
+    w = max(24, *map(len, result.labels))
+    lines = [LEGEND, f"{'configuration':{w}s} {'largest stable H':>17s} {'unstable':>9s} "
              f"{'undetermined':>13s} {'error > ' + format(ERROR_BOUND, '.0%'):>12s}"]
     verdict = result.verdict()
     for lab, hs, v in zip(result.labels, result.largest_stable(), verdict, strict=False):
         largest = "none" if np.isnan(hs) else f"{hs:.3g} s"
-        lines.append(f"{lab:24s} {largest:>17s} {int(np.sum(v == -1)):9d} "
+        lines.append(f"{lab:{w}s} {largest:>17s} {int(np.sum(v == -1)):9d} "
                      f"{int(np.sum(v == 0)):13d} {int(np.sum(v == 2)):12d}")
     for hi, H in enumerate(result.H):
         ok = verdict[:, hi] == 1
