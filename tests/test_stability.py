@@ -72,13 +72,15 @@ def test_map_agrees_with_runs(monkeypatch, tmp_path):
     (["--H", "1e-3:1e-6:3"], "--H"), (["--H", "0,1e-4"], "--H"),
     (["--extrapolation", "3"], "--extrapolation"), (["--positions", "0"], "--positions"),
     (["--feedthrough", "held,rates"], "--feedthrough"), (["--iterations", "0"], "--iterations"),
-    (["--iterations", "2.5"], "--iterations")])
+    (["--iterations", "2.5"], "--iterations"), (["--jobs", "0"], "--jobs"),
+    (["--positions", "65"], "--positions")])
 def test_stability_cli_refuses_bad_input(args, words, tmp_path):
     from typer.testing import CliRunner
 
     from railcosim.cli import app
     res = CliRunner().invoke(app, ["stability", *args, "-o", str(tmp_path / "s.nc")])
     assert res.exit_code == 2 and words in res.output and "Traceback" not in res.output
+    assert len(res.output.strip().splitlines()) == 1, res.output  # one line, no usage block
     assert not (tmp_path / "s.nc").exists()
 
 

@@ -352,7 +352,7 @@ def stability(
     H: str = typer.Option("1e-6:1e-3:30", "--H", help="macro steps: LO:HI:N (log) or a list"),
     out: Path = typer.Option(Path("stability.nc"), "-o", "--out", help="netCDF (+ .png)"),
     set_: list[str] = SET,
-    positions: int = typer.Option(4, min=1, max=64, help="contact positions over a sleeper bay "
+    positions: int = typer.Option(4, help="contact positions over a sleeper bay, 1 to 64 "
                                   "(fewer than 4 can miss an instability: with 1 the split in "
                                   "three is called stable at 2e-4 s, where it is not)"),
     extrapolation: str = typer.Option("", help="orders to map, e.g. 0,1,2 (default: the case's)"),
@@ -361,7 +361,7 @@ def stability(
     iterations: str = typer.Option("", help="passes per macro step to map, e.g. 1,20 (1: "
                                    "explicit; default: the case's cosim.iterations.max; above "
                                    "1 slow: minutes per R/S configuration and H)"),
-    jobs: int = typer.Option(1, min=1, max=64, help="processes sharing the configurations"),
+    jobs: int = typer.Option(1, help="processes sharing the configurations, 1 to 64"),
     overwrite: bool = OVERWRITE,
 ):
     """Spectral radius of the one-macro-step map over H for the paper's eight configurations
@@ -379,6 +379,9 @@ def stability(
                        "held, exchange")
         passes = _sweep("--iterations", iterations, int, lambda n: 1 <= n <= 1000,
                         "integers in [1, 1000]")
+        for name, value in (("--positions", positions), ("--jobs", jobs)):
+            if not 1 <= value <= 64:
+                raise ValueError(f"{name}: {value}; allowed 1 <= {name} <= 64")
     except ValueError as exc:
         err_console.print(f"[red]error[/red] {escape(str(exc))}")
         raise typer.Exit(2) from None
