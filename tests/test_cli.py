@@ -87,6 +87,25 @@ def test_check_names_the_micro_steps_used(sets, said):
     assert res.exit_code == 0 and said in res.output.replace("\n", ""), res.output
 
 
+@pytest.mark.parametrize("name, sets, said", [
+    ("paper/wheel_rigid_monolithic", ("cosim.adaptive=true",),
+     "warning: cosim.adaptive set, not used: solver.method = 'monolithic'"),
+    ("paper/wheel_rigid_cosim_WR_XT_J", ("cosim.iterations.acceleration='aitken'",),
+     "warning: cosim.iterations.acceleration set, not used: cosim.iterations.max = 1"),
+    ("paper/wheel_rigid_cosim_WR_XT_J", ("cosim.iterations.acceleration='aitken'",
+                                         "cosim.iterations.max=3"), None),
+    ("paper/wheel_medium_two_step", (), None),  # the two-step model uses [cosim]
+])
+def test_check_warns_of_fields_not_used(name, sets, said):
+    args = ["check", name]
+    for s in sets:
+        args += ["--set", s]
+    res = runner.invoke(app, args)
+    out = res.output.replace("\n", "")
+    assert res.exit_code == 0, out
+    assert (said in out) if said else "warning" not in out, out
+
+
 def test_run_writes_result_and_plot(tmp_path):
     out = tmp_path / "r[b].nc"  # square brackets are text, not console markup
     res = runner.invoke(app, ["run", "-o", str(out), "--set", "solver.t_end=0.21",

@@ -145,7 +145,7 @@ def run(
             lambda line: say(line), c.solver.t_end,
             _bar_updater(bar, c.solver.t_end) if bar else None)
         try:
-            _adaptive_warning(c)
+            _case_warnings(c)
             if state is None:
                 _stability_warning(c, progress)
             result = simulate(c, out, progress, overwrite, state)
@@ -185,11 +185,12 @@ def run(
         say(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
 
 
-def _adaptive_warning(c: Case) -> None:
-    """One line when ``output.dt`` caps the adaptive macro step below ``cosim.H_max``."""
-    note = c.adaptive_note()
-    if note:
-        err_console.print("warning: " + escape(note), highlight=False)
+def _case_warnings(c: Case) -> None:
+    """One line each: ``output.dt`` caps the adaptive macro step below ``cosim.H_max``; fields
+    set that the run does not use."""
+    for note in (c.adaptive_note(), c.unused_note()):
+        if note:
+            err_console.print("warning: " + escape(note), highlight=False)
 
 
 def _stability_warning(c: Case, progress) -> None:
@@ -250,7 +251,7 @@ def check(case: Optional[str] = typer.Argument(None, help="case file or shipped 
         n, gb = c.soil_size()
         soil = f"; soil about {n:,} DOFs, {gb:.1f} GB (estimates)"
     console.print(f"ok: {describe(c)}{soil}")
-    _adaptive_warning(c)
+    _case_warnings(c)
 
 
 @app.command()

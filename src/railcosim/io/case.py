@@ -343,6 +343,21 @@ class Case(Params):
         return (f"adaptive macro steps end on output times: H <= output.dt = {dt:g} s; raise "
                 f"output.dt to let H reach cosim.H_max = {c.H_max:g} s")
 
+    def unused_note(self) -> str | None:
+        """The warning of fields set in the case or by ``--set`` that the run does not use:
+        ``[cosim]`` of a monolithic run, the iterations' settings of an explicit coupling
+        (``cosim.iterations.max = 1``)."""
+        c = self.cosim
+        if self.solver.method == "monolithic" and c.model_fields_set:
+            names = ", ".join(f"cosim.{k}" for k in sorted(c.model_fields_set))
+            return f"{names} set, not used: solver.method = {self.solver.method!r}"
+        extra = c.iterations.model_fields_set - {"max"}
+        if self.solver.method == "cosim" and c.iterations.max == 1 and extra:
+            names = ", ".join(f"cosim.iterations.{k}" for k in sorted(extra))
+            return (f"{names} set, not used: cosim.iterations.max = 1 (explicit coupling; "
+                    "raise it to iterate)")
+        return None
+
     def soil_size(self) -> tuple[int, float]:
         """Estimated soil DOFs and memory [GB] (:func:`~railcosim.model.soil.estimated_dofs`)."""
         from ..model.soil import estimated_dofs
