@@ -156,3 +156,23 @@ def test_qr_filter_drops_nearly_dependent_reused_columns():
     assert qr_filter(V, 1e-2).tolist() == [0, 1, 3]
     assert qr_filter(V, 1e-5).tolist() == [0, 1, 2, 3]
     assert qr_filter(V, 1e-2, kept=5).tolist() == [0, 1, 2, 3, 4]
+
+
+@pytest.mark.parametrize("m, kept, dependent", [(40, 3, False), (40, 3, True), (5, 2, False)])
+def test_least_squares_in_the_filter_basis_equals_lstsq(m, kept, dependent):
+    """IQN-ILS's least squares from the QR2 filter's factor (back substitution, or lstsq on R
+    when a kept column is dependent or the columns outnumber the rows) equals numpy's lstsq on
+    the kept columns themselves."""
+    from railcosim.cosim.acceleration import _least_squares
+    rng = np.random.default_rng(7)
+    V = rng.normal(size=(m, 9))
+    if dependent:  # this macro step's third column a combination of its first two: lstsq
+        V[:, 2] = 0.5 * V[:, 0] - 2 * V[:, 1]
+    b = rng.normal(size=m)
+    keep, c = _least_squares(V, b, 1e-2, kept, 1e-10)
+    assert np.flatnonzero(keep).tolist() == qr_filter(V, 1e-2, kept).tolist()
+    ref = np.linalg.lstsq(V[:, keep], b, rcond=1e-10)[0]
+    fit, fit_ref = V[:, keep] @ c, V[:, keep] @ ref
+    assert np.allclose(fit, fit_ref, rtol=0, atol=1e-10 * np.linalg.norm(b))
+    if not dependent and m > 9:  # full column rank: the coefficients themselves agree
+        assert np.allclose(c, ref, rtol=1e-9, atol=1e-12)

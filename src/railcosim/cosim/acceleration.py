@@ -19,7 +19,9 @@ Vectors mix units (forces, displacements): inner products and least squares are 
 """
 from __future__ import annotations
 
+import numba
 import numpy as np
+from scipy.linalg import solve_triangular
 
 
 class Acceleration:
@@ -90,20 +92,62 @@ def qr_filter(V: np.ndarray, eps: float, kept: int = 0) -> np.ndarray:
     orthogonal to the columns kept before it (Gram–Schmidt) is below ``eps`` times its norm
     (nearly dependent columns of past macro steps make the least squares ill-conditioned and
     the reused quasi-Newton step blow up)."""
+    keep, _, _, _ = _qr2(np.asarray(V, dtype=float), np.zeros(V.shape[0]), eps, kept)
+    return np.flatnonzero(keep)
+
+
+@numba.njit(cache=True)
+def _qr2(V, b, eps, kept):
+    """:func:`qr_filter`'s Gram–Schmidt (twice, Giraud et al. 2005) with the factors of the
+    least squares ``min |V[:, keep] c - b|``: the kept mask, ``R`` (r x cols: ``V[:, keep] =
+    Q R[:, keep]``, Q the m x r orthonormal basis built), ``Q^T b`` and whether every kept
+    column added a basis vector (then ``R[:, keep]`` is upper triangular).  Compiled loops, no
+    BLAS: numpy's threaded BLAS took milliseconds for these small products on 2 loaded cores."""
     m, cols = V.shape
-    Q = np.empty((m, min(m, cols)))
-    r, keep = 0, []
+    Qt = np.zeros((min(m, cols), m))  # the basis, one row per vector
+    R = np.zeros((min(m, cols), cols))
+    keep = np.zeros(cols, np.bool_)
+    w = np.empty(m)
+    r, triangular = 0, True
     for i in range(cols):
-        v, B = V[:, i], Q[:, :r]
-        w = v - B @ (B.T @ v)
-        w -= B @ (B.T @ w)  # twice is enough (Giraud et al. 2005)
-        n = np.linalg.norm(w)
-        if i < kept or n > eps * np.linalg.norm(v):
-            keep.append(i)
+        w[:] = V[:, i]
+        norm_v = np.sqrt(np.sum(w * w))
+        for _ in range(2):
+            for j in range(r):
+                c = 0.0
+                for p in range(m):
+                    c += Qt[j, p] * w[p]
+                R[j, i] += c
+                for p in range(m):
+                    w[p] -= c * Qt[j, p]
+        n = np.sqrt(np.sum(w * w))
+        if i < kept or n > eps * norm_v:
+            keep[i] = True
             if r < m and n > 0:
-                Q[:, r] = w / n
+                Qt[r] = w / n
+                R[r, i] = n
                 r += 1
-    return np.array(keep, dtype=int)
+            else:
+                triangular = False
+    qb = np.zeros(r)
+    for j in range(r):
+        for p in range(m):
+            qb[j] += Qt[j, p] * b[p]
+    return keep, R[:r], qb, triangular
+
+
+def _least_squares(V: np.ndarray, b: np.ndarray, eps: float, kept: int, rcond: float):
+    """``(keep, c)``: the QR2-filtered columns of ``V`` and ``c = argmin |V[:, keep] c - b|``,
+    by back substitution when the kept columns are independent (their diagonal within ``rcond``
+    of the largest), else by ``lstsq`` with ``rcond`` on the filter's factor."""
+    keep, R, qb, triangular = _qr2(V, b, eps, kept)
+    Rk = R[:, keep]
+    d = np.abs(np.diag(Rk)) if triangular else np.zeros(0)
+    if triangular and d.size and d.min() > rcond * d.max():
+        return keep, solve_triangular(Rk, qb)
+    if not Rk.size:  # every column zero
+        return keep, np.zeros(int(keep.sum()))
+    return keep, np.linalg.lstsq(Rk, qb, rcond=rcond)[0]
 
 
 class IQNILS(Acceleration):
@@ -131,8 +175,8 @@ class IQNILS(Acceleration):
             return x + self.relaxation * r
         V = self._scaled(np.array([c[0] for c in cols]).T)  # kept unscaled: the scale
         W = np.array([c[1] for c in cols]).T                # changes between macro steps
-        keep = qr_filter(V, self.filter, len(self._cols))  # this macro step's: all kept
-        c, *_ = np.linalg.lstsq(V[:, keep], -self._scaled(r), rcond=self.rcond)
+        # this macro step's columns all kept
+        keep, c = _least_squares(V, -self._scaled(r), self.filter, len(self._cols), self.rcond)
         return gx + W[:, keep] @ c
 
     def finish(self):
