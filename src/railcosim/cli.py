@@ -178,19 +178,23 @@ def run(
     force = ("" if f is None else
              f"contact force {f.min() / 1e3:.2f} .. {f.max() / 1e3:.2f} kN; ")
     say(f"wrote {result}{moved} in {wall:.2f} s wall; {force}{msg}")
-    if warning:
-        err_console.print("warning: " + escape(warning), highlight=False)
+    _warn(warning)
     if plot:
         from .io.plots import plot_result
         say(f"plot {_plot(plot_result, result, out.with_suffix('.png'), overwrite)}")
 
 
-def _case_warnings(c: Case) -> None:
-    """One line each: ``output.dt`` caps the adaptive macro step below ``cosim.H_max``; fields
-    set that the run does not use."""
-    for note in (c.adaptive_note(), c.unused_note()):
+def _warn(*notes: str | None) -> None:
+    """One ``warning:`` line per note (None: none)."""
+    for note in notes:
         if note:
             err_console.print("warning: " + escape(note), highlight=False)
+
+
+def _case_warnings(c: Case) -> None:
+    """``output.dt`` caps the adaptive macro step below ``cosim.H_max``; fields set that the
+    run does not use."""
+    _warn(c.adaptive_note(), c.unused_note())
 
 
 def _stability_warning(c: Case, progress) -> None:
@@ -204,9 +208,7 @@ def _stability_warning(c: Case, progress) -> None:
         progress.stage(f"stability check at H = {c.cosim.macro_step:g} s "
                        "(cosim.check_stability = false skips it)")
     with reporting(progress.stage if progress else lambda line: None):  # it builds the soil
-        note = run_warning(c)
-    if note:
-        err_console.print("warning: " + escape(note), highlight=False)
+        _warn(run_warning(c))
 
 
 def _say(quiet: bool):
@@ -384,8 +386,7 @@ def stability(
             if not 1 <= value <= 64:
                 raise ValueError(f"{name}: {value}; allowed 1 <= {name} <= 64")
     except ValueError as exc:
-        err_console.print(f"[red]error[/red] {escape(str(exc))}")
-        raise typer.Exit(2) from None
+        _fail(str(exc))
     with _interruptible("{summary}", "no map written"):
         try:
             result = stability_map(c, Hs, positions, orders, log=console.print, jobs=jobs,

@@ -142,11 +142,11 @@ def _least_squares(V: np.ndarray, b: np.ndarray, eps: float, kept: int, rcond: f
     of the largest), else by ``lstsq`` with ``rcond`` on the filter's factor."""
     keep, R, qb, triangular = _qr2(V, b, eps, kept)
     Rk = R[:, keep]
-    d = np.abs(np.diag(Rk)) if triangular else np.zeros(0)
-    if triangular and d.size and d.min() > rcond * d.max():
-        return keep, solve_triangular(Rk, qb)
     if not Rk.size:  # every column zero
         return keep, np.zeros(int(keep.sum()))
+    d = np.abs(np.diag(Rk))
+    if triangular and d.min() > rcond * d.max():
+        return keep, solve_triangular(Rk, qb)
     return keep, np.linalg.lstsq(Rk, qb, rcond=rcond)[0]
 
 
